@@ -1,0 +1,1 @@
+"""The ``show3d-kit`` command line: thin commands, one stage function each."""

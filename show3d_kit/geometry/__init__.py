@@ -1,0 +1,1 @@
+"""Cameras, projection, rays and frame changes. Imports nothing of the kit but constants."""

@@ -1,0 +1,47 @@
+"""What made an output: the git commit, the resolved config, input hashes."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import subprocess
+from pathlib import Path
+from typing import Any
+
+from show3d_kit import __version__
+
+
+def git_commit() -> str:
+    """The kit's git commit (with ``-dirty`` when the tree has changes), or ``unknown``."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        sha = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=root, capture_output=True, text=True, timeout=5, check=True,
+        ).stdout.strip()
+        return sha + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def file_sha256(path: str | Path, chunk: int = 1 << 20) -> str:
+    """SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def provenance(config: dict[str, Any] | None = None, inputs: dict[str, str | Path] | None = None) -> dict[str, Any]:
+    """A record to store beside (or inside) an output."""
+    return {
+        "kit_version": __version__,
+        "git_commit": git_commit(),
+        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "config": config or {},
+        "inputs": {name: {"path": str(p), "sha256": file_sha256(p)} for name, p in (inputs or {}).items()},
+    }
