@@ -1,0 +1,243 @@
+"""Reading an official SHOW3D mirror, exactly as FORMAT.md lays it out.
+
+Layout (``<root>`` is the mirror)::
+
+    <root>/scenes/<subject>/<scene>/headset0.mp4, headset1.mp4
+    <root>/scenes/<subject>/<scene>/camera_calibration/headset0.json, headset1.json
+    <root>/scenes/<subject>/<scene>/metadata/frame_info.json
+    <root>/object_pose/v1/scenes/<subject>/<scene>/object_pose.json
+    <root>/hand_pose/v2/scenes/<subject>/<scene>/hand_pose.json
+
+Every reader returns frozen dataclasses keyed by frame index and raises one
+:class:`KitError` naming the file (and frame) for anything malformed.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from show3d_kit.constants import HAND_POSE_KEYS, HANDS, NUM_JOINTS, VIEWS
+from show3d_kit.errors import KitError
+
+
+@dataclass(frozen=True)
+class RecordingPaths:
+    """Where one recording's files lie in a mirror."""
+
+    root: Path
+    subject_id: str
+    scene_id: str
+
+    @property
+    def scene_dir(self) -> Path:
+        return self.root / "scenes" / self.subject_id / self.scene_id
+
+    def video(self, view: str) -> Path:
+        return self.scene_dir / f"{view}.mp4"
+
+    def calibration(self, view: str) -> Path:
+        return self.scene_dir / "camera_calibration" / f"{view}.json"
+
+    @property
+    def frame_info(self) -> Path:
+        return self.scene_dir / "metadata" / "frame_info.json"
+
+    @property
+    def object_pose(self) -> Path:
+        return self.root / "object_pose" / "v1" / "scenes" / self.subject_id / self.scene_id / "object_pose.json"
+
+    @property
+    def hand_pose(self) -> Path:
+        return self.root / "hand_pose" / "v2" / "scenes" / self.subject_id / self.scene_id / "hand_pose.json"
+
+
+@dataclass(frozen=True)
+class CameraFrame:
+    """One view's pose at one frame."""
+
+    T_world_from_cam_mm: np.ndarray  # (4, 4), translation in mm
+    is_synthesized: bool
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """``camera_calibration/headsetN.json``: pinhole intrinsics and per-frame poses."""
+
+    fx_px: float
+    fy_px: float
+    cx_px: float
+    cy_px: float
+    width_px: int
+    height_px: int
+    frames: dict[int, CameraFrame]
+
+
+@dataclass(frozen=True)
+class ObjectPose:
+    """One frame of ``object_pose.json``: world-from-object, translation in mm."""
+
+    confidence: float
+    R_world_from_object: np.ndarray  # (3, 3)
+    t_world_mm: np.ndarray  # (3,)
+
+    def pose_vertices(self, vertices_object_mm: np.ndarray) -> np.ndarray:
+        """``V_world = V_object @ R.T + t`` (FORMAT.md)."""
+        return vertices_object_mm @ self.R_world_from_object.T + self.t_world_mm
+
+
+@dataclass(frozen=True)
+class HandPose:
+    """One hand at one frame (hand pose v2); ``landmarks_world_mm`` is None when null."""
+
+    confidence: float
+    landmarks_world_mm: np.ndarray | None  # (21, 3)
+
+
+#: Per frame: hand name -> pose; a hand whose key is absent is absent here.
+HandFrame = dict[str, HandPose]
+
+
+def load_json(path: Path, what: str) -> Any:
+    """Parse a JSON file, or raise one clear line naming it."""
+    if not path.is_file():
+        raise KitError(f"{what} not found", path=path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as err:
+        raise KitError(f"{what} is unreadable ({err})", path=path) from None
+    except json.JSONDecodeError as err:
+        raise KitError(f"{what} is not valid JSON (line {err.lineno}, column {err.colno}: {err.msg})", path=path) from None
+
+
+def _frame_key(key: str, path: Path) -> int:
+    try:
+        return int(key)
+    except (TypeError, ValueError):
+        raise KitError(f"frame key {key!r} is not a frame index", path=path) from None
+
+
+def _matrix(value: Any, shape: tuple[int, ...], path: Path, where: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise KitError(f"expected a numeric array of shape {shape}", path=path, where=where) from None
+    if arr.size != int(np.prod(shape)):
+        raise KitError(f"expected shape {shape}, got {arr.shape}", path=path, where=where)
+    return arr.reshape(shape)
+
+
+def read_calibration(path: Path) -> Calibration:
+    """Read ``camera_calibration/headsetN.json`` (PinholePlane, per-frame ``T_WorldFromCamera``)."""
+    doc = load_json(path, "camera calibration")
+    if not isinstance(doc, dict):
+        raise KitError("camera calibration is not a JSON object", path=path)
+    model = doc.get("DistortionModel")
+    if model != "PinholePlane":
+        raise KitError(f"DistortionModel is {model!r}, expected 'PinholePlane' (undistorted videos)", path=path)
+    try:
+        intr = {k: float(doc[k]) for k in ("fx", "fy", "cx", "cy")}
+        width, height = int(doc["ImageSizeX"]), int(doc["ImageSizeY"])
+        by_index = doc["T_WorldFromCamera_by_index"]
+    except KeyError as err:
+        raise KitError(f"camera calibration lacks key {err.args[0]!r}", path=path) from None
+    except (TypeError, ValueError) as err:
+        raise KitError(f"camera calibration has a non-numeric intrinsic ({err})", path=path) from None
+    if not isinstance(by_index, dict):
+        raise KitError("T_WorldFromCamera_by_index is not an object", path=path)
+    frames: dict[int, CameraFrame] = {}
+    for key, entry in by_index.items():
+        idx = _frame_key(key, path)
+        where = f"frame {key}"
+        if not isinstance(entry, dict) or "T_WorldFromCamera" not in entry:
+            raise KitError("entry lacks T_WorldFromCamera", path=path, where=where)
+        T = _matrix(entry["T_WorldFromCamera"], (4, 4), path, where)
+        frames[idx] = CameraFrame(T_world_from_cam_mm=T, is_synthesized=bool(entry.get("is_synthesized", False)))
+    return Calibration(intr["fx"], intr["fy"], intr["cx"], intr["cy"], width, height, frames)
+
+
+def read_object_poses(path: Path) -> dict[int, ObjectPose]:
+    """Read ``object_pose.json``; ``t`` may be given as 3 or as 3x1."""
+    doc = load_json(path, "object pose")
+    if not isinstance(doc, dict):
+        raise KitError("object pose file is not a JSON object", path=path)
+    out: dict[int, ObjectPose] = {}
+    for key, entry in doc.items():
+        idx = _frame_key(key, path)
+        where = f"frame {key}"
+        if not isinstance(entry, dict):
+            raise KitError("object pose entry is not an object", path=path, where=where)
+        try:
+            conf = float(entry["confidence"])
+            R = _matrix(entry["R"], (3, 3), path, where)
+            t = _matrix(entry["t"], (3,), path, where)
+        except KeyError as err:
+            raise KitError(f"object pose lacks key {err.args[0]!r}", path=path, where=where) from None
+        except (TypeError, ValueError):
+            raise KitError("object pose confidence is not a number", path=path, where=where) from None
+        out[idx] = ObjectPose(conf, R, t)
+    return out
+
+
+def read_hand_poses(path: Path) -> dict[int, HandFrame]:
+    """Read ``hand_pose.json`` (v2): left is key "0", right "1"; null landmarks and absent keys kept as such."""
+    doc = load_json(path, "hand pose")
+    if not isinstance(doc, dict):
+        raise KitError("hand pose file is not a JSON object", path=path)
+    out: dict[int, HandFrame] = {}
+    for key, entry in doc.items():
+        idx = _frame_key(key, path)
+        where = f"frame {key}"
+        poses = entry.get("hand_poses") if isinstance(entry, dict) else None
+        if not isinstance(poses, dict):
+            raise KitError("entry lacks hand_poses", path=path, where=where)
+        frame: HandFrame = {}
+        for hand in HANDS:
+            item = poses.get(HAND_POSE_KEYS[hand])
+            if item is None:
+                continue
+            hwhere = f"{where}, hand {HAND_POSE_KEYS[hand]}"
+            try:
+                conf = float(item["confidence"])
+            except (KeyError, TypeError, ValueError):
+                raise KitError("hand lacks a numeric confidence", path=path, where=hwhere) from None
+            lm = item.get("landmarks_3d_mm")
+            landmarks = None if lm is None else _matrix(lm, (NUM_JOINTS, 3), path, hwhere)
+            frame[hand] = HandPose(conf, landmarks)
+        out[idx] = frame
+    return out
+
+
+def read_frame_info(path: Path) -> dict[str, Any]:
+    """``metadata/frame_info.json``: its content is not documented officially; returned as parsed."""
+    doc = load_json(path, "frame info")
+    if not isinstance(doc, dict):
+        raise KitError("frame info is not a JSON object", path=path)
+    return doc
+
+
+@dataclass(frozen=True)
+class Recording:
+    """Everything ingest needs of one recording (videos are read later, by extract)."""
+
+    paths: RecordingPaths
+    calibration: dict[str, Calibration]  # view -> calibration
+    object_poses: dict[int, ObjectPose]
+    hand_poses: dict[int, HandFrame]
+
+
+def read_recording(root: str | Path, subject_id: str, scene_id: str, *, check_videos: bool = True) -> Recording:
+    """Read one recording's calibration and annotations, checking that its files exist."""
+    paths = RecordingPaths(Path(root), subject_id, scene_id)
+    if not paths.scene_dir.is_dir():
+        raise KitError(f"scene {subject_id}/{scene_id} is not in the mirror", path=paths.scene_dir)
+    if check_videos:
+        for view in VIEWS:
+            if not paths.video(view).is_file():
+                raise KitError("video not found", path=paths.video(view))
+    calib = {view: read_calibration(paths.calibration(view)) for view in VIEWS}
+    return Recording(paths, calib, read_object_poses(paths.object_pose), read_hand_poses(paths.hand_pose))
