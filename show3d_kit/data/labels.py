@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 from show3d_kit.constants import CONFIDENCE_THRESHOLD
 
 #: Candidates fetched per joint from the spatial index before the exact check.
-_K_CANDIDATES = 8
+_K_CANDIDATES = 2
 
 
 def pose_vertices(vertices_mm: np.ndarray, R: np.ndarray, t_mm: np.ndarray) -> np.ndarray:
@@ -92,7 +92,7 @@ def fields_indexed(index: MeshIndex, R: np.ndarray, t_mm: np.ndarray, joints_wor
     q = np.einsum("nab,njb->nja", Rinv, joints_world_mm - t_mm[:, None, :])
     k = min(_K_CANDIDATES, len(V))
     flat_q = np.where(use_tree[..., None], q, 0.0).reshape(-1, 3)
-    dist_obj, idx = index.tree.query(flat_q, k=k)
+    dist_obj, idx = index.tree.query(flat_q, k=k, workers=-1)
     dist_obj = dist_obj.reshape(n, j, k)
     idx = idx.reshape(n, j, k)
 

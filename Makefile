@@ -1,0 +1,81 @@
+# show3d-kit: every stage of the research and submission loop as a file target.
+# The same targets run on a real SHOW3D mirror: name it with the variables, e.g.
+#   make data MIRROR=/data/show3d MANIFEST=/data/train_manifest_202607.jsonl MESHES=/data/objects
+# `make help` lists the targets.
+
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+PYTHON    ?= python3
+VENV      ?= .venv
+PY        := $(VENV)/bin/python
+KIT       := $(VENV)/bin/show3d-kit
+
+OUT       ?= work
+MIRROR    ?= $(OUT)/mirror
+MANIFEST  ?= $(MIRROR)/train_manifest.jsonl
+TEST_MANIFEST ?= $(MIRROR)/test_manifest.jsonl
+MESHES    ?= $(MIRROR)/objects
+SEED      ?= 0
+FPS       ?= 10
+VIEW_RULE ?= headset0
+MAX_SIDE  ?= 256
+WORKERS   ?= 2
+SCALE     ?= smoke
+SUBMISSION ?= submissions/jssr_ensemble.zip
+
+STAMP     := $(VENV)/.installed
+RAW       := $(OUT)/raw.parquet
+STORE     := $(OUT)/store/store.json
+CLEAN     := $(OUT)/clean.parquet
+SPLIT     := $(OUT)/split/train.parquet
+TRAINALL  := $(OUT)/results/ablation.md
+TEST_RAW  := $(OUT)/test.parquet
+TEST_STORE := $(OUT)/store/.test_extracted
+
+.PHONY: help venv demo test data clean-data split train-all finetune ensemble package report all distclean
+
+help: ## list the targets
+	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-12s %s\n", $$1, $$2}'
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install -q --upgrade pip
+	$(VENV)/bin/pip install -q -e '.[test]'
+	touch $@
+
+venv: $(STAMP) ## create .venv and install the kit with its pinned dependencies
+
+test: $(STAMP) ## run the test suite
+	$(PY) -m pytest
+
+$(MIRROR)/train_manifest.jsonl: | $(STAMP)
+	$(KIT) synth --out $(MIRROR) --seed $(SEED) --force
+
+$(RAW): $(MANIFEST) | $(STAMP)
+	$(KIT) ingest --root $(MIRROR) --manifest $(MANIFEST) --fps $(FPS) --meshes $(MESHES) --view-rule $(VIEW_RULE) --out $@
+
+$(STORE): $(RAW)
+	$(KIT) extract --manifest $(RAW) --out $(OUT)/store --max-side $(MAX_SIDE) --workers $(WORKERS)
+
+data: $(RAW) $(STORE) ## synth (default mirror only), ingest and extract
+
+$(CLEAN): $(RAW) pipelines/clean.toml
+	$(KIT) clean $(RAW) --out-clean $@ --out-rejected $(OUT)/rejected.parquet --config pipelines/clean.toml --summary $(OUT)/clean_summary.json
+
+clean-data: $(CLEAN) ## drop geometrically inconsistent annotations (clean.parquet, rejected.parquet)
+	@if [ -f $(MIRROR)/synth_truth.json ]; then $(KIT) clean-score --rejected $(OUT)/rejected.parquet --truth $(MIRROR)/synth_truth.json --raw $(RAW); fi
+
+$(SPLIT): $(CLEAN) pipelines/split.toml
+	$(KIT) split $(CLEAN) --out-dir $(OUT)/split --config pipelines/split.toml
+	$(KIT) split-check $(OUT)/split/train.parquet $(OUT)/split/eval.parquet
+
+split: $(SPLIT) ## clip-held-out split (split/train.parquet, split/eval.parquet, split/split_report.json)
+
+$(TRAINALL): $(SPLIT) $(STORE)
+	$(KIT) train-all --train $(OUT)/split/train.parquet --eval $(OUT)/split/eval.parquet --store $(OUT)/store --out $(OUT)/results --scale $(SCALE)
+
+train-all: $(TRAINALL) ## train the five ablation variants, predict, evaluate, write results/ablation.md
+
+distclean: ## remove the default work folder
+	rm -rf $(OUT)
