@@ -1,0 +1,330 @@
+"""The report: index.html links, the plotted numbers, overlay pixels, bad input.
+
+Inputs are hand-made: an eval manifest of two recordings whose hands are laid
+out on a grid in front of camera 0, a tiny frame store, prediction files with
+crafted per-joint errors, and an ablation.csv.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from show3d_kit.cli.main import cli
+from show3d_kit.constants import HANDS, JOINT_NAMES, NUM_JOINTS, make_sample_id
+from show3d_kit.data.frame_store import FrameStore
+from show3d_kit.data.schema import write_manifest
+from show3d_kit.errors import KitError
+from show3d_kit.geometry.camera import PinholeCamera
+from show3d_kit.report.inputs import read_eval
+from show3d_kit.report.overlays import GT_BGR, PRED_BGR, camera_of, draw_overlay
+from show3d_kit.report.report import choose_frames, make_report
+from show3d_kit.submission.predfile import write_predictions
+
+NATIVE_W, NATIVE_H = 64, 80
+STORE_W, STORE_H = 32, 40
+FRAMES_PER_REC = 4
+
+
+def _rotation(rng: np.random.Generator) -> np.ndarray:
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    if np.linalg.det(q) < 0:
+        q[:, 0] = -q[:, 0]
+    return q
+
+
+def grid_joints_cam(hand: int) -> np.ndarray:
+    """21 joints on a 6-wide grid 20 mm apart at 400 mm depth; the right hand below the left."""
+    j = np.arange(NUM_JOINTS)
+    return np.stack([-50.0 + 20.0 * (j % 6), -70.0 + 20.0 * (j // 6) + 90.0 * hand, np.full(NUM_JOINTS, 400.0)], -1)
+
+
+def make_rows(rng: np.random.Generator) -> pd.DataFrame:
+    rows = []
+    for r in range(2):
+        subject, scene = f"SUB{r:03d}", f"obj{r}_1"
+        for k in range(FRAMES_PER_REC):
+            frame = 6 * k
+            T0 = np.eye(4)
+            T0[:3, :3] = _rotation(rng)
+            T0[:3, 3] = rng.normal(scale=300.0, size=3)
+            rel = np.eye(4)
+            rel[:3, 3] = [60.0, 0.0, 0.0]
+            T1 = T0 @ rel
+            row = {
+                "sample_id": make_sample_id(subject, scene, frame), "subject_id": subject, "scene_id": scene,
+                "object_alias": scene.split("_")[0], "frame_index": frame, "is_untracked": False,
+                "object_confidence": 1.0, "object_R_world_from_object": np.eye(3).reshape(-1),
+                "object_t_world_mm": np.zeros(3), "clip_id": f"{subject}/{scene}#0",
+            }
+            for cam, T in (("cam0", T0), ("cam1", T1)):
+                row.update({
+                    f"{cam}_fx_px": 50.0, f"{cam}_fy_px": 50.0, f"{cam}_cx_px": 31.5, f"{cam}_cy_px": 39.5,
+                    f"{cam}_width_px": NATIVE_W, f"{cam}_height_px": NATIVE_H,
+                    f"{cam}_T_world_from_cam_mm": T.reshape(-1), f"{cam}_is_synthesized": False,
+                })
+            for h, hand in enumerate(HANDS):
+                joints_world = grid_joints_cam(h) @ T0[:3, :3].T + T0[:3, 3]
+                no_target = (r, k, h) == (1, 3, 1)  # one right hand without a target
+                row[f"{hand}_confidence"] = 0.9
+                row[f"{hand}_landmarks_world_mm"] = joints_world.reshape(-1)
+                row[f"{hand}_to_object_mm"] = None if no_target else rng.normal(scale=25.0, size=63)
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def make_store(root: Path, df: pd.DataFrame, rng: np.random.Generator) -> Path:
+    root.mkdir(parents=True)
+    (root / "store.json").write_text(json.dumps({
+        "width_px": STORE_W, "height_px": STORE_H, "source_width_px": NATIVE_W, "source_height_px": NATIVE_H,
+        "stride": 6, "window": 7,
+    }))
+    for (subject, scene), group in df.groupby(["subject_id", "scene_id"]):
+        folder = root / subject / scene
+        folder.mkdir(parents=True)
+        frames = sorted(int(f) for f in group["frame_index"])
+        for view in ("headset0", "headset1"):
+            np.save(folder / f"{view}.npy", rng.integers(0, 200, size=(len(frames), STORE_H, STORE_W), dtype=np.uint8))
+        (folder / "frames.json").write_text(json.dumps(frames))
+    return root
+
+
+def crafted_prediction(df: pd.DataFrame, rng: np.random.Generator) -> tuple[dict, dict, np.ndarray]:
+    """Fields = truth + an error of known length per (row, hand, joint); one target left unpredicted."""
+    n = len(df)
+    mags = rng.uniform(1.0, 40.0, size=(n, 2, NUM_JOINTS))
+    fields, masks = {}, {}
+    for h, hand in enumerate(HANDS):
+        f = np.zeros((n, NUM_JOINTS, 3))
+        m = np.ones(n, dtype=bool)
+        for i, v in enumerate(df[f"{hand}_to_object_mm"]):
+            d = rng.normal(size=(NUM_JOINTS, 3))
+            d /= np.linalg.norm(d, axis=1, keepdims=True)
+            gt = np.zeros((NUM_JOINTS, 3)) if v is None else np.asarray(v).reshape(NUM_JOINTS, 3)
+            f[i] = gt + mags[i, h, :, None] * d
+        fields[hand] = f
+        masks[hand] = m
+    masks["left"][2] = False  # a target that was not predicted: excluded from every number
+    return fields, masks, mags
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("report")
+    rng = np.random.default_rng(0)
+    df = make_rows(rng)
+    eval_path = tmp / "eval.parquet"
+    write_manifest(df, eval_path, "eval", view_rule="headset0")
+    store = make_store(tmp / "store", df, rng)
+    results = tmp / "results"
+    (results / "full_jssr").mkdir(parents=True)
+    (results / "dino_direct").mkdir(parents=True)
+    fields, masks, mags = crafted_prediction(df, rng)
+    ids = df["sample_id"].to_numpy()
+    write_predictions(results / "full_jssr" / "predictions.npz", ids, fields, masks, {"variant": "full_jssr"})
+    zeros = {h: np.zeros((len(df), NUM_JOINTS, 3)) for h in HANDS}
+    ones = {h: np.ones(len(df), dtype=bool) for h in HANDS}
+    write_predictions(results / "dino_direct" / "predictions.npz", ids, zeros, ones, {"made_by": "dino_direct"})
+    np.savez(results / "history.npz", loss=np.arange(3.0))  # an npz that is not a prediction file
+    pd.DataFrame({
+        "Method": ["DINO-Direct", "+ Full JSSR"], "Left": [30.0, 20.0], "Right": [31.0, 21.0],
+        "Mean ADE (mm)": [30.5, 20.5], "Acc@10 (%)": [10.0, 20.0],
+    }).to_csv(results / "ablation.csv", index=False)
+    (results / "ablation.md").write_text("| Method | Left |\n|---|---|\n")
+    out = tmp / "report"
+    index = make_report(results, eval_path, store, out, frames=3, seed=1)
+    return {"tmp": tmp, "df": df, "eval": eval_path, "store": store, "results": results, "out": out,
+            "index": index, "masks": masks, "mags": mags, "fields": fields}
+
+
+def test_index_references_every_plot_and_image(setup) -> None:
+    out: Path = setup["out"]
+    assert setup["index"] == out / "index.html"
+    page = setup["index"].read_text()
+    refs = set(re.findall(r'(?:src|href)="([^"]+)"', page))
+    for ref in refs:
+        assert (out / ref).is_file(), ref
+    pngs = {p.relative_to(out).as_posix() for p in out.rglob("*.png")}
+    assert {"error_cdf.png", "ade_per_joint.png", "ade_per_object.png"} <= pngs
+    assert pngs <= refs
+    overlays = json.loads((out / "overlays.json").read_text())
+    assert len(overlays) == 3 * 2  # 3 frames x 2 variants
+    assert {e["variant"] for e in overlays} == {"full_jssr", "dino_direct"}
+    assert "history.npz" in page  # listed as skipped, not a variant
+    assert "+ Full JSSR: ablation.csv says Mean ADE 20.500 mm" in page  # the cross-check note
+    assert not any(p.name.startswith(".report") for p in out.parent.iterdir())  # no temporary left
+
+
+def _hand_per_joint(setup) -> np.ndarray:
+    df, masks, mags = setup["df"], setup["masks"], setup["mags"]
+    take = []
+    for h, hand in enumerate(HANDS):
+        has = df[f"{hand}_to_object_mm"].map(lambda v: v is not None).to_numpy()
+        take.append(mags[has & masks[hand], h])
+    return np.concatenate(take).mean(axis=0)
+
+
+def test_plotted_per_joint_ade_is_the_hand_computation(setup) -> None:
+    data = json.loads((setup["out"] / "ade_per_joint.json").read_text())
+    assert data["joints"] == list(JOINT_NAMES)
+    got = np.array(data["variants"]["full_jssr"]["both_mm"])
+    np.testing.assert_allclose(got, _hand_per_joint(setup), rtol=1e-9)
+    # zeros: the error is the label's length
+    df = setup["df"]
+    gts = [np.asarray(v).reshape(NUM_JOINTS, 3) for h in HANDS for v in df[f"{h}_to_object_mm"] if v is not None]
+    np.testing.assert_allclose(data["variants"]["dino_direct"]["both_mm"],
+                               np.linalg.norm(np.stack(gts), axis=-1).mean(axis=0), rtol=1e-9)
+
+
+def test_per_object_and_recomputed_table(setup) -> None:
+    df, masks, mags = setup["df"], setup["masks"], setup["mags"]
+    data = json.loads((setup["out"] / "ade_per_object.json").read_text())
+    assert data["objects"] == ["obj0", "obj1"]
+    for k, obj in enumerate(data["objects"]):
+        errs = []
+        for h, hand in enumerate(HANDS):
+            has = df[f"{hand}_to_object_mm"].map(lambda v: v is not None).to_numpy()
+            errs.append(mags[has & masks[hand] & (df["object_alias"] == obj).to_numpy(), h])
+        assert data["variants"]["full_jssr"]["ade_mm"][k] == pytest.approx(np.concatenate(errs).mean())
+    table = pd.read_csv(setup["out"] / "recomputed.csv")
+    row = table[table["Method"] == "+ Full JSSR"].iloc[0]
+    has_left = df["left_to_object_mm"].map(lambda v: v is not None).to_numpy() & masks["left"]
+    assert row["Left"] == pytest.approx(mags[has_left, 0].mean())
+    assert row["Recall left"] == pytest.approx(7 / 8)
+    assert list(table["Method"]) == ["DINO-Direct", "+ Full JSSR"]  # the paper's row order
+    cdf = json.loads((setup["out"] / "error_cdf.json").read_text())["variants"]["full_jssr"]
+    assert cdf["num_joints"] == (7 + 7) * NUM_JOINTS
+    assert cdf["within_mm"]["10"] == pytest.approx(np.mean(_pooled_mags(setup) <= 10.0))
+
+
+def _pooled_mags(setup) -> np.ndarray:
+    df, masks, mags = setup["df"], setup["masks"], setup["mags"]
+    out = []
+    for h, hand in enumerate(HANDS):
+        has = df[f"{hand}_to_object_mm"].map(lambda v: v is not None).to_numpy()
+        out.append(mags[has & masks[hand], h].reshape(-1))
+    return np.concatenate(out)
+
+
+def _project_by_hand(row: pd.Series, cam: str, points_world: np.ndarray, width: int, height: int) -> np.ndarray:
+    T = np.asarray(row[f"{cam}_T_world_from_cam_mm"]).reshape(4, 4)
+    pc = (points_world - T[:3, 3]) @ T[:3, :3]
+    sx, sy = width / row[f"{cam}_width_px"], height / row[f"{cam}_height_px"]
+    u = row[f"{cam}_fx_px"] * sx * pc[:, 0] / pc[:, 2] + (row[f"{cam}_cx_px"] + 0.5) * sx - 0.5
+    v = row[f"{cam}_fy_px"] * sy * pc[:, 1] / pc[:, 2] + (row[f"{cam}_cy_px"] + 0.5) * sy - 0.5
+    return np.stack([u, v], -1)
+
+
+def test_overlay_puts_true_joint_and_endpoint_at_their_projection(setup) -> None:
+    df = setup["df"]
+    row = df.iloc[0]
+    store = FrameStore(setup["store"])
+    images = [store.get(row["subject_id"], row["scene_id"], v, int(row["frame_index"])) for v in ("headset0", "headset1")]
+    joints = {h: np.asarray(row[f"{h}_landmarks_world_mm"]).reshape(NUM_JOINTS, 3) for h in HANDS}
+    gt = {h: np.asarray(row[f"{h}_to_object_mm"]).reshape(NUM_JOINTS, 3) for h in HANDS}
+    pred = {h: setup["fields"][h][0] for h in HANDS}
+    ov = draw_overlay(images, [camera_of(row, c) for c in ("cam0", "cam1")], joints, gt, pred,
+                      view_names=["headset0", "headset1"], header=["a", "b"])
+    w, h = STORE_W * ov.scale, STORE_H * ov.scale
+    checked_ends = 0
+    for view, cam in enumerate(("cam0", "cam1")):
+        x0, y0 = ov.origins_px[view]
+        all_joints = np.concatenate([_project_by_hand(row, cam, joints[hd], w, h) for hd in HANDS])
+        for hand in HANDS:
+            uv = _project_by_hand(row, cam, joints[hand], w, h)
+            assert ((uv > 10) & (uv < [w - 10, h - 10])).all()  # the layout keeps joints on the image
+            panel = ov.image_bgr[y0 : y0 + h, x0 : x0 + w]
+            _, blobs = cv2.connectedComponents((panel == GT_BGR).all(axis=-1).astype(np.uint8), connectivity=4)
+            for (u, v), (pu, pv) in zip(np.rint(uv).astype(int), uv):
+                assert tuple(panel[v, u]) == GT_BGR
+                # the green disc (inside its black ring) is centred on the projection
+                ys, xs = np.nonzero(blobs == blobs[v, u])
+                assert 20 < len(xs) < 400
+                assert abs(xs.mean() - pu) < 0.3 and abs(ys.mean() - pv) < 0.3
+            ends = _project_by_hand(row, cam, joints[hand] + gt[hand], w, h)
+            far = np.linalg.norm(ends[:, None] - all_joints[None], axis=-1).min(axis=1) > 14
+            inside = ((ends > 2) & (ends < [w - 2, h - 2])).all(axis=1)
+            for u, v in np.rint(ends[far & inside]).astype(int):
+                assert tuple(ov.image_bgr[y0 + v, x0 + u]) == GT_BGR
+                checked_ends += 1
+    assert checked_ends > 5
+    assert (ov.image_bgr == PRED_BGR).all(axis=-1).sum() > 50  # predictions are drawn
+
+
+def test_generated_overlay_is_upscaled_side_by_side(setup) -> None:
+    entry = json.loads((setup["out"] / "overlays.json").read_text())[0]
+    img = cv2.imread(str(setup["out"] / entry["file"]))
+    scale = entry["scale"]
+    assert scale * max(STORE_W, STORE_H) >= 720
+    assert img.shape[1] >= 2 * STORE_W * scale and img.shape[0] > STORE_H * scale
+
+
+def test_frames_are_seeded_and_fully_labelled(setup) -> None:
+    ev = read_eval(setup["eval"])
+    store = FrameStore(setup["store"])
+    a = choose_frames(ev, store, 3, seed=5)
+    assert a == choose_frames(ev, store, 3, seed=5)
+    assert len({(ev.df["subject_id"][i]) for i in a[:2]}) == 2  # one per recording first
+    assert all(ev.has_target["left"][i] and ev.has_target["right"][i] for i in choose_frames(ev, store, 99))
+    assert len(choose_frames(ev, store, 99)) == 2 * FRAMES_PER_REC - 1
+
+
+def test_bad_inputs_are_one_clear_error(setup, tmp_path: Path) -> None:
+    s = setup
+    with pytest.raises(KitError, match="results folder not found"):
+        make_report(tmp_path / "nope", s["eval"], s["store"], tmp_path / "r")
+    other = tmp_path / "other.npz"
+    ids = np.array([make_sample_id("SUB000", "obj0_1", 0), make_sample_id("ZZZ", "obj9_1", 6)])
+    z = {h: np.zeros((2, NUM_JOINTS, 3)) for h in HANDS}
+    write_predictions(other, ids, z, {h: np.ones(2, dtype=bool) for h in HANDS}, {"variant": "x"})
+    with pytest.raises(KitError, match=r"1 of 2 predicted samples are not in the evaluation manifest.*'ZZZ/obj9_1:000006'"):
+        make_report(s["results"], s["eval"], s["store"], tmp_path / "r", {"x": other})
+    with pytest.raises(KitError, match="would replace the results folder"):
+        make_report(s["results"], s["eval"], s["store"], s["results"])
+    assert not (tmp_path / "r").exists()
+    result = CliRunner().invoke(cli, ["report", "--results", str(s["results"]), "--eval", str(s["eval"]),
+                                      "--store", str(s["store"]), "--out", str(tmp_path / "r"),
+                                      "--pred", f"x={other}"])
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines() if hasattr(result, "stderr") else result.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and "ZZZ/obj9_1:000006" in lines[0]
+
+
+def test_cli_writes_the_report(setup, tmp_path: Path) -> None:
+    s = setup
+    out = tmp_path / "cli_report"
+    result = CliRunner().invoke(cli, ["report", "--results", str(s["results"]), "--eval", str(s["eval"]),
+                                      "--store", str(s["store"]), "--out", str(out), "--frames", "1",
+                                      "--pred", f"mine={s['results'] / 'full_jssr' / 'predictions.npz'}"])
+    assert result.exit_code == 0, result.output
+    assert (out / "index.html").is_file()
+    assert {e["variant"] for e in json.loads((out / "overlays.json").read_text())} == {"full_jssr", "dino_direct", "mine"}
+
+
+def test_discovered_predictions_of_another_set_are_skipped(setup, tmp_path: Path) -> None:
+    s = setup
+    results = tmp_path / "results"
+    (results / "test_set").mkdir(parents=True)
+    (results / "ablation.csv").write_text((s["results"] / "ablation.csv").read_text())
+    ids = np.array([make_sample_id("ZZZ", "obj9_1", 6)])
+    z = {h: np.zeros((1, NUM_JOINTS, 3)) for h in HANDS}
+    write_predictions(results / "test_set" / "predictions.npz", ids, z, {h: np.ones(1, dtype=bool) for h in HANDS},
+                      {"variant": "full_jssr"})
+    with pytest.raises(KitError, match="no prediction file of the evaluation manifest's samples"):
+        make_report(results, s["eval"], s["store"], tmp_path / "r")
+    good = s["results"] / "full_jssr" / "predictions.npz"
+    index = make_report(results, s["eval"], s["store"], tmp_path / "r", {"mine": good}, frames=0)
+    page = index.read_text()
+    assert "shares no sample with the evaluation manifest" in page
+    assert not list((tmp_path / "r" / "overlays").glob("*.png"))
+    with pytest.raises(KitError, match="columns missing: Acc@10"):
+        (results / "ablation.csv").write_text("Method,Left,Right,Mean ADE (mm)\nA,1,2,3\n")
+        make_report(results, s["eval"], s["store"], tmp_path / "r", {"mine": good})
