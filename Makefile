@@ -77,5 +77,10 @@ $(TRAINALL): $(SPLIT) $(STORE)
 
 train-all: $(TRAINALL) ## train the five ablation variants, predict, evaluate, write results/ablation.md
 
+$(OUT)/report/index.html: $(TRAINALL) $(SPLIT) $(STORE)
+	$(KIT) report --results $(OUT)/results --eval $(OUT)/split/eval.parquet --store $(OUT)/store --out $(OUT)/report --frames 4
+
+report: $(OUT)/report/index.html ## HTML report: ablation table, error plots, overlays (report/index.html)
+
 distclean: ## remove the default work folder
 	rm -rf $(OUT)

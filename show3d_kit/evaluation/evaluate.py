@@ -1,0 +1,200 @@
+"""The local leaderboard: score predictions against reference labels (FORMAT.md "Metrics").
+
+:func:`evaluate` is the one public function (the ``evaluate`` command calls it).
+
+Matching rules: predictions and labels are matched by ``sample_id``. A prediction
+for a hand without a target is ignored. A prediction for a frame that is not in
+the labels is an error (unknown sample_id), unless the frame is known without a
+target: a row of the parquet manifest whose hands have no target, or a frame of
+the optional ``manifest`` (e.g. the test manifest, since ``labels.jsonl`` only
+lists frames with a target). Predictions that match no label at all are
+reported as labels of another split.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from show3d_kit.constants import FIELD_KEYS, HANDS, NUM_JOINTS
+from show3d_kit.errors import KitError
+from show3d_kit.evaluation.breakdowns import BREAKDOWNS, by_group, by_joint
+from show3d_kit.evaluation.labels import LabelSet, read_labels, split_sample_ids
+from show3d_kit.evaluation.metrics import (
+    ACC_KEYS,
+    field_metrics,
+    joint_errors_mm,
+    paper_columns,
+    summary,
+    temporal_acc_m_s2,
+)
+from show3d_kit.submission.frames import read_frame_list
+from show3d_kit.submission.predfile import Predictions
+from show3d_kit.submission.readers import read_any_predictions
+
+
+def _recording(subject: np.ndarray, scene: np.ndarray) -> np.ndarray:
+    return np.char.add(np.char.add(subject.astype(str), "/"), scene.astype(str))
+
+
+def score(
+    preds: Predictions,
+    labels: LabelSet,
+    *,
+    by: tuple[str, ...] = BREAKDOWNS,
+    known_ids: np.ndarray | None = None,
+    pred_name: str = "predictions",
+) -> dict[str, Any]:
+    """The metrics dict of :func:`evaluate` for already loaded predictions and labels."""
+    for b in by:
+        if b not in BREAKDOWNS:
+            raise KitError(f"unknown breakdown {b!r}; expected some of {', '.join(BREAKDOWNS)}")
+    rows = pd.Index(labels.sample_ids).get_indexer(preds.sample_ids)
+    unmatched = rows < 0
+    n_matched = int((~unmatched).sum())
+    if n_matched == 0:
+        raise KitError(
+            f"none of its {len(preds)} samples is in the labels {labels.path} (labels of another split?)",
+            path=pred_name,
+        )
+    if unmatched.any():
+        extra = preds.sample_ids[unmatched]
+        if known_ids is not None:
+            extra = extra[~np.isin(extra, known_ids)]
+        if extra.size:
+            raise KitError(
+                f"{extra.size} of its {len(preds)} sample_ids are not in the labels {labels.path} "
+                f"(unknown sample_id {str(extra[0])!r}; labels of another split? frames known without a target: "
+                f"pass the test manifest with --manifest)",
+                path=pred_name,
+            )
+    matched_pred = np.flatnonzero(~unmatched)
+    matched_rows = rows[matched_pred]
+
+    fields: dict[str, dict[str, Any]] = {}
+    has_target: dict[str, np.ndarray] = {}
+    predicted_target: dict[str, np.ndarray] = {}
+    errors: dict[str, np.ndarray] = {}
+    for hand in HANDS:
+        pred_field = np.full((len(labels), NUM_JOINTS, 3), np.nan)
+        pred_mask = np.zeros(len(labels), dtype=bool)
+        pred_field[matched_rows] = preds.field(hand)[matched_pred]
+        pred_mask[matched_rows] = preds.predicted(hand)[matched_pred]
+        has_target[hand] = labels.has_target[hand]
+        predicted_target[hand] = has_target[hand] & pred_mask
+        pt = predicted_target[hand]
+        errors[hand] = joint_errors_mm(pred_field[pt], labels.fields_mm[hand][pt])
+        fields[FIELD_KEYS[hand]] = field_metrics(errors[hand], int(has_target[hand].sum()))
+    if not any(f["num_targets"] for f in fields.values()):
+        raise KitError("the labels hold no target", path=labels.path)
+
+    subj, scene, frame = split_sample_ids(preds.sample_ids, pred_name)
+    acc = temporal_acc_m_s2(
+        _recording(subj, scene), frame, {h: preds.field(h) for h in HANDS}, {h: preds.predicted(h) for h in HANDS}
+    )
+    acc_labels = temporal_acc_m_s2(
+        _recording(labels.subject_ids, labels.scene_ids), labels.frame_index, labels.fields_mm, labels.has_target
+    )
+    out: dict[str, Any] = {
+        "predictions": pred_name,
+        "labels": labels.path,
+        "num_samples": len(preds),
+        "num_samples_matched": n_matched,
+        "fields": fields,
+        **summary(fields),
+        **{f"mean_{k}": _mean([f[k] for f in fields.values()]) for k in ACC_KEYS},
+        "paper": paper_columns(fields),
+        "acc_m_s2": acc["both"],
+        "acc_m_s2_by_hand": {FIELD_KEYS[h]: acc[h] for h in HANDS},
+        "labels_acc_m_s2": acc_labels["both"],
+        "prediction_metadata": preds.metadata,
+    }
+    if "object" in by:
+        out["by_object"] = by_group(labels.object_alias, has_target, predicted_target, errors)
+    if "subject" in by:
+        out["by_subject"] = by_group(labels.subject_ids, has_target, predicted_target, errors)
+    if "joint" in by:
+        out["by_joint"] = by_joint(has_target, errors)
+    return out
+
+
+def _mean(values: list[float | None]) -> float | None:
+    have = [v for v in values if v is not None]
+    return float(np.mean(have)) if have else None
+
+
+def evaluate(
+    pred_path: str | Path,
+    labels_path: str | Path,
+    *,
+    by: tuple[str, ...] = BREAKDOWNS,
+    manifest: str | Path | None = None,
+) -> dict[str, Any]:
+    """Score ``pred_path`` (.npz, predictions.jsonl or submission .zip) against ``labels_path``.
+
+    ``labels_path`` is a labelled parquet manifest (raw, clean, train, eval) or a
+    ``labels.jsonl``. ``manifest`` (optional, test manifest .jsonl or parquet)
+    lists further frames that are known but have no target. Returns the dict of
+    ``docs/evaluate.md``: ``fields`` (per field ``ade_mm``, ``acc@10mm``,
+    ``acc@50mm``, ``acc@100mm``, ``recall``, ``num_targets``, ``num_predicted``),
+    ``mean_ade_mm``, ``mean_recall``, ``paper``, ``acc_m_s2`` and the breakdowns
+    ``by_object``, ``by_subject``, ``by_joint`` named in ``by``.
+    """
+    preds = read_any_predictions(pred_path)
+    labels = read_labels(labels_path)
+    known = labels.sample_ids
+    if manifest is not None:
+        known = np.concatenate([known, read_frame_list(manifest).sample_ids])
+    return score(preds, labels, by=by, known_ids=known, pred_name=str(pred_path))
+
+
+# --------------------------------------------------------------------------
+# the human table
+# --------------------------------------------------------------------------
+
+
+def _fmt(v: float | None, scale: float = 1.0, digits: int = 3) -> str:
+    return "-" if v is None else f"{v * scale:.{digits}f}"
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """A plain-text table of :func:`evaluate`'s result."""
+    lines = [
+        f"predictions: {result['predictions']}  ({result['num_samples']} samples, {result['num_samples_matched']} in labels)",
+        f"labels:      {result['labels']}",
+        "",
+        f"{'field':<18}{'ADE mm':>9}{'acc@10':>8}{'acc@50':>8}{'acc@100':>9}{'recall':>8}  predicted/targets",
+    ]
+    for key, f in result["fields"].items():
+        lines.append(
+            f"{key:<18}{_fmt(f['ade_mm']):>9}{_fmt(f['acc@10mm']):>8}{_fmt(f['acc@50mm']):>8}"
+            f"{_fmt(f['acc@100mm']):>9}{_fmt(f['recall']):>8}  {f['num_predicted']}/{f['num_targets']}"
+        )
+    lines.append(
+        f"{'mean':<18}{_fmt(result['mean_ade_mm']):>9}{_fmt(result['mean_acc@10mm']):>8}{_fmt(result['mean_acc@50mm']):>8}"
+        f"{_fmt(result['mean_acc@100mm']):>9}{_fmt(result['mean_recall']):>8}"
+    )
+    p = result["paper"]
+    lines += [
+        "",
+        "paper (Table 1 columns): "
+        f"Left {_fmt(p['left_ade_mm'])}  Right {_fmt(p['right_ade_mm'])}  Mean ADE {_fmt(p['mean_ade_mm'])} mm  "
+        f"Acc@10 {_fmt(p['acc@10_percent'], digits=2)} % (pooled over both hands' joints)",
+        f"temporal ACC: {_fmt(result['acc_m_s2'])} m/s^2 (labels: {_fmt(result['labels_acc_m_s2'])} m/s^2)",
+    ]
+    for b in BREAKDOWNS:
+        table = result.get(f"by_{b}")
+        if not table:
+            continue
+        lines += ["", f"{'by ' + b:<22}{'mean ADE':>9}{'left':>9}{'right':>9}{'acc@10':>8}{'recall':>8}{'targets':>9}"]
+        for name, e in table.items():
+            lt, rt = e[FIELD_KEYS["left"]], e[FIELD_KEYS["right"]]
+            acc10 = _mean([lt["acc@10mm"], rt["acc@10mm"]])
+            lines.append(
+                f"{name:<22}{_fmt(e['mean_ade_mm']):>9}{_fmt(lt['ade_mm']):>9}{_fmt(rt['ade_mm']):>9}"
+                f"{_fmt(acc10):>8}{_fmt(e['mean_recall']):>8}{lt['num_targets'] + rt['num_targets']:>9}"
+            )
+    return "\n".join(lines) + "\n"
