@@ -1,0 +1,30 @@
+"""The synthetic SHOW3D mirror: the kit's embedded default data set.
+
+``generate_mirror(out_dir, config, seed)`` writes the official on-disk layout
+(FORMAT.md "On-disk layout of a SHOW3D mirror") from a rendered scene: a moving
+stereo headset, two 21-joint hands and a textured object, with the messy parts
+of real annotations and a list of inconsistent annotations planted on purpose
+(``synth_truth.json``). See ``docs/synth.md``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from show3d_kit.config import load_config
+from show3d_kit.data.synth.config import SynthConfig
+from show3d_kit.data.synth.corrupt import KINDS
+from show3d_kit.data.synth.mirror import TRUTH_FILE, generate_mirror
+
+#: The default config file, relative to the repository root.
+DEFAULT_CONFIG = Path(__file__).resolve().parents[3] / "pipelines" / "synth.toml"
+
+
+def load_synth_config(path: str | Path | None = None) -> SynthConfig:
+    """``pipelines/synth.toml`` (or ``path``) as a :class:`SynthConfig`; built-in defaults if none exists."""
+    if path is None:
+        return load_config(SynthConfig, DEFAULT_CONFIG) if DEFAULT_CONFIG.is_file() else SynthConfig()
+    return load_config(SynthConfig, path)
+
+
+__all__ = ["DEFAULT_CONFIG", "KINDS", "SynthConfig", "TRUTH_FILE", "generate_mirror", "load_synth_config"]
