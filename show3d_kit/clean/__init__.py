@@ -1,1 +1,8 @@
-"""clean."""
+"""Cleaning: drop geometrically inconsistent annotations (``show3d-kit clean``) and score
+the rejected set against a synthetic mirror's truth (``show3d-kit clean-score``)."""
+
+from show3d_kit.clean.clean import clean_manifest, format_summary
+from show3d_kit.clean.config import CleanConfig, load_clean_config
+from show3d_kit.clean.score import format_score, score_rejected
+
+__all__ = ["CleanConfig", "clean_manifest", "format_score", "format_summary", "load_clean_config", "score_rejected"]
