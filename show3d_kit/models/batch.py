@@ -1,0 +1,84 @@
+"""Checks of the model batch contract (shapes the models rely on).
+
+``images (B, T, 2, H, W)`` float in [0, 1] with the target frame at ``T // 2``;
+``K_px (B, 2, 3, 3)``; ``T_cam0_from_cam_m (B, 2, 4, 4)``; targets
+``field_cam0_mm``/``joints_cam0_mm`` ``(B, 2, 21, 3)`` with ``has_target``/``has_joints (B, 2)``.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from show3d_kit.constants import NUM_JOINTS
+from show3d_kit.errors import KitError
+
+
+def check_inputs(batch: dict[str, torch.Tensor], window: int, variant: str) -> tuple[int, int, int]:
+    """``(B, H, W)`` of a valid batch for a model of ``window``; KitError otherwise."""
+    for key in ("images", "K_px", "T_cam0_from_cam_m"):
+        if key not in batch:
+            raise KitError(f"batch has no {key!r}", where=f"model {variant}")
+    images = batch["images"]
+    if images.ndim != 5 or images.shape[2] != 2 or images.shape[1] != window:
+        raise KitError(
+            f"images must be (B, {window}, 2, H, W), got {tuple(images.shape)}", where=f"model {variant}"
+        )
+    B, H, W = images.shape[0], images.shape[3], images.shape[4]
+    if tuple(batch["K_px"].shape) != (B, 2, 3, 3) or tuple(batch["T_cam0_from_cam_m"].shape) != (B, 2, 4, 4):
+        raise KitError("K_px must be (B, 2, 3, 3) and T_cam0_from_cam_m (B, 2, 4, 4)", where=f"model {variant}")
+    return B, H, W
+
+
+def check_targets(batch: dict[str, torch.Tensor], variant: str) -> None:
+    B = batch["images"].shape[0]
+    for key, flag in (("field_cam0_mm", "has_target"), ("joints_cam0_mm", "has_joints")):
+        if key not in batch or flag not in batch:
+            raise KitError(f"batch has no {key!r} / {flag!r} for the loss", where=f"model {variant}")
+        if tuple(batch[key].shape) != (B, 2, NUM_JOINTS, 3) or tuple(batch[flag].shape) != (B, 2):
+            raise KitError(f"{key} must be (B, 2, 21, 3) and {flag} (B, 2)", where=f"model {variant}")
+
+
+def synthetic_batch(
+    batch_size: int, window: int, input_size_px: tuple[int, int], seed: int = 0, with_aux: bool = False
+) -> dict[str, torch.Tensor]:
+    """A random batch following the contract (for tests, smoke runs and benchmarks).
+
+    A stereo rig with camera 1 8 cm to the right of camera 0 and turned 10 degrees
+    inwards; hands about 0.4 m in front; fields of a few centimetres; the right
+    hand of the last sample has no target and its joints are absent."""
+    g = torch.Generator().manual_seed(seed)
+    W, H = input_size_px
+    B = batch_size
+    f = 0.9 * max(W, H)
+    K = torch.tensor([[f, 0.0, (W - 1) / 2], [0.0, f, (H - 1) / 2], [0.0, 0.0, 1.0]])
+    K_px = K.expand(B, 2, 3, 3).clone()
+    a = torch.deg2rad(torch.tensor(-10.0))
+    R = torch.tensor([[torch.cos(a), 0.0, torch.sin(a)], [0.0, 1.0, 0.0], [-torch.sin(a), 0.0, torch.cos(a)]])
+    T1 = torch.eye(4)
+    T1[:3, :3] = R
+    T1[:3, 3] = torch.tensor([0.08, 0.0, 0.0])
+    T = torch.stack([torch.eye(4), T1]).expand(B, 2, 4, 4).clone()
+    centre = torch.tensor([[-60.0, 20.0, 400.0], [60.0, 20.0, 420.0]])  # mm, left and right hand
+    joints = centre[None, :, None] + 25.0 * torch.randn(B, 2, NUM_JOINTS, 3, generator=g)
+    field = 30.0 * torch.randn(B, 2, NUM_JOINTS, 3, generator=g)
+    has_target = torch.ones(B, 2, dtype=torch.bool)
+    has_joints = torch.ones(B, 2, dtype=torch.bool)
+    has_target[-1, 1] = False
+    has_joints[-1, 1] = False
+    field[~has_target] = 0.0
+    joints[~has_joints] = 0.0
+    batch = {
+        "images": torch.rand(B, window, 2, H, W, generator=g),
+        "K_px": K_px,
+        "T_cam0_from_cam_m": T,
+        "R_world_from_cam0": torch.eye(3).expand(B, 3, 3).clone(),
+        "field_cam0_mm": field,
+        "has_target": has_target,
+        "joints_cam0_mm": joints,
+        "has_joints": has_joints,
+    }
+    if with_aux:
+        from show3d_kit.constants import SUPPORT_CANDIDATES
+
+        batch["candidate_logits_aux"] = torch.randn(B, 2, NUM_JOINTS, SUPPORT_CANDIDATES, generator=g)
+    return batch

@@ -1,0 +1,89 @@
+"""The model configuration: one frozen dataclass for all five variants,
+loaded from ``pipelines/variants/<variant>.<scale>.toml`` with
+:func:`show3d_kit.config.load_config` (unknown keys rejected).
+
+Fields that a variant does not use are ignored by it (e.g. the official
+ResNet-50 ignores the decoder sizes). Units in names; ``input_size_px`` is
+``(width, height)`` of the images the dataset hands the model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from show3d_kit.config import load_config
+from show3d_kit.constants import ABLATION_VARIANTS, OFFICIAL_BASELINE_DROPOUT, OFFICIAL_BASELINE_MLP
+from show3d_kit.errors import KitError
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    #: timm architecture, built with pretrained=False (e.g. "vit_base_patch16_dinov3", "resnet50").
+    backbone: str
+    #: (width, height) of the model input, pixels.
+    input_size_px: tuple[int, int]
+    #: The variant this file is for ("" = any); build_model refuses a mismatch.
+    variant: str = ""
+    #: Local backbone checkpoint (.safetensors / .pth / .pt); None: random initialisation.
+    weights: str | None = None
+    #: timm create_model overrides for tiny CPU architectures (None: the architecture's own).
+    backbone_embed_dim: int | None = None
+    backbone_depth: int | None = None
+    backbone_num_heads: int | None = None
+    #: Width of the tokens, decoder and heads.
+    embed_dim: int = 256
+    decoder_layers: int = 2
+    decoder_heads: int = 8
+    #: Hand-aware temporal aggregation: summary queries per hand and layers.
+    temporal_queries_per_hand: int = 8
+    temporal_layers: int = 1
+    #: Hidden width of the small MLPs (heads, depth, confidence, phi, gate).
+    mlp_hidden: int = 256
+    dropout: float = 0.0
+    #: Initial depth of the joints and endpoints in front of the cameras (m).
+    depth_prior_m: float = 0.4
+    #: Epipolar candidates: depths z0 * exp(linspace(-r, r, 32)).
+    epipolar_log_depth_half_range: float = 0.5
+    #: Add batch["candidate_logits_aux"] (D4RT-style descriptor logits) to the surface logits.
+    use_aux_candidate_logits: bool = False
+    #: The official baseline's MLP and dropout (FORMAT.md "Reference numbers").
+    official_mlp: tuple[int, ...] = OFFICIAL_BASELINE_MLP
+    official_dropout: float = OFFICIAL_BASELINE_DROPOUT
+    #: Loss weights (fields and joints in mm; see docs/models.md).
+    joint_loss_weight: float = 1.0
+    aux_field_loss_weight: float = 1.0
+    endpoint_loss_weight: float = 1.0
+    view_endpoint_loss_weight: float = 0.1
+    surface_loss_weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        if len(self.input_size_px) != 2 or min(self.input_size_px) <= 0:
+            raise ValueError(f"input_size_px must be (width, height) > 0, got {self.input_size_px}")
+        if self.variant and self.variant not in ABLATION_VARIANTS:
+            raise ValueError(f"unknown variant {self.variant!r}; expected one of {', '.join(ABLATION_VARIANTS)}")
+        if self.embed_dim % 4 or self.embed_dim % self.decoder_heads:
+            raise ValueError(f"embed_dim {self.embed_dim} must be a multiple of 4 and of decoder_heads {self.decoder_heads}")
+
+    def backbone_overrides(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        if self.backbone_embed_dim is not None:
+            out["embed_dim"] = self.backbone_embed_dim
+        if self.backbone_depth is not None:
+            out["depth"] = self.backbone_depth
+        if self.backbone_num_heads is not None:
+            out["num_heads"] = self.backbone_num_heads
+        return out
+
+
+def load_model_config(path: str | Path, overrides: dict[str, Any] | None = None) -> ModelConfig:
+    """Load a ``pipelines/variants/*.toml`` file (dotted ``overrides`` on top).
+
+    A relative ``weights`` path is taken as given (relative to the working directory)."""
+    return load_config(ModelConfig, path, overrides)
+
+
+def require_variant(variant: str) -> None:
+    if variant not in ABLATION_VARIANTS:
+        raise KitError(f"unknown model variant {variant!r}; expected one of {', '.join(ABLATION_VARIANTS)}")

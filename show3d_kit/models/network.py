@@ -1,0 +1,239 @@
+"""The temporal-stereo joint-query network: the four DINOv3 rows of Table 1.
+
+Paper, "Network Overview" and Sec. 2.2-2.3; one class, with the stages each row
+adds switched on by the variant:
+
+- ``dino_direct``: the target stereo pair (window 1) through the shared encoder;
+  42 joint queries decode the tokens of both views (each token carries its 2D
+  position and a view embedding); heads give ``p̂`` and ``f̂dir``; the output field
+  is ``f̂dir``.
+- ``temporal7``: window 7; the six neighbouring pairs are summarised per hand
+  (:mod:`show3d_kit.models.temporal`) and join the decoder's memory.
+- ``twoview_endpoints``: adds :mod:`show3d_kit.models.twoview`; the output field
+  is ``1000 ê_coarse - p̂``.
+- ``full_jssr``: adds the epipolar search and parent (``eq:epipolar``), the shared
+  support (``eq:support``), the learned surface selection (``eq:pair-feature``,
+  ``eq:surface-score``, ``eq:surface-endpoint``) and the gate (``eq:final``,
+  ``eq:gate``); the output field is ``f̂final``.
+
+Every field is in the camera-0 frame, mm; endpoints and candidates in metres.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from show3d_kit.constants import MM_PER_M
+from show3d_kit.geometry.camera import inverse_transform, project, transform_points
+from show3d_kit.models.backbones import Backbone, load_backbone_weights
+from show3d_kit.models.batch import check_inputs, check_targets
+from show3d_kit.models.decoder import JointQueryDecoder
+from show3d_kit.models.epipolar import EpipolarStage
+from show3d_kit.models.gate import ResidualGate, gated_field
+from show3d_kit.models.heads import JointFieldHeads
+from show3d_kit.models.losses import masked_mean_l2, surface_loss
+from show3d_kit.models.model_config import ModelConfig
+from show3d_kit.models.precision import float32_region
+from show3d_kit.models.support import build_support
+from show3d_kit.models.surface import SurfaceSelector, normalised_coords
+from show3d_kit.models.temporal import HandTemporalAggregator
+from show3d_kit.models.tokens import TokenLayout
+from show3d_kit.models.twoview import TwoViewEndpoints
+
+#: Stages switched on by each variant: (window, two-view endpoints, geometric stage).
+VARIANT_STAGES: dict[str, tuple[int, bool, bool]] = {
+    "dino_direct": (1, False, False),
+    "temporal7": (7, False, False),
+    "twoview_endpoints": (7, True, False),
+    "full_jssr": (7, True, True),
+}
+
+#: Scale of the per-view 2D endpoint loss: normalised image coordinates x 1000
+#: (about millimetres at one metre), independent of the image size.
+VIEW_ENDPOINT_SCALE: float = 1000.0
+
+
+class StereoJointNet(nn.Module):
+    def __init__(self, variant: str, config: ModelConfig):
+        super().__init__()
+        if variant not in VARIANT_STAGES:
+            raise ValueError(f"StereoJointNet has no variant {variant!r}")
+        self.variant = variant
+        self.config = config
+        self.window, use_twoview, use_geometry = VARIANT_STAGES[variant]
+        self.input_size_px = tuple(config.input_size_px)
+        D, hidden = config.embed_dim, config.mlp_hidden
+        self.backbone = Backbone(config.backbone, self.input_size_px, config.backbone_overrides())
+        self.weights_report = load_backbone_weights(self.backbone, config.weights) if config.weights else None
+        self.layout = TokenLayout(self.backbone.out_channels, D, self.window)
+        self.temporal = (
+            HandTemporalAggregator(D, config.temporal_queries_per_hand, config.decoder_heads, config.temporal_layers, config.dropout)
+            if self.window > 1
+            else None
+        )
+        self.decoder = JointQueryDecoder(D, config.decoder_heads, config.decoder_layers, config.dropout)
+        self.heads = JointFieldHeads(D, hidden, config.depth_prior_m)
+        self.twoview = TwoViewEndpoints(D, hidden, config.depth_prior_m) if use_twoview else None
+        if use_geometry:
+            self.epipolar: EpipolarStage | None = EpipolarStage(D, hidden, config.epipolar_log_depth_half_range)
+            self.surface: SurfaceSelector | None = SurfaceSelector(D, hidden, config.use_aux_candidate_logits)
+            self.gate: ResidualGate | None = ResidualGate(D, hidden)
+        else:
+            self.epipolar = self.surface = self.gate = None
+
+    # -- parameter groups (two learning rates) --------------------------------
+    def backbone_parameters(self) -> list[nn.Parameter]:
+        return list(self.backbone.parameters())
+
+    def head_parameters(self) -> list[nn.Parameter]:
+        ids = {id(p) for p in self.backbone.parameters()}
+        return [p for p in self.parameters() if id(p) not in ids]
+
+    # -- forward --------------------------------------------------------------
+    def encode(self, images: torch.Tensor) -> torch.Tensor:
+        """``(B, T, V, H, W)`` to projected maps ``(B, T, V, D, h, w)`` (one encoder pass)."""
+        B, T, V, H, W = images.shape
+        fmap = self.backbone(images.reshape(B * T * V, 1, H, W)).feature_map
+        maps = self.layout.project(fmap)
+        return maps.reshape(B, T, V, *maps.shape[1:])
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        B, H, W = check_inputs(batch, self.window, self.variant)
+        image_size = (W, H)
+        K_px = batch["K_px"].float()
+        T_cam0 = batch["T_cam0_from_cam_m"].float()
+        maps = self.encode(batch["images"].float())
+        t0 = self.window // 2
+        current = maps[:, t0]  # (B, V, D, h, w)
+        dev = maps.device
+        memory = self.layout.tokens(maps[:, t0 : t0 + 1], torch.tensor([t0], device=dev))
+        mask = None
+        if self.temporal is not None:
+            others = torch.tensor([t for t in range(self.window) if t != t0], device=dev)
+            neighbours = self.layout.tokens(maps[:, others], others)
+            summaries = self.temporal(neighbours)
+            mask = self.temporal.memory_mask(memory.shape[1], dev)
+            memory = torch.cat([memory, summaries], dim=1)
+        rep = self.decoder(memory, mask)  # (B, 2, 21, D)
+        with float32_region(dev):
+            return self._geometric_stage(batch, rep.float(), current.float(), K_px, T_cam0, image_size)
+
+    def _geometric_stage(
+        self,
+        batch: dict[str, torch.Tensor],
+        rep: torch.Tensor,
+        current: torch.Tensor,
+        K_px: torch.Tensor,
+        T_cam0: torch.Tensor,
+        image_size: tuple[int, int],
+    ) -> dict[str, torch.Tensor]:
+        """Heads and everything after them, in float32 (:mod:`show3d_kit.models.precision`)."""
+        out = self.heads(rep)
+        joints, field_dir = out["joints_cam0_mm"], out["field_dir_cam0_mm"]
+        out["field_cam0_mm"] = field_dir
+        if self.twoview is None:
+            return out
+
+        tv = self.twoview(rep, current, K_px, T_cam0, image_size)
+        out["endpoint_uv_px"] = tv.uv_px
+        out["endpoint_view_weight"] = tv.view_weight
+        out["endpoint_coarse_cam0_m"] = tv.endpoint_cam0_m
+        field_coarse = MM_PER_M * tv.endpoint_cam0_m - joints
+        out["field_coarse_cam0_mm"] = field_coarse
+        out["field_cam0_mm"] = field_coarse
+        if self.epipolar is None:
+            return out
+
+        assert self.surface is not None and self.gate is not None
+        ray, field_ray, w, field_par = self.epipolar(
+            rep, tv.endpoint_cam0_m, joints, field_dir, current, K_px, T_cam0, image_size
+        )
+        out["ray_prob"] = ray.prob
+        out["ray_valid"] = ray.valid
+        out["field_ray_cam0_mm"] = field_ray
+        out["parent_weight"] = w
+        out["field_par_cam0_mm"] = field_par
+        parent_m = (joints + field_par) / MM_PER_M
+        support = build_support(parent_m)
+        aux = batch.get("candidate_logits_aux")
+        surf = self.surface(rep, support, current, K_px, T_cam0, image_size, None if aux is None else aux.float())
+        field_surf = MM_PER_M * surf.endpoint_cam0_m - joints
+        gamma = self.gate(rep, surf.pooled, surf.entropy, surf.expected_score, surf.any_valid)
+        out["support_cam0_m"] = support.candidates_cam0_m
+        out["support_valid"] = surf.valid
+        out["surface_logits"] = surf.logits
+        out["surface_prob"] = surf.prob
+        out["field_surf_cam0_mm"] = field_surf
+        out["gamma"] = gamma
+        out["field_cam0_mm"] = gated_field(field_par, field_surf, gamma)
+        return out
+
+    # -- loss -----------------------------------------------------------------
+    def loss(self, batch: dict[str, torch.Tensor], outputs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Masked field loss of the output + joints + the variant's extra terms (all returned)."""
+        check_targets(batch, self.variant)
+        with float32_region(outputs["field_cam0_mm"].device):
+            return self._loss(batch, outputs)
+
+    def _loss(self, batch: dict[str, torch.Tensor], outputs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        cfg = self.config
+        f_gt, has_t = batch["field_cam0_mm"].float(), batch["has_target"].bool()
+        p_gt, has_j = batch["joints_cam0_mm"].float(), batch["has_joints"].bool()
+        parts: dict[str, torch.Tensor] = {}
+        parts["field_mm"] = masked_mean_l2(outputs["field_cam0_mm"], f_gt, has_t)
+        parts["joints_mm"] = masked_mean_l2(outputs["joints_cam0_mm"], p_gt, has_j)
+        total = parts["field_mm"] + cfg.joint_loss_weight * parts["joints_mm"]
+        if self.twoview is not None:
+            parts["field_dir_mm"] = masked_mean_l2(outputs["field_dir_cam0_mm"], f_gt, has_t)
+            both = has_t & has_j
+            e_gt_m = (p_gt + f_gt) / MM_PER_M  # camera 0
+            parts["endpoint_mm"] = masked_mean_l2(MM_PER_M * outputs["endpoint_coarse_cam0_m"], MM_PER_M * e_gt_m, both)
+            parts["view_endpoint"] = self._view_endpoint_loss(batch, outputs["endpoint_uv_px"], e_gt_m, both)
+            total = (
+                total
+                + cfg.aux_field_loss_weight * parts["field_dir_mm"]
+                + cfg.endpoint_loss_weight * parts["endpoint_mm"]
+                + cfg.view_endpoint_loss_weight * parts["view_endpoint"]
+            )
+        if self.epipolar is not None:
+            parts["field_par_mm"] = masked_mean_l2(outputs["field_par_cam0_mm"], f_gt, has_t)
+            parts["field_coarse_mm"] = masked_mean_l2(outputs["field_coarse_cam0_mm"], f_gt, has_t)
+            surf = surface_loss(
+                candidates_cam0_m=outputs["support_cam0_m"],
+                candidate_valid=outputs["support_valid"],
+                logits=outputs["surface_logits"],
+                joints_pred_cam0_mm=outputs["joints_cam0_mm"],
+                field_gt_cam0_mm=f_gt,
+                field_par_mm=outputs["field_par_cam0_mm"],
+                field_surf_mm=outputs["field_surf_cam0_mm"],
+                gamma=outputs["gamma"],
+                has_target=has_t,
+            )
+            parts.update(surf)
+            total = (
+                total
+                + cfg.aux_field_loss_weight * (parts["field_par_mm"] + parts["field_coarse_mm"])
+                + cfg.surface_loss_weight * surf["surf"]
+            )
+        parts["total"] = total
+        return total, parts
+
+    @staticmethod
+    def _view_endpoint_loss(
+        batch: dict[str, torch.Tensor], uv_px: torch.Tensor, e_gt_cam0_m: torch.Tensor, mask: torch.Tensor
+    ) -> torch.Tensor:
+        """Mean distance of each view's soft 2D endpoint to the projected true endpoint,
+        in normalised image coordinates x :data:`VIEW_ENDPOINT_SCALE`; hands in ``mask``,
+        views where the true endpoint is in front of the camera."""
+        K_px = batch["K_px"].float()
+        T_cam_from_cam0 = inverse_transform(batch["T_cam0_from_cam_m"].float())  # (B, V, 4, 4)
+        pts = transform_points(T_cam_from_cam0[:, None, None], e_gt_cam0_m[..., None, :])  # (B, H, J, V, 3)
+        px, z = project(K_px[:, None, None], pts)
+        ok = (z > 1e-3) & mask[..., None, None]
+        err = normalised_coords(uv_px, K_px[:, None, None]) - normalised_coords(
+            torch.where(ok[..., None], px, torch.zeros_like(px)), K_px[:, None, None]
+        )
+        dist = torch.sqrt((err**2).sum(-1) + 1e-12) * VIEW_ENDPOINT_SCALE
+        w = ok.to(dist.dtype)
+        return (dist * w).sum() / w.sum().clamp(min=1.0)

@@ -1,0 +1,87 @@
+"""The variant registry: the five rows of Table 1 (``constants.ABLATION_VARIANTS``).
+
+``build_model(variant, config)`` builds one; each variant's configs are
+``pipelines/variants/<variant>.smoke.toml`` (tiny, CPU) and ``<variant>.full.toml``
+(the paper's scale: DINOv3 ViT-B/16 at 512x512; ResNet-50 at 224x224 for the
+official row).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from torch import nn
+
+from show3d_kit.constants import ABLATION_VARIANTS
+from show3d_kit.errors import KitError
+from show3d_kit.models.model_config import ModelConfig, load_model_config, require_variant
+
+VARIANTS: tuple[str, ...] = ABLATION_VARIANTS
+SCALES: tuple[str, ...] = ("smoke", "full")
+#: pipelines/variants of the repository holding this package.
+VARIANTS_DIR: Path = Path(__file__).resolve().parents[2] / "pipelines" / "variants"
+
+__all__ = [
+    "VARIANTS",
+    "SCALES",
+    "ModelConfig",
+    "load_model_config",
+    "build_model",
+    "variant_config_path",
+    "load_variant_config",
+    "count_parameters",
+]
+
+
+def variant_config_path(variant: str, scale: str, root: str | Path | None = None) -> Path:
+    """``<root>/<variant>.<scale>.toml`` (root: ``pipelines/variants``)."""
+    require_variant(variant)
+    if scale not in SCALES:
+        raise KitError(f"unknown scale {scale!r}; expected one of {', '.join(SCALES)}")
+    return Path(root or VARIANTS_DIR) / f"{variant}.{scale}.toml"
+
+
+def load_variant_config(variant: str, scale: str, root: str | Path | None = None) -> ModelConfig:
+    return load_model_config(variant_config_path(variant, scale, root))
+
+
+def build_model(variant: str, config: ModelConfig) -> nn.Module:
+    """The model of one Table 1 row; KitError on an unknown variant or a config for another."""
+    require_variant(variant)
+    if config.variant and config.variant != variant:
+        raise KitError(f"config is for variant {config.variant!r}, not {variant!r}")
+    if variant == "official_resnet50":
+        from show3d_kit.models.official_resnet import OfficialResNet
+
+        return OfficialResNet(config, variant)
+    from show3d_kit.models.network import StereoJointNet
+
+    return StereoJointNet(variant, config)
+
+
+def count_parameters(model: nn.Module) -> dict[str, int]:
+    """Trainable parameter counts: backbone (encoder), head (everything else) and total."""
+    backbone = sum(p.numel() for p in model.backbone_parameters() if p.requires_grad)  # type: ignore[operator]
+    head = sum(p.numel() for p in model.head_parameters() if p.requires_grad)  # type: ignore[operator]
+    return {"backbone": backbone, "head": head, "total": backbone + head}
+
+
+def describe_variants(scale: str, root: str | Path | None = None, weights: str | None = None) -> list[str]:
+    """One line per variant: name, Table 1 row, backbone, input size, window and parameter counts."""
+    from dataclasses import replace
+
+    from show3d_kit.constants import ABLATION_ROW_NAMES
+
+    lines = [f"{'variant':<19} {'row':<22} {'backbone':<26} {'input':>9} {'T':>2} {'encoder':>12} {'rest':>11} {'total':>12}"]
+    for variant in VARIANTS:
+        cfg = load_variant_config(variant, scale, root)
+        if weights is not None:
+            cfg = replace(cfg, weights=weights)
+        model = build_model(variant, cfg)
+        n = count_parameters(model)
+        w, h = cfg.input_size_px
+        lines.append(
+            f"{variant:<19} {ABLATION_ROW_NAMES[variant]:<22} {cfg.backbone:<26} {f'{w}x{h}':>9} {model.window:>2} "
+            f"{n['backbone']:>12,} {n['head']:>11,} {n['total']:>12,}"
+        )
+    return lines
