@@ -23,6 +23,10 @@ MAX_SIDE  ?= 256
 WORKERS   ?= 2
 SCALE     ?= smoke
 SUBMISSION ?= submissions/jssr_ensemble.zip
+SYSTEM_A  ?= full_jssr
+SYSTEM_B  ?= twoview_endpoints
+MIN_OBJECT_TARGETS ?= 40
+VIEW_MODE ?= multi-view
 
 STAMP     := $(VENV)/.installed
 RAW       := $(OUT)/raw.parquet
@@ -32,6 +36,8 @@ SPLIT     := $(OUT)/split/train.parquet
 TRAINALL  := $(OUT)/results/ablation.md
 TEST_RAW  := $(OUT)/test.parquet
 TEST_STORE := $(OUT)/store/.test_extracted
+EXPERTS   := $(OUT)/experts/.complete
+ENS       := $(OUT)/ensemble
 
 .PHONY: help venv demo test data clean-data split train-all finetune ensemble package report all distclean
 
@@ -77,10 +83,53 @@ $(TRAINALL): $(SPLIT) $(STORE)
 
 train-all: $(TRAINALL) ## train the five ablation variants, predict, evaluate, write results/ablation.md
 
+$(TEST_RAW): $(TEST_MANIFEST) | $(STAMP)
+	$(KIT) ingest --root $(MIRROR) --manifest $(TEST_MANIFEST) --meshes $(MESHES) --view-rule $(VIEW_RULE) --out $@
+
+$(TEST_STORE): $(TEST_RAW) $(STORE)
+	$(KIT) extract --manifest $(TEST_RAW) --out $(OUT)/store --max-side $(MAX_SIDE) --workers $(WORKERS)
+	touch $@
+
+$(EXPERTS): $(TRAINALL)
+	for s in $(SYSTEM_A) $(SYSTEM_B); do \
+	  $(KIT) finetune --base $(OUT)/results/runs/$$s/checkpoint.pt --all-objects --min-targets $(MIN_OBJECT_TARGETS) \
+	    --train $(OUT)/split/train.parquet --store $(OUT)/store --out $(OUT)/experts/$$s || exit 1; \
+	done
+	touch $@
+
+finetune: $(EXPERTS) ## object-specific fine-tuning of the two ensemble systems (experts/<system>/<alias>/)
+
+$(ENS)/eval_%.npz: $(EXPERTS)
+	$(KIT) predict --checkpoint $(OUT)/results/runs/$*/checkpoint.pt --experts $(OUT)/experts/$* --manifest $(OUT)/split/eval.parquet --store $(OUT)/store --out $@
+
+$(ENS)/test_%.npz: $(EXPERTS) $(TEST_STORE)
+	$(KIT) predict --checkpoint $(OUT)/results/runs/$*/checkpoint.pt --experts $(OUT)/experts/$* --manifest $(TEST_RAW) --store $(OUT)/store --out $@
+
+$(ENS)/eval_ensemble.npz: $(ENS)/eval_$(SYSTEM_A).npz $(ENS)/eval_$(SYSTEM_B).npz
+	$(KIT) ensemble $^ --weights 0.5,0.5 --out $@
+	$(KIT) evaluate $@ --labels $(OUT)/split/eval.parquet --json $(ENS)/eval_ensemble_metrics.json
+
+$(ENS)/test_ensemble.npz: $(ENS)/test_$(SYSTEM_A).npz $(ENS)/test_$(SYSTEM_B).npz
+	$(KIT) ensemble $^ --weights 0.5,0.5 --out $@
+
+ensemble: $(ENS)/eval_ensemble.npz $(ENS)/test_ensemble.npz ## 50/50 ensemble of the two expert systems (scored on eval)
+
+$(SUBMISSION): $(ENS)/test_ensemble.npz $(TEST_MANIFEST)
+	$(KIT) package --predictions $< --manifest $(TEST_MANIFEST) --out $@ --view-mode $(VIEW_MODE) --no-external-data --force
+	$(KIT) validate $@ --manifest $(TEST_MANIFEST)
+
+package: $(SUBMISSION) ## the official submission zip (predictions.jsonl at its root) + report, validated
+
 $(OUT)/report/index.html: $(TRAINALL) $(SPLIT) $(STORE)
 	$(KIT) report --results $(OUT)/results --eval $(OUT)/split/eval.parquet --store $(OUT)/store --out $(OUT)/report --frames 4
 
 report: $(OUT)/report/index.html ## HTML report: ablation table, error plots, overlays (report/index.html)
+
+all: data clean-data split train-all finetune ensemble package report ## the whole loop: data -> ... -> package -> report
+
+demo: $(STAMP) ## set up and run the whole loop on the synthetic default, then print a summary
+	$(MAKE) all
+	$(PY) -m show3d_kit.summary --out $(OUT) --submission $(SUBMISSION)
 
 distclean: ## remove the default work folder
 	rm -rf $(OUT)

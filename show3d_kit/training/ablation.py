@@ -1,0 +1,162 @@
+"""``train-all``: the paper's Table 1 (tab:block-ablation) on a local split.
+
+Trains the five variants (``constants.ABLATION_VARIANTS``) on TRAIN, predicts the
+EVAL manifest, scores it and writes the table with the paper's columns (Left,
+Right, Mean ADE in mm, Acc@10 in %), with the zeros and training-mean predictors
+as reference rows::
+
+    RESULTS_DIR/runs/<variant>/           the training run (checkpoint.pt, run.json, log.jsonl)
+    RESULTS_DIR/predictions/<name>.npz    eval predictions of each row
+    RESULTS_DIR/metrics/<name>.json       the evaluate() result of each row
+    RESULTS_DIR/ablation.md, ablation.csv the table
+
+A variant whose run is complete is not trained again, and a prediction newer
+than its checkpoint is not made again: an interrupted ``train-all`` resumes.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+from show3d_kit.atomic import write_text_atomic
+from show3d_kit.constants import ABLATION_ROW_NAMES, ABLATION_VARIANTS
+from show3d_kit.errors import KitError
+from show3d_kit.provenance import file_sha256, git_commit
+from show3d_kit.training.checkpoint import CHECKPOINT_NAME
+from show3d_kit.training.factory import PIPELINES_DIR, default_model_config_path
+from show3d_kit.training.config import load_train_config
+from show3d_kit.training.distributed import setup, teardown
+from show3d_kit.training.loop import read_run, run_complete, train
+
+SCALES = ("smoke", "full")
+#: The train config of each scale (the full scale names the one-GPU file; 8 GPUs: see docs/training.md).
+TRAIN_CONFIGS = {"smoke": PIPELINES_DIR / "train" / "smoke.toml", "full": PIPELINES_DIR / "train" / "full_1gpu.toml"}
+REFERENCE_ROWS = {"zeros": "Zeros (reference)", "train-mean": "Training mean (reference)"}
+COLUMNS = ("Method", "Left", "Right", "Mean ADE", "Acc@10")
+
+
+def _row(name: str, key: str, result: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    paper = result["paper"]
+    return {"method": name, "key": key, "left_ade_mm": paper["left_ade_mm"], "right_ade_mm": paper["right_ade_mm"],
+            "mean_ade_mm": paper["mean_ade_mm"], "acc10_percent": paper["acc@10_percent"], **extra}
+
+
+def _f(value: float | None, digits: int) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def format_markdown(rows: list[dict[str, Any]], caption: str) -> str:
+    """The table as Markdown (ADE in mm, 3 decimals; Acc@10 in %, 2 decimals, as in the paper)."""
+    lines = [caption, "", "| " + " | ".join(COLUMNS) + " | Train s |", "|" + "---|" * (len(COLUMNS) + 1)]
+    for r in rows:
+        secs = r.get("train_seconds")
+        lines.append(
+            f"| {r['method']} | {_f(r['left_ade_mm'], 3)} | {_f(r['right_ade_mm'], 3)} | {_f(r['mean_ade_mm'], 3)}"
+            f" | {_f(r['acc10_percent'], 2)} | {'' if secs is None else f'{secs:.0f}'} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def format_csv(rows: list[dict[str, Any]]) -> str:
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(["method", "key", "left_ade_mm", "right_ade_mm", "mean_ade_mm", "acc10_percent",
+                     "train_seconds", "predict_seconds"])
+    for r in rows:
+        writer.writerow([r["method"], r["key"], r["left_ade_mm"], r["right_ade_mm"], r["mean_ade_mm"],
+                         r["acc10_percent"], r.get("train_seconds", ""), r.get("predict_seconds", "")])
+    return buf.getvalue()
+
+
+def _evaluate(pred: Path, eval_manifest: Path, metrics_path: Path) -> dict[str, Any]:
+    from show3d_kit.evaluation.evaluate import evaluate
+
+    result = evaluate(pred, eval_manifest, by=())
+    write_text_atomic(metrics_path, json.dumps(result, indent=2, default=str) + "\n")
+    return result
+
+
+def train_all(
+    train_manifest: str | Path,
+    eval_manifest: str | Path,
+    store: str | Path,
+    out: str | Path,
+    *,
+    scale: str = "smoke",
+    variants: tuple[str, ...] = ABLATION_VARIANTS,
+    train_config: str | Path | None = None,
+    workers: int | None = None,
+    overrides: dict[str, Any] | None = None,
+    progress: bool = True,
+) -> Path:
+    """Train, predict and score every variant; returns ``RESULTS_DIR/ablation.md``."""
+    if scale not in SCALES:
+        raise KitError(f"unknown scale {scale!r}; expected one of {', '.join(SCALES)}")
+    unknown = [v for v in variants if v not in ABLATION_VARIANTS]
+    if unknown:
+        raise KitError(f"unknown variant {unknown[0]!r}; expected some of {', '.join(ABLATION_VARIANTS)}")
+    train_manifest, eval_manifest, store, out = Path(train_manifest), Path(eval_manifest), Path(store), Path(out)
+    config_path = Path(train_config) if train_config else TRAIN_CONFIGS[scale]
+    # Under torchrun every process trains; only rank 0 predicts, scores and writes the table.
+    is_main = int(os.environ.get("RANK", "0")) == 0
+    world = setup(load_train_config(config_path, overrides).device)  # one process group for all five runs
+    try:
+        return _train_all(train_manifest, eval_manifest, store, out, scale=scale, variants=variants,
+                          config_path=config_path, workers=workers, overrides=overrides, progress=progress,
+                          is_main=is_main)
+    finally:
+        teardown(world)
+
+
+def _train_all(train_manifest: Path, eval_manifest: Path, store: Path, out: Path, *, scale: str,
+               variants: tuple[str, ...], config_path: Path, workers: int | None, overrides: dict[str, Any] | None,
+               progress: bool, is_main: bool) -> Path:
+    from show3d_kit.evaluation.baselines import write_baseline
+    from show3d_kit.training.predict import predict
+
+    rows: list[dict[str, Any]] = []
+    timings: dict[str, Any] = {}
+    for kind, name in REFERENCE_ROWS.items() if is_main else ():
+        key = kind.replace("-", "_")
+        pred = out / "predictions" / f"{key}.npz"
+        write_baseline(kind, eval_manifest, pred, train_path=train_manifest)
+        rows.append(_row(name, key, _evaluate(pred, eval_manifest, out / "metrics" / f"{key}.json"), {}))
+    for variant in variants:
+        run_dir = out / "runs" / variant
+        checkpoint = run_dir / CHECKPOINT_NAME
+        started = time.perf_counter()
+        if not run_complete(run_dir):
+            train(variant, config_path, train_manifest, store, run_dir,
+                  model_config_path=default_model_config_path(variant, scale), resume=True,
+                  workers=workers, overrides=overrides)
+        if not is_main:
+            continue
+        pred = out / "predictions" / f"{variant}.npz"
+        t_pred = time.perf_counter()
+        if not (pred.is_file() and pred.stat().st_mtime >= checkpoint.stat().st_mtime):
+            predict(checkpoint, eval_manifest, store, pred, workers=workers or 0, progress=progress)
+        done = time.perf_counter()
+        info = read_run(run_dir) or {}
+        timings[variant] = {"train_seconds": info.get("train_seconds"), "predict_seconds": done - t_pred,
+                            "wall_seconds_this_call": done - started}
+        result = _evaluate(pred, eval_manifest, out / "metrics" / f"{variant}.json")
+        rows.append(_row(ABLATION_ROW_NAMES[variant], variant, result,
+                         {"train_seconds": info.get("train_seconds"), "predict_seconds": done - t_pred}))
+    if not is_main:
+        return out / "ablation.md"
+    caption = (f"Ablation (tab:block-ablation) on {eval_manifest.name}, scale {scale}, last epoch without "
+               f"selection. ADE in mm; Acc@10 in %. Train: {train_manifest.name}.")
+    write_text_atomic(out / "ablation.md", format_markdown(rows, caption))
+    write_text_atomic(out / "ablation.csv", format_csv(rows))
+    write_text_atomic(out / "ablation.json", json.dumps({
+        "rows": rows, "timings": timings, "scale": scale, "train_config": str(config_path), "git_commit": git_commit(),
+        "inputs": {"train": {"path": str(train_manifest), "sha256": file_sha256(train_manifest)},
+                   "eval": {"path": str(eval_manifest), "sha256": file_sha256(eval_manifest)}, "store": str(store)},
+    }, indent=2, default=str) + "\n")
+    return out / "ablation.md"

@@ -1,0 +1,214 @@
+"""A torch Dataset over a manifest and the frame store, producing the model batch contract.
+
+For each row (a *target* row, with at least one hand's label, for training;
+every row for prediction) it yields the stereo pairs of the variant's window
+(the target frame ``f`` and ``f + stride * k``, ``k = -3..3`` for Temporal7; a
+neighbour that was not stored is clamped to the nearest stored frame of the
+recording), resized to the model's input size with the intrinsics rescaled by
+:meth:`PinholeCamera.resized`, and the targets in the camera-0 frame:
+
+- ``field_cam0 = R0^T field_world`` (a vector: no translation; FORMAT.md "The target"),
+- ``joints_cam0 = world_to_camera(T0, landmarks_world)``,
+- ``T_cam0_from_cam = T0^-1 T_view`` with its translation in metres.
+
+The frame store layout (written by ``show3d-kit extract``): ``STORE/store.json``,
+and per recording ``STORE/<subject>/<scene>/headset{0,1}.npy`` (uint8
+``(rows, H, W)``) with ``frames.json`` (row ``i`` holds frame ``frames[i]``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pandas as pd
+import torch
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+from show3d_kit.constants import HANDS, MM_PER_M, NUM_JOINTS
+from show3d_kit.data.frame_store import FrameStore
+from show3d_kit.data.schema import camera_matrices, label_column, landmarks_column, read_manifest, stack_column
+from show3d_kit.errors import KitError
+from show3d_kit.geometry.camera import PinholeCamera, inverse_transform, rotation, world_to_camera
+
+#: Manifest kinds the training and prediction stages read.
+MANIFEST_KINDS = ("train", "eval", "clean", "raw")
+
+
+def load_manifest(path: str | Path) -> pd.DataFrame:
+    """A train/eval/clean/raw manifest (schema checked by :func:`read_manifest`)."""
+    return read_manifest(path, MANIFEST_KINDS)
+
+
+def check_extracted(df: pd.DataFrame, store: FrameStore) -> None:
+    """Every row's target frame must be in the store: one clear error naming the sample otherwise."""
+    for sample_id, subject, scene, frame in zip(df["sample_id"], df["subject_id"], df["scene_id"], df["frame_index"]):
+        if not store.has(str(subject), str(scene), int(frame)):
+            raise KitError(
+                f"sample {sample_id}: frame {int(frame)} of {subject}/{scene} was never extracted into this store"
+                " (run `show3d-kit extract` on this manifest)",
+                path=store.path,
+            )
+
+
+def camera_targets(df: pd.DataFrame, input_size_px: tuple[int, int]) -> dict[str, np.ndarray]:
+    """Per-row arrays of the batch contract that need no images (float32 / bool, numpy)."""
+    width, height = int(input_size_px[0]), int(input_size_px[1])
+    n = len(df)
+    K_px = np.zeros((n, 2, 3, 3))
+    T_world = np.zeros((n, 2, 4, 4))
+    for v, cam in enumerate(("cam0", "cam1")):
+        K_native, T = camera_matrices(df, cam)
+        T_world[:, v] = T
+        sx = width / df[f"{cam}_width_px"].to_numpy().astype(np.float64)
+        sy = height / df[f"{cam}_height_px"].to_numpy().astype(np.float64)
+        # PinholeCamera.resized, vectorised over rows (checked against it in the tests).
+        K = K_native.copy()
+        K[:, 0, 0] *= sx
+        K[:, 1, 1] *= sy
+        K[:, 0, 2] = (K_native[:, 0, 2] + 0.5) * sx - 0.5
+        K[:, 1, 2] = (K_native[:, 1, 2] + 0.5) * sy - 0.5
+        K_px[:, v] = K
+    T0 = T_world[:, 0]
+    T_cam0_from = inverse_transform(T0)[:, None] @ T_world
+    T_cam0_from[..., :3, 3] /= MM_PER_M
+    T_cam0_from[:, 0] = np.eye(4)
+    R0 = rotation(T0)
+    field = np.zeros((n, 2, NUM_JOINTS, 3))
+    joints = np.zeros((n, 2, NUM_JOINTS, 3))
+    has_target = np.zeros((n, 2), dtype=bool)
+    has_joints = np.zeros((n, 2), dtype=bool)
+    R0t = np.swapaxes(R0, -1, -2)[:, None]
+    for h, hand in enumerate(HANDS):
+        f_world, present = stack_column(df, label_column(hand))
+        f_cam = (R0t @ np.nan_to_num(f_world)[..., None])[..., 0]
+        field[:, h] = np.where(present[:, None, None], f_cam, 0.0)
+        has_target[:, h] = present
+        l_world, l_present = stack_column(df, landmarks_column(hand))
+        l_cam = world_to_camera(T0[:, None], np.nan_to_num(l_world))
+        ok = l_present & np.isfinite(l_world).all(axis=(1, 2))
+        joints[:, h] = np.where(ok[:, None, None], l_cam, 0.0)
+        has_joints[:, h] = ok
+    return {
+        "K_px": K_px.astype(np.float32),
+        "T_cam0_from_cam_m": T_cam0_from.astype(np.float32),
+        "R_world_from_cam0": R0.astype(np.float32),
+        "field_cam0_mm": field.astype(np.float32),
+        "has_target": has_target,
+        "joints_cam0_mm": joints.astype(np.float32),
+        "has_joints": has_joints,
+    }
+
+
+def resized_camera(camera: PinholeCamera, input_size_px: tuple[int, int]) -> PinholeCamera:
+    """The camera for the model's input images (``PinholeCamera.resized``)."""
+    return camera.resized(int(input_size_px[0]), int(input_size_px[1]))
+
+
+class FieldDataset(Dataset):
+    """Rows of a manifest as samples of the model batch contract (docs/training.md, "Batch").
+
+    ``targets_only``: keep only rows with at least one hand's label (training);
+    otherwise every row (prediction). ``sample["row"]`` is the row's position in
+    the manifest as given.
+    """
+
+    def __init__(
+        self,
+        df: pd.DataFrame,
+        store: str | Path,
+        *,
+        window: int,
+        input_size_px: tuple[int, int],
+        targets_only: bool = True,
+    ) -> None:
+        self.store_path = Path(store)
+        self._store: FrameStore | None = FrameStore(self.store_path)
+        self.window = int(window)
+        self.input_size_px = (int(input_size_px[0]), int(input_size_px[1]))
+        if targets_only:
+            keep = np.zeros(len(df), dtype=bool)
+            for hand in HANDS:
+                keep |= df[label_column(hand)].notna().to_numpy()
+            rows = np.flatnonzero(keep)
+        else:
+            rows = np.arange(len(df))
+        self.rows = rows
+        sub = df.iloc[rows].reset_index(drop=True)
+        self.sample_ids = sub["sample_id"].to_numpy().astype(str)
+        self.object_aliases = sub["object_alias"].to_numpy().astype(str)
+        self.recordings = list(zip(sub["subject_id"].astype(str), sub["scene_id"].astype(str)))
+        self.frame_index = sub["frame_index"].to_numpy().astype(np.int64)
+        check_extracted(sub, self.store)
+        self.arrays = camera_targets(sub, self.input_size_px)
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    @property
+    def store(self) -> FrameStore:
+        if self._store is None:  # opened lazily in each worker process
+            self._store = FrameStore(self.store_path)
+        return self._store
+
+    def __getstate__(self) -> dict[str, Any]:  # workers open their own memory maps
+        state = dict(self.__dict__)
+        state["_store"] = None
+        return state
+
+    def images(self, i: int) -> np.ndarray:
+        """``(T, 2, H, W)`` float32 in [0, 1] at the model's input size."""
+        width, height = self.input_size_px
+        subject, scene = self.recordings[i]
+        frames = self.store.window(subject, scene, int(self.frame_index[i]), self.window)
+        out = np.empty((self.window, 2, height, width), dtype=np.float32)
+        for t in range(frames.shape[0]):
+            for v in range(2):
+                frame = frames[t, v]
+                if frame.shape != (height, width):
+                    frame = cv2.resize(frame, (width, height), interpolation=cv2.INTER_AREA)
+                out[t, v] = frame
+        out *= 1.0 / 255.0
+        return out
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        sample: dict[str, Any] = {"images": torch.from_numpy(self.images(i))}
+        for key, value in self.arrays.items():
+            sample[key] = torch.from_numpy(value[i])
+        sample["row"] = torch.tensor(int(self.rows[i]), dtype=torch.int64)
+        return sample
+
+
+def _seed_worker(worker_id: int) -> None:
+    import random
+
+    seed = torch.initial_seed() % (2**32)
+    np.random.seed(seed)
+    random.seed(seed)
+
+
+def make_loader(
+    dataset: FieldDataset,
+    *,
+    batch_sampler: Sampler | None = None,
+    batch_size: int | None = None,
+    workers: int,
+    seed: int,
+    pin_memory: bool,
+) -> DataLoader:
+    """A DataLoader that keeps the model busy: worker processes, pinned memory on CUDA, seeded workers."""
+    gen = torch.Generator().manual_seed(int(seed))
+    kwargs: dict[str, Any] = {
+        "num_workers": int(workers),
+        "pin_memory": bool(pin_memory),
+        "worker_init_fn": _seed_worker,
+        "generator": gen,
+    }
+    if workers > 0:
+        kwargs["persistent_workers"] = True
+        kwargs["prefetch_factor"] = 4
+    if batch_sampler is not None:
+        return DataLoader(dataset, batch_sampler=batch_sampler, **kwargs)
+    return DataLoader(dataset, batch_size=batch_size, shuffle=False, drop_last=False, **kwargs)

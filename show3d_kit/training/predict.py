@@ -1,0 +1,155 @@
+"""Predictions of a trained checkpoint for every row of a manifest, in world millimetres.
+
+Both hands of every frame are predicted (recall 1.0), labels or not (a manifest
+whose labels are all null, e.g. an ingest of the test manifest, works). The model
+predicts the field in camera 0; it is rotated to the world with the rotation of
+camera 0's ``T_WorldFromCamera`` (a vector: the translation cancels; FORMAT.md
+"The target"). Output: the kit's prediction file (``submission/predfile.py``).
+
+Object-specific experts (the paper's "Challenge result"): with ``experts`` a
+folder, :func:`expert_checkpoint` picks the checkpoint of each row's object alias
+(``DIR/<alias>.pt`` or ``DIR/<alias>/checkpoint.pt``), falling back to the main one.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from show3d_kit.constants import HANDS, NUM_JOINTS
+from show3d_kit.errors import KitError
+from show3d_kit.geometry.camera import rotate_vectors
+from show3d_kit.provenance import file_sha256
+from show3d_kit.training import checkpoint as ckpt
+from show3d_kit.training.dataset import FieldDataset, load_manifest, make_loader
+from show3d_kit.training.distributed import pick_device
+from show3d_kit.training.factory import ModelFactory, registry_factory
+
+
+def expert_checkpoint(default: Path, experts: Path | None, object_alias: str) -> Path:
+    """The checkpoint that predicts frames of ``object_alias``: its expert when one exists, else ``default``."""
+    if experts is None:
+        return default
+    for candidate in (experts / f"{object_alias}.pt", experts / object_alias / ckpt.CHECKPOINT_NAME):
+        if candidate.is_file():
+            return candidate
+    return default
+
+
+def load_predictor(path: Path, factory: ModelFactory, device: torch.device, variant: str | None = None) -> tuple[torch.nn.Module, dict[str, Any]]:
+    """The model of a checkpoint, in eval mode on ``device``; refuses a checkpoint of another variant."""
+    payload = ckpt.load_checkpoint(path)
+    if variant is not None:
+        ckpt.check_variant(payload, variant, path)
+    factory.check_variant(payload["variant"])
+    model = factory.build(payload["variant"], payload["model_config"])
+    ckpt.load_model_state(model, payload["model"], path)
+    model.to(device).eval()
+    return model, payload
+
+
+@torch.no_grad()
+def predict_fields_world_mm(
+    model: torch.nn.Module,
+    dataset: FieldDataset,
+    *,
+    device: torch.device,
+    batch_size: int,
+    workers: int,
+    progress: bool = True,
+) -> np.ndarray:
+    """``(len(dataset), 2, 21, 3)`` float64: the model's fields rotated to the world (mm)."""
+    loader = make_loader(dataset, batch_size=batch_size, workers=workers, seed=0, pin_memory=device.type == "cuda")
+    out = np.zeros((len(dataset), 2, NUM_JOINTS, 3))
+    use_bf16 = device.type == "cuda"
+    it = loader
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(loader, desc=f"predict {getattr(model, 'variant', '')}", unit="batch", dynamic_ncols=True)
+    start = 0
+    for batch in it:
+        batch = {k: (v.to(device, non_blocking=True) if torch.is_tensor(v) else v) for k, v in batch.items()}
+        with torch.autocast(device_type="cuda", dtype=torch.bfloat16, enabled=use_bf16):
+            outputs = model(batch)
+        field_cam0 = outputs["field_cam0_mm"].float().double()
+        R = batch["R_world_from_cam0"].double()[:, None, None]  # (B, 1, 1, 3, 3)
+        world = rotate_vectors(R, field_cam0).cpu().numpy()
+        out[start : start + len(world)] = world
+        start += len(world)
+    if not np.isfinite(out).all():
+        raise KitError(f"the model predicted non-finite fields ({getattr(model, 'variant', '?')})")
+    return out
+
+
+def predict(
+    checkpoint: str | Path,
+    manifest: str | Path,
+    store: str | Path,
+    out: str | Path,
+    *,
+    experts: str | Path | None = None,
+    variant: str | None = None,
+    batch_size: int = 16,
+    workers: int = 0,
+    device: str = "auto",
+    progress: bool = True,
+    factory: ModelFactory | None = None,
+) -> Path:
+    """Write ``out`` (.npz): both hands of every row of ``manifest``, world mm. Returns ``out``."""
+    from show3d_kit.submission.predfile import write_predictions
+
+    checkpoint, out = Path(checkpoint), Path(out)
+    experts = Path(experts) if experts is not None else None
+    if experts is not None and not experts.is_dir():
+        raise KitError("experts folder not found", path=experts)
+    factory = factory or registry_factory()
+    df = load_manifest(manifest)
+    dev = pick_device(device)
+    chosen = np.array([str(expert_checkpoint(checkpoint, experts, a)) for a in df["object_alias"].astype(str)])
+    fields = np.zeros((len(df), 2, NUM_JOINTS, 3))
+    used: dict[str, Any] = {}
+    main_payload: dict[str, Any] | None = None
+    for path_str in sorted(set(chosen), key=lambda p: (p != str(checkpoint), p)):
+        path = Path(path_str)
+        rows = np.flatnonzero(chosen == path_str)
+        model, payload = load_predictor(path, factory, dev, variant)
+        if path == checkpoint:
+            main_payload = payload
+        ds = FieldDataset(df.iloc[rows], store, window=int(model.window), input_size_px=tuple(model.input_size_px),
+                          targets_only=False)
+        fields[rows] = predict_fields_world_mm(model, ds, device=dev, batch_size=batch_size, workers=workers,
+                                               progress=progress)
+        used[path_str] = {"variant": payload["variant"], "sha256": file_sha256(path), "rows": int(len(rows)),
+                          "step": int(payload["step"])}
+        del model
+    if main_payload is None:  # every row went to an expert: still record the main checkpoint
+        main_payload = ckpt.load_checkpoint(checkpoint)
+    metadata = {
+        "made_by": "show3d-kit predict",
+        "frame": "world",
+        "units": "mm",
+        "variant": main_payload["variant"],
+        "checkpoint": str(checkpoint),
+        "checkpoint_sha256": file_sha256(checkpoint),
+        "step": int(main_payload["step"]),
+        "train_config": main_payload["train_config"],
+        "model_config": main_payload["model_config"],
+        "git_commit_train": main_payload.get("git_commit"),
+        "manifest": {"path": str(manifest), "sha256": file_sha256(manifest)},
+        "store": str(store),
+        "checkpoints": used,
+    }
+    if experts is not None:
+        metadata["experts"] = str(experts)
+    write_predictions(
+        out,
+        df["sample_id"].to_numpy().astype(str),
+        {hand: fields[:, h] for h, hand in enumerate(HANDS)},
+        {hand: np.ones(len(df), dtype=bool) for hand in HANDS},
+        metadata,
+    )
+    return out

@@ -1,0 +1,221 @@
+"""The training Dataset: the batch contract, camera-0 targets, windows, resizing, bad stores.
+
+Also holds the small builders (a hand-made train manifest and frame store) that
+tests/test_train.py reuses.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from show3d_kit.constants import NUM_JOINTS, make_sample_id
+from show3d_kit.data.schema import write_manifest
+from show3d_kit.errors import KitError
+from show3d_kit.geometry.camera import PinholeCamera, camera_to_world, inverse_transform, rotate_vectors
+from show3d_kit.training.dataset import FieldDataset, load_manifest
+
+NATIVE_W, NATIVE_H = 64, 80
+STORE_W, STORE_H = 32, 40
+STRIDE = 6
+
+
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    if np.linalg.det(q) < 0:
+        q[:, 0] = -q[:, 0]
+    return q
+
+
+def _pose(rng: np.random.Generator) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = random_rotation(rng)
+    T[:3, 3] = rng.normal(scale=300.0, size=3)
+    return T
+
+
+def make_rows(rng: np.random.Generator, recordings: int = 2, frames: int = 12, unlabelled_every: int = 5) -> pd.DataFrame:
+    """Rows of a train manifest: random calibrated stereo rigs, hands in front of camera 0."""
+    rows = []
+    for r in range(recordings):
+        subject, scene = f"SUB{r:03d}", f"obj{r}_1"
+        for k in range(frames):
+            frame = k * STRIDE
+            T0 = _pose(rng)
+            rel = np.eye(4)
+            rel[:3, :3] = random_rotation(rng) if rng.random() < 0.5 else np.eye(3)
+            rel[:3, 3] = [60.0, 5.0, -3.0]
+            T1 = T0 @ rel
+            row = {
+                "sample_id": make_sample_id(subject, scene, frame),
+                "subject_id": subject,
+                "scene_id": scene,
+                "object_alias": scene.split("_")[0],
+                "frame_index": frame,
+                "is_untracked": False,
+                "object_confidence": 1.0,
+                "object_R_world_from_object": np.eye(3).reshape(-1),
+                "object_t_world_mm": np.zeros(3),
+                "clip_id": f"{subject}/{scene}#0",
+            }
+            for cam, T in (("cam0", T0), ("cam1", T1)):
+                row.update({
+                    f"{cam}_fx_px": 50.0 + rng.random(), f"{cam}_fy_px": 51.0 + rng.random(),
+                    f"{cam}_cx_px": 31.5 + rng.normal(), f"{cam}_cy_px": 39.5 + rng.normal(),
+                    f"{cam}_width_px": NATIVE_W, f"{cam}_height_px": NATIVE_H,
+                    f"{cam}_T_world_from_cam_mm": T.reshape(-1), f"{cam}_is_synthesized": False,
+                })
+            for h, hand in enumerate(("left", "right")):
+                joints_cam = rng.normal(scale=30.0, size=(NUM_JOINTS, 3)) + [(-1) ** (h + 1) * 60.0, 0.0, 400.0]
+                joints_world = camera_to_world(T0, joints_cam)
+                field_world = rng.normal(scale=40.0, size=(NUM_JOINTS, 3))
+                missing = unlabelled_every and (k + h) % unlabelled_every == 0
+                both_missing = unlabelled_every and k % (2 * unlabelled_every) == 3
+                row[f"{hand}_confidence"] = 0.9
+                row[f"{hand}_landmarks_world_mm"] = None if (h == 1 and missing) else joints_world.reshape(-1)
+                row[f"{hand}_to_object_mm"] = None if (missing or both_missing) else field_world.reshape(-1)
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def make_store(root: Path, df: pd.DataFrame, rng: np.random.Generator, *, skip: set[str] = frozenset()) -> Path:
+    """A frame store holding every row's frame (random uint8 frames) except recordings in ``skip``."""
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "store.json").write_text(json.dumps({
+        "width_px": STORE_W, "height_px": STORE_H, "source_width_px": NATIVE_W, "source_height_px": NATIVE_H,
+        "stride": STRIDE, "window": 7,
+    }))
+    for (subject, scene), group in df.groupby(["subject_id", "scene_id"]):
+        if f"{subject}/{scene}" in skip:
+            continue
+        folder = root / subject / scene
+        folder.mkdir(parents=True)
+        frames = sorted(int(f) for f in group["frame_index"])
+        for view in ("headset0", "headset1"):
+            np.save(folder / f"{view}.npy", rng.integers(0, 256, size=(len(frames), STORE_H, STORE_W), dtype=np.uint8))
+        (folder / "frames.json").write_text(json.dumps(frames))
+    return root
+
+
+def make_split(tmp: Path, seed: int = 0, **kwargs) -> tuple[Path, Path, pd.DataFrame]:
+    """``(train.parquet, STORE, rows)`` in ``tmp``."""
+    rng = np.random.default_rng(seed)
+    df = make_rows(rng, **kwargs)
+    manifest = tmp / "train.parquet"
+    write_manifest(df, manifest, "train", view_rule="headset0")
+    store = make_store(tmp / "store", df, rng)
+    return manifest, store, df
+
+
+@pytest.fixture()
+def split(tmp_path: Path):
+    return make_split(tmp_path)
+
+
+def test_contract_shapes_and_target_rows(split) -> None:
+    manifest, store, df = split
+    df = load_manifest(manifest)
+    ds = FieldDataset(df, store, window=7, input_size_px=(STORE_W, STORE_H))
+    labelled = df["left_to_object_mm"].notna() | df["right_to_object_mm"].notna()
+    assert 0 < len(ds) == int(labelled.sum()) < len(df)
+    sample = ds[0]
+    assert sample["images"].shape == (7, 2, STORE_H, STORE_W) and sample["images"].dtype == torch.float32
+    assert 0.0 <= float(sample["images"].min()) and float(sample["images"].max()) <= 1.0
+    assert sample["K_px"].shape == (2, 3, 3)
+    assert sample["T_cam0_from_cam_m"].shape == (2, 4, 4)
+    assert sample["R_world_from_cam0"].shape == (3, 3)
+    assert sample["field_cam0_mm"].shape == (2, NUM_JOINTS, 3)
+    assert sample["has_target"].dtype == torch.bool and sample["has_joints"].dtype == torch.bool
+    every = FieldDataset(df, store, window=1, input_size_px=(STORE_W, STORE_H), targets_only=False)
+    assert len(every) == len(df)
+    assert every[3]["images"].shape == (1, 2, STORE_H, STORE_W)
+    loader = torch.utils.data.DataLoader(ds, batch_size=4)
+    batch = next(iter(loader))
+    assert batch["images"].shape == (4, 7, 2, STORE_H, STORE_W)
+
+
+def test_targets_in_camera0(split) -> None:
+    manifest, store, df = split
+    df = load_manifest(manifest)
+    ds = FieldDataset(df, store, window=1, input_size_px=(16, 20), targets_only=False)
+    checked = 0
+    for i in range(len(df)):
+        s = ds[i]
+        row = df.iloc[i]
+        T0 = np.asarray(row["cam0_T_world_from_cam_mm"]).reshape(4, 4)
+        T1 = np.asarray(row["cam1_T_world_from_cam_mm"]).reshape(4, 4)
+        R0 = s["R_world_from_cam0"].double().numpy()
+        np.testing.assert_allclose(R0, T0[:3, :3], atol=1e-6)
+        for h, hand in enumerate(("left", "right")):
+            label = row[f"{hand}_to_object_mm"]
+            assert bool(s["has_target"][h]) == (label is not None)
+            if label is not None:
+                back = rotate_vectors(T0[:3, :3], s["field_cam0_mm"][h].double().numpy())
+                np.testing.assert_allclose(back, np.asarray(label).reshape(21, 3), atol=1e-3)
+                checked += 1
+            else:
+                assert float(s["field_cam0_mm"][h].abs().sum()) == 0.0
+            lm = row[f"{hand}_landmarks_world_mm"]
+            assert bool(s["has_joints"][h]) == (lm is not None)
+            if lm is not None:
+                back = camera_to_world(T0, s["joints_cam0_mm"][h].double().numpy())
+                np.testing.assert_allclose(back, np.asarray(lm).reshape(21, 3), atol=1e-2)
+        rel = inverse_transform(T0) @ T1
+        T = s["T_cam0_from_cam_m"].double().numpy()
+        np.testing.assert_allclose(T[0], np.eye(4), atol=1e-7)
+        np.testing.assert_allclose(T[1][:3, :3], rel[:3, :3], atol=1e-6)
+        np.testing.assert_allclose(T[1][:3, 3], rel[:3, 3] / 1000.0, atol=1e-6)
+        for v, cam in enumerate(("cam0", "cam1")):
+            native = PinholeCamera(row[f"{cam}_fx_px"], row[f"{cam}_fy_px"], row[f"{cam}_cx_px"], row[f"{cam}_cy_px"],
+                                   NATIVE_W, NATIVE_H, T0)
+            np.testing.assert_allclose(s["K_px"][v].double().numpy(), native.resized(16, 20).K, atol=1e-4)
+    assert checked > 10
+
+
+def test_window_frames_and_clamping(split) -> None:
+    manifest, store, df = split
+    df = load_manifest(manifest)
+    ds = FieldDataset(df, store, window=7, input_size_px=(STORE_W, STORE_H), targets_only=False)
+    rec = np.load(store / "SUB000" / "obj0_1" / "headset1.npy")
+    frames = json.loads((store / "SUB000" / "obj0_1" / "frames.json").read_text())
+    for i in (0, 5, 11):  # first frame (clamped before), middle, last (clamped after)
+        f = int(df["frame_index"].iloc[i])
+        imgs = ds[i]["images"].numpy()
+        for t, k in enumerate(range(-3, 4)):
+            want = min(max(f + STRIDE * k, frames[0]), frames[-1])
+            np.testing.assert_allclose(imgs[t, 1], rec[frames.index(want)] / 255.0, atol=1e-6)
+
+
+def test_resized_images(split) -> None:
+    manifest, store, df = split
+    df = load_manifest(manifest)
+    ds = FieldDataset(df, store, window=1, input_size_px=(16, 24), targets_only=False)
+    img = ds[2]["images"].numpy()
+    assert img.shape == (1, 2, 24, 16)
+    row = np.load(store / "SUB000" / "obj0_1" / "headset0.npy")[2]
+    np.testing.assert_allclose(img[0, 0], cv2.resize(row, (16, 24), interpolation=cv2.INTER_AREA) / 255.0, atol=1e-6)
+
+
+def test_never_extracted_is_one_clear_error(tmp_path: Path) -> None:
+    rng = np.random.default_rng(1)
+    df = make_rows(rng)
+    manifest = tmp_path / "train.parquet"
+    write_manifest(df, manifest, "train", view_rule="headset0")
+    store = make_store(tmp_path / "store", df, rng, skip={"SUB001/obj1_1"})
+    with pytest.raises(KitError, match=r"sample SUB001/obj1_1:000000.*never extracted") as err:
+        FieldDataset(load_manifest(manifest), store, window=1, input_size_px=(16, 20))
+    assert str(store) in str(err.value) and "\n" not in str(err.value)
+    # a frame missing from an extracted recording
+    frames_path = store / "SUB000" / "obj0_1" / "frames.json"
+    frames_path.write_text(json.dumps([f + 1 for f in json.loads(frames_path.read_text())]))
+    with pytest.raises(KitError, match=r"sample SUB000/obj0_1:000000: frame 0 .*never extracted"):
+        FieldDataset(load_manifest(manifest), store, window=1, input_size_px=(16, 20))
+    with pytest.raises(KitError, match="not a frame store"):
+        FieldDataset(load_manifest(manifest), tmp_path / "nowhere", window=1, input_size_px=(16, 20))
