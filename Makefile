@@ -17,7 +17,9 @@ MANIFEST  ?= $(MIRROR)/train_manifest.jsonl
 TEST_MANIFEST ?= $(MIRROR)/test_manifest.jsonl
 MESHES    ?= $(MIRROR)/objects
 SEED      ?= 0
-FPS       ?= 10
+# Sampling rate: the official baseline's 10 fps on a real mirror; 20 fps on the synthetic
+# default, so that its few recordings give the tiny CPU models enough training targets.
+FPS       ?= $(if $(filter $(OUT)/mirror,$(MIRROR)),20,10)
 VIEW_RULE ?= headset0
 MAX_SIDE  ?= 256
 WORKERS   ?= 2

@@ -32,6 +32,9 @@ class ModelConfig:
     backbone_embed_dim: int | None = None
     backbone_depth: int | None = None
     backbone_num_heads: int | None = None
+    #: ViT patch size override (None: the architecture's 16); a smaller patch gives a
+    #: tiny CPU input more tokens.
+    backbone_patch_size: int | None = None
     #: Width of the tokens, decoder and heads.
     embed_dim: int = 256
     decoder_layers: int = 2
@@ -74,6 +77,8 @@ class ModelConfig:
             out["depth"] = self.backbone_depth
         if self.backbone_num_heads is not None:
             out["num_heads"] = self.backbone_num_heads
+        if self.backbone_patch_size is not None:
+            out["patch_size"] = self.backbone_patch_size
         return out
 
 

@@ -9,8 +9,11 @@ adds switched on by the variant:
   is ``f̂dir``.
 - ``temporal7``: window 7; the six neighbouring pairs are summarised per hand
   (:mod:`show3d_kit.models.temporal`) and join the decoder's memory.
-- ``twoview_endpoints``: adds :mod:`show3d_kit.models.twoview`; the output field
-  is ``1000 ê_coarse - p̂``.
+- ``twoview_endpoints``: adds :mod:`show3d_kit.models.twoview`; the coarse field
+  ``1000 ê_coarse - p̂`` and the direct field are fused per joint by a learned
+  convex weight ``w_c = sigmoid(MLP(joint representation))`` (``f = w_c f̂dir +
+  (1 - w_c) f̂coarse``; the kit's design, the twin of the full model's direct-epipolar
+  parent), so that the row keeps the direct prediction as a fallback.
 - ``full_jssr``: adds the epipolar search and parent (``eq:epipolar``), the shared
   support (``eq:support``), the learned surface selection (``eq:pair-feature``,
   ``eq:surface-score``, ``eq:surface-endpoint``) and the gate (``eq:final``,
@@ -31,7 +34,7 @@ from show3d_kit.models.batch import check_inputs, check_targets
 from show3d_kit.models.decoder import JointQueryDecoder
 from show3d_kit.models.epipolar import EpipolarStage
 from show3d_kit.models.gate import ResidualGate, gated_field
-from show3d_kit.models.heads import JointFieldHeads
+from show3d_kit.models.heads import JointFieldHeads, mlp
 from show3d_kit.models.losses import masked_mean_l2, surface_loss
 from show3d_kit.models.model_config import ModelConfig
 from show3d_kit.models.precision import float32_region
@@ -75,6 +78,8 @@ class StereoJointNet(nn.Module):
         self.decoder = JointQueryDecoder(D, config.decoder_heads, config.decoder_layers, config.dropout)
         self.heads = JointFieldHeads(D, hidden, config.depth_prior_m)
         self.twoview = TwoViewEndpoints(D, hidden, config.depth_prior_m) if use_twoview else None
+        #: Per-joint convex weight of the direct and coarse fields (two-view row only).
+        self.coarse_weight = mlp(D, hidden, 1) if use_twoview and not use_geometry else None
         if use_geometry:
             self.epipolar: EpipolarStage | None = EpipolarStage(D, hidden, config.epipolar_log_depth_half_range)
             self.surface: SurfaceSelector | None = SurfaceSelector(D, hidden, config.use_aux_candidate_logits)
@@ -141,8 +146,11 @@ class StereoJointNet(nn.Module):
         out["endpoint_coarse_cam0_m"] = tv.endpoint_cam0_m
         field_coarse = MM_PER_M * tv.endpoint_cam0_m - joints
         out["field_coarse_cam0_mm"] = field_coarse
-        out["field_cam0_mm"] = field_coarse
         if self.epipolar is None:
+            assert self.coarse_weight is not None
+            w = torch.sigmoid(self.coarse_weight(rep)[..., 0])[..., None]
+            out["coarse_weight"] = w[..., 0]
+            out["field_cam0_mm"] = w * field_dir + (1 - w) * field_coarse
             return out
 
         assert self.surface is not None and self.gate is not None
