@@ -14,7 +14,6 @@ is given.
 
 from __future__ import annotations
 
-import json
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +25,7 @@ import pandas as pd
 from show3d_kit.clean.checks import FRAME, SCOPES
 from show3d_kit.constants import HANDS
 from show3d_kit.data.schema import label_column, read_manifest
+from show3d_kit.data.mirror import load_json
 from show3d_kit.errors import KitError
 
 TRUTH_KEYS = ("sample_id", "scope", "kind")
@@ -51,12 +51,7 @@ class CleanScore:
 def read_truth(path: str | Path) -> list[dict[str, Any]]:
     """The truth entries, each checked for its keys and scope."""
     path = Path(path)
-    if not path.is_file():
-        raise KitError("truth file not found", path=path)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as err:
-        raise KitError(f"not valid JSON ({err})", path=path) from None
+    doc = load_json(path, "truth file")
     entries = doc.get("inconsistencies") if isinstance(doc, dict) else None
     if not isinstance(entries, list):
         raise KitError('expected an object with an "inconsistencies" list', path=path)
