@@ -17,9 +17,10 @@ MANIFEST  ?= $(MIRROR)/train_manifest.jsonl
 TEST_MANIFEST ?= $(MIRROR)/test_manifest.jsonl
 MESHES    ?= $(MIRROR)/objects
 SEED      ?= 0
-# Sampling rate: the official baseline's 10 fps on a real mirror; 20 fps on the synthetic
-# default, so that its few recordings give the tiny CPU models enough training targets.
-FPS       ?= $(if $(filter $(OUT)/mirror,$(MIRROR)),20,10)
+# Sampling rate: the official baseline's 10 fps on a real mirror; 30 fps on the synthetic
+# default, so that its few recordings give the tiny CPU models enough training targets
+# (20 fps gave 4-6 mm worse eval ADE per variant than 30 fps on the seed-0 default; see README).
+FPS       ?= $(if $(filter $(OUT)/mirror,$(MIRROR)),30,10)
 VIEW_RULE ?= headset0
 MAX_SIDE  ?= 256
 WORKERS   ?= 2
@@ -123,7 +124,8 @@ $(SUBMISSION): $(ENS)/test_ensemble.npz $(TEST_MANIFEST)
 package: $(SUBMISSION) ## the official submission zip (predictions.jsonl at its root) + report, validated
 
 $(OUT)/report/index.html: $(TRAINALL) $(SPLIT) $(STORE)
-	$(KIT) report --results $(OUT)/results --eval $(OUT)/split/eval.parquet --store $(OUT)/store --out $(OUT)/report --frames 4
+	$(KIT) report --results $(OUT)/results --eval $(OUT)/split/eval.parquet --store $(OUT)/store --out $(OUT)/report --frames 4 \
+	  $(if $(wildcard $(ENS)/eval_ensemble.npz),--pred expert_ensemble=$(ENS)/eval_ensemble.npz)
 
 report: $(OUT)/report/index.html ## HTML report: ablation table, error plots, overlays (report/index.html)
 

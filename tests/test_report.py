@@ -135,8 +135,9 @@ def setup(tmp_path_factory):
     write_predictions(results / "dino_direct" / "predictions.npz", ids, zeros, ones, {"made_by": "dino_direct"})
     np.savez(results / "history.npz", loss=np.arange(3.0))  # an npz that is not a prediction file
     pd.DataFrame({
-        "Method": ["DINO-Direct", "+ Full JSSR"], "Left": [30.0, 20.0], "Right": [31.0, 21.0],
-        "Mean ADE (mm)": [30.5, 20.5], "Acc@10 (%)": [10.0, 20.0],
+        "method": ["DINO-Direct", "+ Full JSSR"], "key": ["dino_direct", "full_jssr"],
+        "left_ade_mm": [30.0, 20.0], "right_ade_mm": [31.0, 21.0],
+        "mean_ade_mm": [30.5, 20.5], "acc10_percent": [10.0, 20.0],
     }).to_csv(results / "ablation.csv", index=False)
     (results / "ablation.md").write_text("| Method | Left |\n|---|---|\n")
     out = tmp / "report"
@@ -325,6 +326,6 @@ def test_discovered_predictions_of_another_set_are_skipped(setup, tmp_path: Path
     page = index.read_text()
     assert "shares no sample with the evaluation manifest" in page
     assert not list((tmp_path / "r" / "overlays").glob("*.png"))
-    with pytest.raises(KitError, match="columns missing: Acc@10"):
-        (results / "ablation.csv").write_text("Method,Left,Right,Mean ADE (mm)\nA,1,2,3\n")
+    with pytest.raises(KitError, match="columns missing: acc10_percent"):
+        (results / "ablation.csv").write_text("method,left_ade_mm,right_ade_mm,mean_ade_mm\nA,1,2,3\n")
         make_report(results, s["eval"], s["store"], tmp_path / "r", {"mine": good})

@@ -33,6 +33,11 @@ ABLATION_CSV = "ablation.csv"
 ABLATION_MD = "ablation.md"
 #: The columns ``train-all`` writes (the paper's Table 1 without the LB score).
 ABLATION_COLUMNS: tuple[str, ...] = ("Method", "Left", "Right", "Mean ADE (mm)", "Acc@10 (%)")
+#: ``ablation.csv``'s columns (training.ablation.CSV_COLUMNS) behind the report's display names.
+CSV_TO_DISPLAY: dict[str, str] = {
+    "method": "Method", "left_ade_mm": "Left", "right_ade_mm": "Right",
+    "mean_ade_mm": "Mean ADE (mm)", "acc10_percent": "Acc@10 (%)",
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,12 +103,13 @@ def read_ablation_table(results_dir: Path) -> pd.DataFrame:
         table = pd.read_csv(io.StringIO(path.read_text(encoding="utf-8")))
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
         raise KitError(f"not a readable CSV ({str(err).splitlines()[0]})", path=path) from None
-    missing = [c for c in ABLATION_COLUMNS if c not in table.columns]
+    missing = [c for c in CSV_TO_DISPLAY if c not in table.columns]
     if missing:
         raise KitError(
-            f"columns missing: {', '.join(missing)} (expected {', '.join(ABLATION_COLUMNS)})", path=path
+            f"columns missing: {', '.join(missing)} (expected {', '.join(CSV_TO_DISPLAY)}, as train-all writes)",
+            path=path,
         )
-    return table
+    return table.rename(columns=CSV_TO_DISPLAY)
 
 
 def _is_prediction_file(path: Path) -> bool:

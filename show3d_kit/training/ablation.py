@@ -63,11 +63,15 @@ def format_markdown(rows: list[dict[str, Any]], caption: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: The columns of ``ablation.csv`` (read back by the report).
+CSV_COLUMNS: tuple[str, ...] = ("method", "key", "left_ade_mm", "right_ade_mm", "mean_ade_mm", "acc10_percent",
+                                "train_seconds", "predict_seconds")
+
+
 def format_csv(rows: list[dict[str, Any]]) -> str:
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(["method", "key", "left_ade_mm", "right_ade_mm", "mean_ade_mm", "acc10_percent",
-                     "train_seconds", "predict_seconds"])
+    writer.writerow(list(CSV_COLUMNS))
     for r in rows:
         writer.writerow([r["method"], r["key"], r["left_ade_mm"], r["right_ade_mm"], r["mean_ade_mm"],
                          r["acc10_percent"], r.get("train_seconds", ""), r.get("predict_seconds", "")])
