@@ -19,7 +19,6 @@ MESHES    ?= $(MIRROR)/objects
 SEED      ?= 0
 # Sampling rate: the official baseline's 10 fps on a real mirror; 30 fps on the synthetic
 # default, so that its few recordings give the tiny CPU models enough training targets
-# (20 fps gave 4-6 mm worse eval ADE per variant than 30 fps on the seed-0 default; see README).
 FPS       ?= $(if $(filter $(OUT)/mirror,$(MIRROR)),30,10)
 VIEW_RULE ?= headset0
 MAX_SIDE  ?= 256
