@@ -18,7 +18,7 @@ TEST_MANIFEST ?= $(MIRROR)/test_manifest.jsonl
 MESHES    ?= $(MIRROR)/objects
 SEED      ?= 0
 # Sampling rate: the official baseline's 10 fps on a real mirror; 30 fps on the synthetic
-# default, so that its few recordings give the tiny CPU models enough training targets
+# default, so that its few recordings give the tiny CPU models enough training targets.
 FPS       ?= $(if $(filter $(OUT)/mirror,$(MIRROR)),30,10)
 VIEW_RULE ?= headset0
 MAX_SIDE  ?= 256

@@ -25,7 +25,7 @@ from show3d_kit.submission.frames import read_frame_list
 from show3d_kit.submission.jsonl import write_rows
 from show3d_kit.submission.predfile import write_predictions
 
-TEST_MANIFEST = Path("/work/shared/show3d-official/test_manifest_5fps_202607.jsonl")
+TEST_MANIFEST = Path(__file__).resolve().parents[2] / "shared" / "show3d-official" / "test_manifest_5fps_202607.jsonl"
 KEYS = ("left_to_object", "right_to_object")
 
 

@@ -23,7 +23,7 @@ from show3d_kit.submission.jsonl import parse_rows
 from show3d_kit.submission.package import package
 from show3d_kit.submission.predfile import read_predictions, write_predictions
 
-TEST_MANIFEST = Path("/work/shared/show3d-official/test_manifest_5fps_202607.jsonl")
+TEST_MANIFEST = Path(__file__).resolve().parents[2] / "shared" / "show3d-official" / "test_manifest_5fps_202607.jsonl"
 
 
 def straightforward(pred: Path, out: Path) -> None:

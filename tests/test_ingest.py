@@ -18,7 +18,7 @@ from show3d_kit.data.schema import read_manifest, stack_column
 from show3d_kit.errors import KitError
 from tests import handmade_mirror as hm
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "show3d-official"
+from tests.shared_paths import OFFICIAL as SHARED
 
 
 @pytest.fixture(scope="module")

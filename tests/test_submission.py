@@ -16,7 +16,7 @@ from show3d_kit.submission.jsonl import parse_rows, write_rows
 from show3d_kit.submission.predfile import read_predictions, write_predictions
 from show3d_kit.submission.validate import validate_submission
 
-TEST_MANIFEST = Path("/work/shared/show3d-official/test_manifest_5fps_202607.jsonl")
+from tests.shared_paths import TEST_MANIFEST
 HANDS = ("left", "right")
 
 

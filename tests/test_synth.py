@@ -27,7 +27,7 @@ TINY = SynthConfig(width_px=64, height_px=80, frames_per_recording=48, train_sub
                    test_recordings=1, objects=("mug", "keyboard"), t_column_fraction=0.5,
                    synthesized_runs=1.0, hand_null_runs=0.5, inconsistencies_min_per_kind=1,
                    inconsistency_margin_samples=1)
-OFFICIAL_MESHES = Path("/work/shared/show3d-official/objects")
+from tests.shared_paths import OFFICIAL_MESHES
 
 
 @pytest.fixture(scope="module")
