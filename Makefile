@@ -57,8 +57,9 @@ venv: $(STAMP) ## create .venv and install the kit with its pinned dependencies
 test: $(STAMP) ## run the test suite
 	$(PY) -m pytest
 
-$(MIRROR)/train_manifest.jsonl: | $(STAMP)
-	$(KIT) synth --out $(MIRROR) --seed $(SEED) --force
+# Only the default (synthetic) mirror is ever generated: a real MIRROR is never written to.
+$(OUT)/mirror/train_manifest.jsonl $(OUT)/mirror/test_manifest.jsonl &: | $(STAMP)
+	$(KIT) synth --out $(OUT)/mirror --seed $(SEED) --force
 
 $(RAW): $(MANIFEST) | $(STAMP)
 	$(KIT) ingest --root $(MIRROR) --manifest $(MANIFEST) --fps $(FPS) --meshes $(MESHES) --view-rule $(VIEW_RULE) --out $@
