@@ -207,7 +207,7 @@ def ingest(
     df = pd.DataFrame(rows)
     config = {"root": str(root), "manifest": str(manifest), "fps": fps, "view_rule": view_rule,
               "meshes_dir": str(meshes.meshes_dir)}
-    write_manifest(df, out, "raw", view_rule=view_rule, mirror_root=root,
+    write_manifest(df, out, "raw", view_rule=view_rule, mirror_root=root.resolve(),
                    provenance=provenance(config, {"manifest": manifest}))
     has = {h: int(df[f"{h}_to_object_mm"].notna().sum()) for h in HANDS}
     return IngestSummary(
