@@ -23,7 +23,8 @@ N_FRAMES = 36
 W, H = 32, 40
 
 
-def _rotation(rng: np.random.Generator) -> np.ndarray:
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    """A uniformly random proper rotation (shared by the tests)."""
     q, r = np.linalg.qr(rng.normal(size=(3, 3)))
     q = q * np.sign(np.diag(r))
     if np.linalg.det(q) < 0:
@@ -59,7 +60,7 @@ def write(root: Path, seed: int = 0) -> dict:
             by_index = {}
             for f in range(N_FRAMES):
                 T = np.eye(4)
-                T[:3, :3] = _rotation(rng)
+                T[:3, :3] = random_rotation(rng)
                 T[:3, 3] = rng.normal(size=3) * 50 + (0 if view == "headset0" else 100)
                 synth = (view == "headset0" and f == 12) or (view == "headset1" and f == 18)
                 by_index[str(f)] = {"T_WorldFromCamera": T.tolist(), "is_synthesized": synth}
@@ -71,7 +72,7 @@ def write(root: Path, seed: int = 0) -> dict:
         poses = {}
         hands = {}
         for f in range(N_FRAMES):
-            R = _rotation(rng)
+            R = random_rotation(rng)
             t = rng.normal(size=3) * 100
             conf_obj = 0.9
             if f == 24:

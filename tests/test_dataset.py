@@ -21,17 +21,11 @@ from show3d_kit.errors import KitError
 from show3d_kit.geometry.camera import PinholeCamera, camera_to_world, inverse_transform, rotate_vectors
 from show3d_kit.training.dataset import FieldDataset, load_manifest
 
+from tests.handmade_mirror import random_rotation  # noqa: E402
+
 NATIVE_W, NATIVE_H = 64, 80
 STORE_W, STORE_H = 32, 40
 STRIDE = 6
-
-
-def random_rotation(rng: np.random.Generator) -> np.ndarray:
-    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
-    q = q * np.sign(np.diag(r))
-    if np.linalg.det(q) < 0:
-        q[:, 0] = -q[:, 0]
-    return q
 
 
 def _pose(rng: np.random.Generator) -> np.ndarray:

@@ -78,7 +78,7 @@ def test_indexed_rule_equals_brute_force_bitwise():
     rng = np.random.default_rng(3)
     V = rng.normal(size=(2000, 3)) * 50
     V[7] = V[3]  # an exact tie: argmin keeps the lower index
-    R = np.stack([hm._rotation(rng) for _ in range(40)])
+    R = np.stack([hm.random_rotation(rng) for _ in range(40)])
     R[5] *= 1.3  # not a rotation: still exact
     R[6] = np.diag([1.0, 1.0, 0.0])  # singular: falls back
     t = rng.normal(size=(40, 3)) * 100

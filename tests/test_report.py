@@ -28,17 +28,11 @@ from show3d_kit.report.overlays import GT_BGR, PRED_BGR, camera_of, draw_overlay
 from show3d_kit.report.report import choose_frames, make_report
 from show3d_kit.submission.predfile import write_predictions
 
+from tests.handmade_mirror import random_rotation
+
 NATIVE_W, NATIVE_H = 64, 80
 STORE_W, STORE_H = 32, 40
 FRAMES_PER_REC = 4
-
-
-def _rotation(rng: np.random.Generator) -> np.ndarray:
-    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
-    q = q * np.sign(np.diag(r))
-    if np.linalg.det(q) < 0:
-        q[:, 0] = -q[:, 0]
-    return q
 
 
 def grid_joints_cam(hand: int) -> np.ndarray:
@@ -54,7 +48,7 @@ def make_rows(rng: np.random.Generator) -> pd.DataFrame:
         for k in range(FRAMES_PER_REC):
             frame = 6 * k
             T0 = np.eye(4)
-            T0[:3, :3] = _rotation(rng)
+            T0[:3, :3] = random_rotation(rng)
             T0[:3, 3] = rng.normal(scale=300.0, size=3)
             rel = np.eye(4)
             rel[:3, 3] = [60.0, 0.0, 0.0]
