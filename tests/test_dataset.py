@@ -79,8 +79,9 @@ def make_rows(rng: np.random.Generator, recordings: int = 2, frames: int = 12, u
     return pd.DataFrame(rows)
 
 
-def make_store(root: Path, df: pd.DataFrame, rng: np.random.Generator, *, skip: set[str] = frozenset()) -> Path:
-    """A frame store holding every row's frame (random uint8 frames) except recordings in ``skip``."""
+def make_store(root: Path, df: pd.DataFrame, rng: np.random.Generator, *, skip: set[str] = frozenset(),
+               high: int = 256) -> Path:
+    """A frame store holding every row's frame (random uint8 frames below ``high``) except recordings in ``skip``."""
     root.mkdir(parents=True, exist_ok=True)
     (root / "store.json").write_text(json.dumps({
         "width_px": STORE_W, "height_px": STORE_H, "source_width_px": NATIVE_W, "source_height_px": NATIVE_H,
@@ -93,7 +94,7 @@ def make_store(root: Path, df: pd.DataFrame, rng: np.random.Generator, *, skip: 
         folder.mkdir(parents=True)
         frames = sorted(int(f) for f in group["frame_index"])
         for view in ("headset0", "headset1"):
-            np.save(folder / f"{view}.npy", rng.integers(0, 256, size=(len(frames), STORE_H, STORE_W), dtype=np.uint8))
+            np.save(folder / f"{view}.npy", rng.integers(0, high, size=(len(frames), STORE_H, STORE_W), dtype=np.uint8))
         (folder / "frames.json").write_text(json.dumps(frames))
     return root
 

@@ -29,9 +29,9 @@ from show3d_kit.report.report import choose_frames, make_report
 from show3d_kit.submission.predfile import write_predictions
 
 from tests.handmade_mirror import random_rotation
+from tests.test_dataset import NATIVE_H, NATIVE_W, STORE_H, STORE_W
+from tests.test_dataset import make_store as make_dataset_store
 
-NATIVE_W, NATIVE_H = 64, 80
-STORE_W, STORE_H = 32, 40
 FRAMES_PER_REC = 4
 
 
@@ -76,19 +76,8 @@ def make_rows(rng: np.random.Generator) -> pd.DataFrame:
 
 
 def make_store(root: Path, df: pd.DataFrame, rng: np.random.Generator) -> Path:
-    root.mkdir(parents=True)
-    (root / "store.json").write_text(json.dumps({
-        "width_px": STORE_W, "height_px": STORE_H, "source_width_px": NATIVE_W, "source_height_px": NATIVE_H,
-        "stride": 6, "window": 7,
-    }))
-    for (subject, scene), group in df.groupby(["subject_id", "scene_id"]):
-        folder = root / subject / scene
-        folder.mkdir(parents=True)
-        frames = sorted(int(f) for f in group["frame_index"])
-        for view in ("headset0", "headset1"):
-            np.save(folder / f"{view}.npy", rng.integers(0, 200, size=(len(frames), STORE_H, STORE_W), dtype=np.uint8))
-        (folder / "frames.json").write_text(json.dumps(frames))
-    return root
+    """The dataset tests' store builder, with frames kept below 200 grey levels."""
+    return make_dataset_store(root, df, rng, high=200)
 
 
 def crafted_prediction(df: pd.DataFrame, rng: np.random.Generator) -> tuple[dict, dict, np.ndarray]:
