@@ -114,6 +114,14 @@ def load_json(path: Path, what: str) -> Any:
         raise KitError(f"{what} is not valid JSON (line {err.lineno}, column {err.colno}: {err.msg})", path=path) from None
 
 
+def load_json_object(path: Path, what: str) -> dict[str, Any]:
+    """:func:`load_json` for files whose top level must be a JSON object."""
+    doc = load_json(path, what)
+    if not isinstance(doc, dict):
+        raise KitError(f"{what} is not a JSON object", path=path)
+    return doc
+
+
 def _frame_key(key: str, path: Path) -> int:
     try:
         return int(key)
@@ -133,9 +141,7 @@ def _matrix(value: Any, shape: tuple[int, ...], path: Path, where: str) -> np.nd
 
 def read_calibration(path: Path) -> Calibration:
     """Read ``camera_calibration/headsetN.json`` (PinholePlane, per-frame ``T_WorldFromCamera``)."""
-    doc = load_json(path, "camera calibration")
-    if not isinstance(doc, dict):
-        raise KitError("camera calibration is not a JSON object", path=path)
+    doc = load_json_object(path, "camera calibration")
     model = doc.get("DistortionModel")
     if model != "PinholePlane":
         raise KitError(f"DistortionModel is {model!r}, expected 'PinholePlane' (undistorted videos)", path=path)
@@ -162,9 +168,7 @@ def read_calibration(path: Path) -> Calibration:
 
 def read_object_poses(path: Path) -> dict[int, ObjectPose]:
     """Read ``object_pose.json``; ``t`` may be given as 3 or as 3x1."""
-    doc = load_json(path, "object pose")
-    if not isinstance(doc, dict):
-        raise KitError("object pose file is not a JSON object", path=path)
+    doc = load_json_object(path, "object pose")
     out: dict[int, ObjectPose] = {}
     for key, entry in doc.items():
         idx = _frame_key(key, path)
@@ -185,9 +189,7 @@ def read_object_poses(path: Path) -> dict[int, ObjectPose]:
 
 def read_hand_poses(path: Path) -> dict[int, HandFrame]:
     """Read ``hand_pose.json`` (v2): left is key "0", right "1"; null landmarks and absent keys kept as such."""
-    doc = load_json(path, "hand pose")
-    if not isinstance(doc, dict):
-        raise KitError("hand pose file is not a JSON object", path=path)
+    doc = load_json_object(path, "hand pose")
     out: dict[int, HandFrame] = {}
     for key, entry in doc.items():
         idx = _frame_key(key, path)
@@ -214,9 +216,7 @@ def read_hand_poses(path: Path) -> dict[int, HandFrame]:
 
 def read_frame_info(path: Path) -> dict[str, Any]:
     """``metadata/frame_info.json``: its content is not documented officially; returned as parsed."""
-    doc = load_json(path, "frame info")
-    if not isinstance(doc, dict):
-        raise KitError("frame info is not a JSON object", path=path)
+    doc = load_json_object(path, "frame info")
     return doc
 
 
