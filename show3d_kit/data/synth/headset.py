@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from show3d_kit.data.synth.config import SynthConfig
+from show3d_kit.geometry.camera import intrinsic_matrix
 
 
 @dataclass(frozen=True)
@@ -30,7 +31,7 @@ class Intrinsics:
 
     @property
     def K(self) -> np.ndarray:
-        return np.array([[self.fx_px, 0.0, self.cx_px], [0.0, self.fy_px, self.cy_px], [0.0, 0.0, 1.0]])
+        return intrinsic_matrix(self.fx_px, self.fy_px, self.cx_px, self.cy_px)
 
 
 def intrinsics(config: SynthConfig) -> Intrinsics:
