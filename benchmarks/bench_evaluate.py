@@ -25,7 +25,12 @@ from show3d_kit.submission.frames import read_frame_list
 from show3d_kit.submission.jsonl import write_rows
 from show3d_kit.submission.predfile import write_predictions
 
-TEST_MANIFEST = Path(__file__).resolve().parents[2] / "shared" / "show3d-official" / "test_manifest_5fps_202607.jsonl"
+TEST_MANIFEST = (
+    Path(__file__).resolve().parents[2]
+    / "shared"
+    / "show3d-official"
+    / "test_manifest_5fps_202607.jsonl"
+)
 KEYS = ("left_to_object", "right_to_object")
 
 
@@ -35,8 +40,12 @@ def straightforward(pred_path: Path, labels_path: Path) -> dict:
     with open(labels_path) as fh:
         for line in fh:
             d = json.loads(line)
-            labels[d["sample_id"]] = {k: None if d.get(k) is None else np.asarray(d[k], dtype=np.float64) for k in KEYS}
-    sums = {k: [0.0, 0, 0, 0, 0, 0, 0] for k in KEYS}  # err, joints, <=10, <=50, <=100, predicted, targets
+            labels[d["sample_id"]] = {
+                k: None if d.get(k) is None else np.asarray(d[k], dtype=np.float64) for k in KEYS
+            }
+    sums = {
+        k: [0.0, 0, 0, 0, 0, 0, 0] for k in KEYS
+    }  # err, joints, <=10, <=50, <=100, predicted, targets
     for k in KEYS:
         sums[k][6] = sum(1 for v in labels.values() if v[k] is not None)
     with open(pred_path) as fh:
@@ -57,8 +66,16 @@ def straightforward(pred_path: Path, labels_path: Path) -> dict:
                 s[3] += int((e <= 50).sum())
                 s[4] += int((e <= 100).sum())
                 s[5] += 1
-    return {k: {"ade_mm": s[0] / s[1], "acc@10mm": s[2] / s[1], "acc@50mm": s[3] / s[1], "acc@100mm": s[4] / s[1],
-                "recall": s[5] / s[6]} for k, s in sums.items()}
+    return {
+        k: {
+            "ade_mm": s[0] / s[1],
+            "acc@10mm": s[2] / s[1],
+            "acc@50mm": s[3] / s[1],
+            "acc@100mm": s[4] / s[1],
+            "recall": s[5] / s[6],
+        }
+        for k, s in sums.items()
+    }
 
 
 def main() -> None:
@@ -78,9 +95,25 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         keep = has["left"] | has["right"]
-        write_rows(tmp / "labels.jsonl", ids[keep], {h: gt[h][keep] for h in gt}, {h: has[h][keep] for h in gt})
-        write_rows(tmp / "predictions.jsonl", ids[keep], {h: pred[h][keep] for h in gt}, {h: mask[h][keep] for h in gt})
-        write_predictions(tmp / "p.npz", ids[keep], {h: pred[h][keep] for h in gt}, {h: mask[h][keep] for h in gt}, {"made_by": "bench"})
+        write_rows(
+            tmp / "labels.jsonl",
+            ids[keep],
+            {h: gt[h][keep] for h in gt},
+            {h: has[h][keep] for h in gt},
+        )
+        write_rows(
+            tmp / "predictions.jsonl",
+            ids[keep],
+            {h: pred[h][keep] for h in gt},
+            {h: mask[h][keep] for h in gt},
+        )
+        write_predictions(
+            tmp / "p.npz",
+            ids[keep],
+            {h: pred[h][keep] for h in gt},
+            {h: mask[h][keep] for h in gt},
+            {"made_by": "bench"},
+        )
         mb = sum((tmp / f).stat().st_size for f in ("labels.jsonl", "predictions.jsonl")) / 1e6
         print(f"{int(keep.sum())} frames, {mb:.1f} MB of JSON lines")
 
@@ -97,11 +130,17 @@ def main() -> None:
         t_full, _ = best(lambda: evaluate(tmp / "predictions.jsonl", tmp / "labels.jsonl"))
         t_npz, res_npz = best(lambda: evaluate(tmp / "p.npz", tmp / "labels.jsonl", by=()))
         worst = max(abs(res["fields"][k][m] - v) for k, d in ref.items() for m, v in d.items())
-        worst_npz = max(abs(res_npz["fields"][k][m] - v) for k, d in ref.items() for m, v in d.items())
+        worst_npz = max(
+            abs(res_npz["fields"][k][m] - v) for k, d in ref.items() for m, v in d.items()
+        )
         assert worst < 1e-6 and worst_npz < 1e-6, (worst, worst_npz)
         print(f"straightforward json.loads + numpy loop: {t_base:.3f} s")
-        print(f"kit evaluate (jsonl vs jsonl, no breakdowns): {t_kit:.3f} s  -> ratio {t_base / t_kit:.1f}x")
-        print(f"kit evaluate (jsonl vs jsonl, with breakdowns + ACC): {t_full:.3f} s -> ratio {t_base / t_full:.1f}x")
+        print(
+            f"kit evaluate (jsonl vs jsonl, no breakdowns): {t_kit:.3f} s  -> ratio {t_base / t_kit:.1f}x"
+        )
+        print(
+            f"kit evaluate (jsonl vs jsonl, with breakdowns + ACC): {t_full:.3f} s -> ratio {t_base / t_full:.1f}x"
+        )
         print(f"kit evaluate (npz vs jsonl): {t_npz:.3f} s")
         print(f"largest metric difference: {worst:.2e} (jsonl), {worst_npz:.2e} (npz)")
 

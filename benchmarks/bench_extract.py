@@ -26,7 +26,9 @@ from show3d_kit.data.schema import read_manifest
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--manifest", type=Path, required=True)
     ap.add_argument("--root", type=Path)
     ap.add_argument("--max-side", type=int, default=256)
@@ -36,11 +38,15 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        extract(args.manifest, Path(tmp) / "store", root=root, max_side=args.max_side, progress=False)
+        extract(
+            args.manifest, Path(tmp) / "store", root=root, max_side=args.max_side, progress=False
+        )
         t_extract = time.perf_counter() - t0
         last = {}
         for folder in (Path(tmp) / "store").glob("*/*"):
-            last[(folder.parent.name, folder.name)] = max(json.loads((folder / FRAMES_FILE).read_text()))
+            last[(folder.parent.name, folder.name)] = max(
+                json.loads((folder / FRAMES_FILE).read_text())
+            )
 
     decoded = 0
     t0 = time.perf_counter()

@@ -24,7 +24,9 @@ from show3d_kit.data.schema import read_manifest, stack_column
 SHARED_OBJECTS = Path(__file__).resolve().parents[2] / "shared" / "show3d-official" / "objects"
 
 
-def workload_from_manifest(manifest: Path, meshes: Path) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+def workload_from_manifest(
+    manifest: Path, meshes: Path
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
     df = read_manifest(manifest, ("raw", "clean", "train", "eval"))
     jobs = []
     for alias, group in df.groupby("object_alias"):
@@ -40,7 +42,9 @@ def workload_from_manifest(manifest: Path, meshes: Path) -> list[tuple[np.ndarra
     return jobs
 
 
-def workload_synthetic(frames: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+def workload_synthetic(
+    frames: int, seed: int = 0
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
     rng = np.random.default_rng(seed)
     jobs = []
     for path in sorted(SHARED_OBJECTS.glob("*.glb")):
@@ -48,11 +52,14 @@ def workload_synthetic(frames: int, seed: int = 0) -> list[tuple[np.ndarray, np.
         q = rng.normal(size=(frames, 4))
         q /= np.linalg.norm(q, axis=1, keepdims=True)
         w, x, y, z = q.T
-        R = np.stack([
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ], 1)
+        R = np.stack(
+            [
+                np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+                np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+                np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+            ],
+            1,
+        )
         t = rng.normal(size=(frames, 3)) * 300
         J = t[:, None] + rng.normal(size=(frames, 21, 3)) * 120
         jobs.append((V, R, t, J))
@@ -60,16 +67,27 @@ def workload_synthetic(frames: int, seed: int = 0) -> list[tuple[np.ndarray, np.
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--manifest", type=Path)
     ap.add_argument("--meshes", type=Path)
-    ap.add_argument("--frames", type=int, default=400, help="frames per official mesh (synthetic workload)")
+    ap.add_argument(
+        "--frames", type=int, default=400, help="frames per official mesh (synthetic workload)"
+    )
     args = ap.parse_args()
-    jobs = workload_from_manifest(args.manifest, args.meshes) if args.manifest else workload_synthetic(args.frames)
+    jobs = (
+        workload_from_manifest(args.manifest, args.meshes)
+        if args.manifest
+        else workload_synthetic(args.frames)
+    )
     n = sum(len(j[1]) for j in jobs)
 
     t0 = time.perf_counter()
-    slow = [np.stack([fields_brute_force(V, R[i], t[i], J[i]) for i in range(len(R))]) for V, R, t, J in jobs]
+    slow = [
+        np.stack([fields_brute_force(V, R[i], t[i], J[i]) for i in range(len(R))])
+        for V, R, t, J in jobs
+    ]
     t_brute = time.perf_counter() - t0
 
     t0 = time.perf_counter()

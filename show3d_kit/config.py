@@ -66,7 +66,9 @@ def _check_type(value: Any, annotation: Any, where: str, path: Path | None) -> A
     return value
 
 
-def from_dict(cls: type[T], data: dict[str, Any], *, path: Path | None = None, where: str = "") -> T:
+def from_dict(
+    cls: type[T], data: dict[str, Any], *, path: Path | None = None, where: str = ""
+) -> T:
     """Build dataclass ``cls`` from ``data``, rejecting unknown keys and wrong types."""
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
@@ -74,7 +76,8 @@ def from_dict(cls: type[T], data: dict[str, Any], *, path: Path | None = None, w
     if unknown:
         prefix = f"[{where}] " if where else ""
         raise KitError(
-            f"{prefix}unknown config key {unknown[0]!r}; known keys: {', '.join(sorted(fields))}", path=path
+            f"{prefix}unknown config key {unknown[0]!r}; known keys: {', '.join(sorted(fields))}",
+            path=path,
         )
     kwargs = {}
     for name, value in data.items():

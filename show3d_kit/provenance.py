@@ -16,11 +16,20 @@ def git_commit() -> str:
     root = Path(__file__).resolve().parent.parent
     try:
         sha = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5, check=True
+            ["git", "rev-parse", "HEAD"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
         ).stdout.strip()
         dirty = subprocess.run(
             ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=root, capture_output=True, text=True, timeout=5, check=True,
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
         ).stdout.strip()
         return sha + ("-dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
@@ -36,12 +45,16 @@ def file_sha256(path: str | Path, chunk: int = 1 << 20) -> str:
     return h.hexdigest()
 
 
-def provenance(config: dict[str, Any] | None = None, inputs: dict[str, str | Path] | None = None) -> dict[str, Any]:
+def provenance(
+    config: dict[str, Any] | None = None, inputs: dict[str, str | Path] | None = None
+) -> dict[str, Any]:
     """A record to store beside (or inside) an output."""
     return {
         "kit_version": __version__,
         "git_commit": git_commit(),
-        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "config": config or {},
-        "inputs": {name: {"path": str(p), "sha256": file_sha256(p)} for name, p in (inputs or {}).items()},
+        "inputs": {
+            name: {"path": str(p), "sha256": file_sha256(p)} for name, p in (inputs or {}).items()
+        },
     }

@@ -66,12 +66,18 @@ class SplitConfig:
         if self.clip_length_frames < 1 or self.window_stride_frames < 1:
             raise ValueError("clip_length_frames and window_stride_frames must be positive")
         if not 0.0 < self.holdout_fraction < 1.0:
-            raise ValueError(f"holdout_fraction = {self.holdout_fraction}: expected a value in (0, 1)")
+            raise ValueError(
+                f"holdout_fraction = {self.holdout_fraction}: expected a value in (0, 1)"
+            )
         if self.holdout and self.by == "clip":
-            raise ValueError("holdout lists subjects or objects: use it with by = 'subject' or 'object'")
+            raise ValueError(
+                "holdout lists subjects or objects: use it with by = 'subject' or 'object'"
+            )
 
 
-def load_split_config(path: str | Path | None, overrides: dict[str, Any] | None = None) -> SplitConfig:
+def load_split_config(
+    path: str | Path | None, overrides: dict[str, Any] | None = None
+) -> SplitConfig:
     """The config at ``path`` (or the defaults) with ``overrides`` (CLI options) on top."""
     if path is None:
         return from_dict(SplitConfig, dict(overrides or {}), where="")
@@ -86,7 +92,9 @@ def hash_unit(seed: int, key: str) -> float:
 
 def clip_ids(subjects: np.ndarray, scenes: np.ndarray, clips: np.ndarray) -> np.ndarray:
     """``<subject>/<scene>#<clip>`` for each row."""
-    return np.array([f"{s}/{c}#{int(k):05d}" for s, c, k in zip(subjects, scenes, clips)], dtype=object)
+    return np.array(
+        [f"{s}/{c}#{int(k):05d}" for s, c, k in zip(subjects, scenes, clips)], dtype=object
+    )
 
 
 def window_frames(frames: np.ndarray, lo: np.ndarray, hi: np.ndarray, stride: int) -> np.ndarray:
@@ -123,7 +131,9 @@ def _recording_bounds(df: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
     )
 
 
-def assign_sides(df: pd.DataFrame, config: SplitConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def assign_sides(
+    df: pd.DataFrame, config: SplitConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(clip_id, is_eval, kept)`` per row; ``kept`` is False where a clip split's window
     crosses into a clip of the other side."""
     subjects = df["subject_id"].astype(str).to_numpy()
@@ -154,7 +164,8 @@ def assign_sides(df: pd.DataFrame, config: SplitConfig) -> tuple[np.ndarray, np.
         unknown = sorted(set(config.holdout) - set(present))
         if unknown:
             raise KitError(
-                f"holdout {config.by}(s) not in the manifest: {', '.join(unknown)}", path=df.attrs.get("path")
+                f"holdout {config.by}(s) not in the manifest: {', '.join(unknown)}",
+                path=df.attrs.get("path"),
             )
         held = set(config.holdout)
     else:
@@ -180,7 +191,12 @@ def split_manifest(in_path: str | Path, out_dir: str | Path, config: SplitConfig
         "input": str(in_path),
         "by": config.by,
         "seed": config.seed,
-        "holdout": sorted(evals["subject_id" if config.by == "subject" else "object_alias"].astype(str).unique().tolist())
+        "holdout": sorted(
+            evals["subject_id" if config.by == "subject" else "object_alias"]
+            .astype(str)
+            .unique()
+            .tolist()
+        )
         if config.by != "clip"
         else [],
         "input_frames": int(len(df)),
@@ -195,7 +211,7 @@ def split_manifest(in_path: str | Path, out_dir: str | Path, config: SplitConfig
         "paper": {"train_targets": PAPER_TRAIN_TARGETS, "eval_targets": PAPER_EVAL_TARGETS},
         "config": to_dict(config),
     }
-    for side, part in ((TRAIN, train), (EVAL, evals)):
+    for side in (TRAIN, EVAL):
         if report[side]["targets"] == 0:
             raise KitError(
                 f"the {side} side is empty ({config.by} split, holdout_fraction {config.holdout_fraction}, "
@@ -204,12 +220,28 @@ def split_manifest(in_path: str | Path, out_dir: str | Path, config: SplitConfig
             )
     tot = report[TRAIN]["targets"] + report[EVAL]["targets"]
     report["eval_target_fraction"] = report[EVAL]["targets"] / tot
-    report["paper"]["eval_target_fraction"] = PAPER_EVAL_TARGETS / (PAPER_TRAIN_TARGETS + PAPER_EVAL_TARGETS)
+    report["paper"]["eval_target_fraction"] = PAPER_EVAL_TARGETS / (
+        PAPER_TRAIN_TARGETS + PAPER_EVAL_TARGETS
+    )
     prov = provenance({"split": to_dict(config)}, {"clean": in_path})
     view_rule = df.attrs["view_rule"]
     mirror_root = df.attrs.get("mirror_root") or None
-    write_manifest(train, out_dir / "train.parquet", TRAIN, view_rule=view_rule, mirror_root=mirror_root, provenance=prov)
-    write_manifest(evals, out_dir / "eval.parquet", EVAL, view_rule=view_rule, mirror_root=mirror_root, provenance=prov)
+    write_manifest(
+        train,
+        out_dir / "train.parquet",
+        TRAIN,
+        view_rule=view_rule,
+        mirror_root=mirror_root,
+        provenance=prov,
+    )
+    write_manifest(
+        evals,
+        out_dir / "eval.parquet",
+        EVAL,
+        view_rule=view_rule,
+        mirror_root=mirror_root,
+        provenance=prov,
+    )
     write_text_atomic(out_dir / "split_report.json", json.dumps(report, indent=2) + "\n")
     return report
 
@@ -250,7 +282,9 @@ def _split_config_of(df: pd.DataFrame) -> dict[str, Any]:
     return cfg.get("split", {}) if isinstance(cfg, dict) else {}
 
 
-def check_split(train_path: str | Path, eval_path: str | Path, *, stride_frames: int | None = None) -> list[str]:
+def check_split(
+    train_path: str | Path, eval_path: str | Path, *, stride_frames: int | None = None
+) -> list[str]:
     """Every overlap between a training and an evaluation manifest, one line each ([] if none).
 
     Always: no shared ``sample_id`` or ``clip_id``. Clip splits: no frame of a training
@@ -262,7 +296,9 @@ def check_split(train_path: str | Path, eval_path: str | Path, *, stride_frames:
     cfg_t, cfg_e = _split_config_of(train), _split_config_of(evals)
     by = cfg_t.get("by", "clip")
     if cfg_e.get("by", by) != by:
-        problems.append(f"the two files come from different splits: by {by!r} and by {cfg_e.get('by')!r}")
+        problems.append(
+            f"the two files come from different splits: by {by!r} and by {cfg_e.get('by')!r}"
+        )
     for sid in sorted(set(train["sample_id"]) & set(evals["sample_id"])):
         problems.append(f"sample {sid} is in both files")
     for cid in sorted(set(train["clip_id"]) & set(evals["clip_id"])):
@@ -274,13 +310,17 @@ def check_split(train_path: str | Path, eval_path: str | Path, *, stride_frames:
         for o in sorted(set(train["object_alias"]) & set(evals["object_alias"])):
             problems.append(f"object {o} is in both files")
     else:
-        stride = stride_frames or int(cfg_t.get("window_stride_frames", SplitConfig.window_stride_frames))
+        stride = stride_frames or int(
+            cfg_t.get("window_stride_frames", SplitConfig.window_stride_frames)
+        )
         clip_len = cfg_t.get("clip_length_frames")
         problems += _window_overlaps(train, evals, stride, clip_len)
     return problems
 
 
-def _window_overlaps(train: pd.DataFrame, evals: pd.DataFrame, stride: int, clip_len: int | None) -> list[str]:
+def _window_overlaps(
+    train: pd.DataFrame, evals: pd.DataFrame, stride: int, clip_len: int | None
+) -> list[str]:
     both = pd.concat([train.assign(_side=TRAIN), evals.assign(_side=EVAL)], ignore_index=True)
     lo, hi = _recording_bounds(both)
     win = window_frames(both["frame_index"].to_numpy(dtype=np.int64), lo, hi, stride)
@@ -311,7 +351,9 @@ def _window_overlaps(train: pd.DataFrame, evals: pd.DataFrame, stride: int, clip
             if hits.any():
                 s, other = (EVAL, TRAIN) if is_eval[i] else (TRAIN, EVAL)
                 frames = ", ".join(str(int(f)) for f in sorted(set(win[i][hits].tolist())))
-                problems.append(f"{s} sample {sample[i]}: window frame(s) {frames} inside {other} clips or {other} windows")
+                problems.append(
+                    f"{s} sample {sample[i]}: window frame(s) {frames} inside {other} clips or {other} windows"
+                )
     return problems
 
 

@@ -24,19 +24,32 @@ def _json(path: Path) -> dict:
 def summary_lines(out: Path, submission: Path) -> list[str]:
     lines = ["", "show3d-kit demo summary", "=" * 23]
     lines.append(f"raw manifest     {out / 'raw.parquet'}: {_rows(out / 'raw.parquet')}")
-    lines.append(f"clean manifest   {out / 'clean.parquet'}: {_rows(out / 'clean.parquet')}; "
-                 f"rejected {_rows(out / 'rejected.parquet')}")
+    lines.append(
+        f"clean manifest   {out / 'clean.parquet'}: {_rows(out / 'clean.parquet')}; "
+        f"rejected {_rows(out / 'rejected.parquet')}"
+    )
     split = _json(out / "split" / "split_report.json")
     if split:
-        lines.append("split            " + json.dumps({k: split[k] for k in list(split)[:6]}, default=str)[:200])
+        lines.append(
+            "split            "
+            + json.dumps({k: split[k] for k in list(split)[:6]}, default=str)[:200]
+        )
     table = out / "results" / "ablation.md"
     if table.is_file():
-        lines += ["", "ablation (synthetic eval split; ADE in mm, Acc@10 in %):", table.read_text().rstrip()]
+        lines += [
+            "",
+            "ablation (synthetic eval split; ADE in mm, Acc@10 in %):",
+            table.read_text().rstrip(),
+        ]
     ens = _json(out / "ensemble" / "eval_ensemble_metrics.json")
     if ens:
-        lines.append(f"\nexpert 50/50 ensemble on eval: mean ADE {ens['mean_ade_mm']:.2f} mm, "
-                     f"recall {ens['mean_recall']:.3f}")
-    lines.append(f"submission       {submission}" + ("" if submission.is_file() else " (not built)"))
+        lines.append(
+            f"\nexpert 50/50 ensemble on eval: mean ADE {ens['mean_ade_mm']:.2f} mm, "
+            f"recall {ens['mean_recall']:.3f}"
+        )
+    lines.append(
+        f"submission       {submission}" + ("" if submission.is_file() else " (not built)")
+    )
     report = out / "report" / "index.html"
     lines.append(f"report           {report}" + ("" if report.is_file() else " (not built)"))
     return lines

@@ -46,13 +46,14 @@ def write(root: Path, seed: int = 0) -> dict:
     verts, faces = mesh(rng)
     write_glb(root / "objects" / f"{ALIAS}.glb", verts, faces)
     manifest = []
-    expect: dict[str, dict] = {}
     for si, scene in enumerate(SCENES):
         sdir = root / "scenes" / SUBJECT / scene
         (sdir / "camera_calibration").mkdir(parents=True)
         (sdir / "metadata").mkdir(parents=True)
         for view in ("headset0", "headset1"):
-            vw = cv2.VideoWriter(str(sdir / f"{view}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 60, (W, H))
+            vw = cv2.VideoWriter(
+                str(sdir / f"{view}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 60, (W, H)
+            )
             for f in range(N_FRAMES):
                 img = np.full((H, W, 3), (f * 7 + (view == "headset1") * 100) % 256, np.uint8)
                 vw.write(img)
@@ -64,10 +65,20 @@ def write(root: Path, seed: int = 0) -> dict:
                 T[:3, 3] = rng.normal(size=3) * 50 + (0 if view == "headset0" else 100)
                 synth = (view == "headset0" and f == 12) or (view == "headset1" and f == 18)
                 by_index[str(f)] = {"T_WorldFromCamera": T.tolist(), "is_synthesized": synth}
-            calib = {"DistortionModel": "PinholePlane", "fx": 30.0, "fy": 30.0, "cx": 15.5, "cy": 19.5,
-                     "ImageSizeX": W, "ImageSizeY": H, "T_WorldFromCamera_by_index": by_index}
+            calib = {
+                "DistortionModel": "PinholePlane",
+                "fx": 30.0,
+                "fy": 30.0,
+                "cx": 15.5,
+                "cy": 19.5,
+                "ImageSizeX": W,
+                "ImageSizeY": H,
+                "T_WorldFromCamera_by_index": by_index,
+            }
             (sdir / "camera_calibration" / f"{view}.json").write_text(json.dumps(calib))
-        (sdir / "metadata" / "frame_info.json").write_text(json.dumps({"fps": 60, "num_frames": N_FRAMES}))
+        (sdir / "metadata" / "frame_info.json").write_text(
+            json.dumps({"fps": 60, "num_frames": N_FRAMES})
+        )
 
         poses = {}
         hands = {}
@@ -78,8 +89,11 @@ def write(root: Path, seed: int = 0) -> dict:
             if f == 24:
                 conf_obj = 0.5  # exactly 0.5: not valid
             if f != 30:  # frame 30: no object pose at all
-                poses[str(f)] = {"confidence": conf_obj, "R": R.tolist(),
-                                 "t": [[x] for x in t] if si == 1 else t.tolist()}
+                poses[str(f)] = {
+                    "confidence": conf_obj,
+                    "R": R.tolist(),
+                    "t": [[x] for x in t] if si == 1 else t.tolist(),
+                }
             entry = {}
             for key in ("0", "1"):
                 if key == "1" and f == 6:
@@ -103,23 +117,35 @@ def write(root: Path, seed: int = 0) -> dict:
     return {"vertices_mm": verts, "manifest": root / "train_manifest.jsonl"}
 
 
-def official_labels(root: Path, vertices_mm: np.ndarray, fps: int, view_rule: str) -> dict[str, dict]:
+def official_labels(
+    root: Path, vertices_mm: np.ndarray, fps: int, view_rule: str
+) -> dict[str, dict]:
     """The label rule as FORMAT.md states it, written as plainly as possible
     (json, matmul, argmin), independent of the kit's implementation."""
     step = 60 // fps
     out: dict[str, dict] = {}
     for scene in SCENES:
         sdir = root / "scenes" / SUBJECT / scene
-        c0 = json.loads((sdir / "camera_calibration" / "headset0.json").read_text())["T_WorldFromCamera_by_index"]
-        c1 = json.loads((sdir / "camera_calibration" / "headset1.json").read_text())["T_WorldFromCamera_by_index"]
-        poses = json.loads((root / "object_pose/v1/scenes" / SUBJECT / scene / "object_pose.json").read_text())
-        hands = json.loads((root / "hand_pose/v2/scenes" / SUBJECT / scene / "hand_pose.json").read_text())
+        c0 = json.loads((sdir / "camera_calibration" / "headset0.json").read_text())[
+            "T_WorldFromCamera_by_index"
+        ]
+        c1 = json.loads((sdir / "camera_calibration" / "headset1.json").read_text())[
+            "T_WorldFromCamera_by_index"
+        ]
+        poses = json.loads(
+            (root / "object_pose/v1/scenes" / SUBJECT / scene / "object_pose.json").read_text()
+        )
+        hands = json.loads(
+            (root / "hand_pose/v2/scenes" / SUBJECT / scene / "hand_pose.json").read_text()
+        )
         for key in sorted(c0, key=int):
             f = int(key)
             if f % step:
                 continue
             sid = f"{SUBJECT}/{scene}:{f:06d}"
-            untracked = c0[key]["is_synthesized"] or (view_rule == "both" and c1[key]["is_synthesized"])
+            untracked = c0[key]["is_synthesized"] or (
+                view_rule == "both" and c1[key]["is_synthesized"]
+            )
             row = {"left_to_object": None, "right_to_object": None}
             pose = poses.get(key)
             if not untracked and pose is not None and pose["confidence"] > 0.5:

@@ -33,7 +33,9 @@ def sphere_mesh(radius_mm: float = 60.0, n: int = 600) -> np.ndarray:
     k = np.arange(n) + 0.5
     phi = np.arccos(1 - 2 * k / n)
     theta = np.pi * (1 + 5**0.5) * k
-    return radius_mm * np.stack([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)], axis=1)
+    return radius_mm * np.stack(
+        [np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)], axis=1
+    )
 
 
 MESH = sphere_mesh()
@@ -43,7 +45,13 @@ def hand_template(mirror: float) -> np.ndarray:
     """21 joints of a human-sized open hand (wrist at the origin), mm; ``mirror`` -1 for the left."""
     pts = np.zeros((NUM_JOINTS, 3))
     angles = np.deg2rad([-50.0, -15.0, 0.0, 15.0, 30.0])
-    lengths = [(40.0, 32.0, 28.0), (70.0, 40.0, 25.0, 20.0), (72.0, 44.0, 28.0, 22.0), (68.0, 40.0, 26.0, 21.0), (62.0, 32.0, 20.0, 19.0)]
+    lengths = [
+        (40.0, 32.0, 28.0),
+        (70.0, 40.0, 25.0, 20.0),
+        (72.0, 44.0, 28.0, 22.0),
+        (68.0, 40.0, 26.0, 21.0),
+        (62.0, 32.0, 20.0, 19.0),
+    ]
     for chain, angle, bones in zip(FINGER_CHAINS, angles, lengths):
         d = np.array([np.sin(angle) * mirror, -np.cos(angle), 0.0])
         pos = np.zeros(3)
@@ -97,13 +105,20 @@ def make_rows(subject: str, scene: str, n_frames: int, seed: int = 0) -> list[di
         for cam, x in (("cam0", -30.0), ("cam1", 30.0)):
             row.update(
                 {
-                    f"{cam}_fx_px": 450.0, f"{cam}_fy_px": 450.0, f"{cam}_cx_px": 511.5, f"{cam}_cy_px": 639.5,
-                    f"{cam}_width_px": 1024, f"{cam}_height_px": 1280,
-                    f"{cam}_T_world_from_cam_mm": cam_T(x).reshape(-1), f"{cam}_is_synthesized": False,
+                    f"{cam}_fx_px": 450.0,
+                    f"{cam}_fy_px": 450.0,
+                    f"{cam}_cx_px": 511.5,
+                    f"{cam}_cy_px": 639.5,
+                    f"{cam}_width_px": 1024,
+                    f"{cam}_height_px": 1280,
+                    f"{cam}_T_world_from_cam_mm": cam_T(x).reshape(-1),
+                    f"{cam}_is_synthesized": False,
                 }
             )
         for hand, sign in (("left", -1.0), ("right", 1.0)):
-            base = np.array([sign * 110.0 + 20.0 * np.sin(s + phase), 80.0 + 15.0 * np.cos(0.8 * s), 380.0])
+            base = np.array(
+                [sign * 110.0 + 20.0 * np.sin(s + phase), 80.0 + 15.0 * np.cos(0.8 * s), 380.0]
+            )
             lm = templates[hand] @ rot_z(0.1 * np.sin(s)).T + base
             row[f"{hand}_confidence"] = 0.95
             row[f"{hand}_landmarks_world_mm"] = lm.reshape(-1)
@@ -132,10 +147,17 @@ def relabel(df: pd.DataFrame, i: int) -> None:
     R = get(df, i, "object_R_world_from_object", (3, 3))
     t = get(df, i, "object_t_world_mm", (3,))
     for hand in HANDS:
-        put(df, i, f"{hand}_to_object_mm", nearest_field(get(df, i, f"{hand}_landmarks_world_mm"), R, t))
+        put(
+            df,
+            i,
+            f"{hand}_to_object_mm",
+            nearest_field(get(df, i, f"{hand}_landmarks_world_mm"), R, t),
+        )
 
 
-def rejections(df: pd.DataFrame, config: CleanConfig | None = None) -> dict[tuple[int, str], list[str]]:
+def rejections(
+    df: pd.DataFrame, config: CleanConfig | None = None
+) -> dict[tuple[int, str], list[str]]:
     """``{(row, scope): base reason codes}`` of the default checks."""
     arr = frame_arrays(df)
     out = {}
@@ -158,7 +180,12 @@ MID = 15  # a frame in the middle of recording 0
 
 
 def _jump(df: pd.DataFrame) -> None:
-    put(df, MID, "right_landmarks_world_mm", get(df, MID, "right_landmarks_world_mm") + [0.0, 0.0, 250.0])
+    put(
+        df,
+        MID,
+        "right_landmarks_world_mm",
+        get(df, MID, "right_landmarks_world_mm") + [0.0, 0.0, 250.0],
+    )
     relabel(df, MID)
 
 
@@ -181,20 +208,40 @@ def _coincide(df: pd.DataFrame) -> None:
 
 
 def _rotation(df: pd.DataFrame) -> None:
-    put(df, MID, "object_R_world_from_object", get(df, MID, "object_R_world_from_object", (3, 3)) * 1.2)
+    put(
+        df,
+        MID,
+        "object_R_world_from_object",
+        get(df, MID, "object_R_world_from_object", (3, 3)) * 1.2,
+    )
 
 
 def _behind(df: pd.DataFrame) -> None:
-    put(df, MID, "left_landmarks_world_mm", get(df, MID, "left_landmarks_world_mm") * [1.0, 1.0, -1.0])
+    put(
+        df,
+        MID,
+        "left_landmarks_world_mm",
+        get(df, MID, "left_landmarks_world_mm") * [1.0, 1.0, -1.0],
+    )
     relabel(df, MID)
 
 
 def _far_hand(df: pd.DataFrame) -> None:
-    put(df, MID, "left_landmarks_world_mm", get(df, MID, "left_landmarks_world_mm") + [0.0, 0.0, 1500.0])
+    put(
+        df,
+        MID,
+        "left_landmarks_world_mm",
+        get(df, MID, "left_landmarks_world_mm") + [0.0, 0.0, 1500.0],
+    )
 
 
 def _outside(df: pd.DataFrame) -> None:
-    put(df, MID, "left_landmarks_world_mm", get(df, MID, "left_landmarks_world_mm") + [900.0, 0.0, -250.0])
+    put(
+        df,
+        MID,
+        "left_landmarks_world_mm",
+        get(df, MID, "left_landmarks_world_mm") + [900.0, 0.0, -250.0],
+    )
 
 
 def _object_far(df: pd.DataFrame) -> None:
@@ -307,7 +354,9 @@ CASES = [
 
 
 @pytest.mark.parametrize("corrupt,scope,reason", CASES, ids=[c[2] for c in CASES])
-def test_each_check_catches_its_bad_row(base_df: pd.DataFrame, corrupt, scope: str, reason: str) -> None:
+def test_each_check_catches_its_bad_row(
+    base_df: pd.DataFrame, corrupt, scope: str, reason: str
+) -> None:
     df = base_df.copy()
     corrupt(df)
     got = rejections(df)
@@ -353,10 +402,21 @@ def test_clean_manifest_outputs(tmp_path: Path, base_df: pd.DataFrame) -> None:
     df = base_df.copy()
     _jump(df)  # hand
     MID2 = MID + 5
-    put(df, MID2, "object_R_world_from_object", get(df, MID2, "object_R_world_from_object", (3, 3)) * 1.3)  # frame
+    put(
+        df,
+        MID2,
+        "object_R_world_from_object",
+        get(df, MID2, "object_R_world_from_object", (3, 3)) * 1.3,
+    )  # frame
     raw = write_raw(df, tmp_path / "raw.parquet")
-    summary = clean_manifest(raw, tmp_path / "clean.parquet", tmp_path / "rejected.parquet", CleanConfig(),
-                             summary_path=tmp_path / "summary.json", progress=False)
+    summary = clean_manifest(
+        raw,
+        tmp_path / "clean.parquet",
+        tmp_path / "rejected.parquet",
+        CleanConfig(),
+        summary_path=tmp_path / "summary.json",
+        progress=False,
+    )
     clean = read_manifest(tmp_path / "clean.parquet", "clean")
     rej = read_manifest(tmp_path / "rejected.parquet", "rejected")
     assert clean.attrs["view_rule"] == "headset0"
@@ -374,7 +434,9 @@ def test_clean_manifest_outputs(tmp_path: Path, base_df: pd.DataFrame) -> None:
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert on_disk["targets_in"] == 2 * len(df)
     assert on_disk["targets_rejected"] == 1 + 2 and on_disk["targets_kept"] == 2 * len(df) - 3
-    assert summary["by_reason"]["rotation_invalid"] == 1 and summary["by_reason"]["temporal_jump"] == 1
+    assert (
+        summary["by_reason"]["rotation_invalid"] == 1 and summary["by_reason"]["temporal_jump"] == 1
+    )
     assert summary["by_subject"]["SUB000"]["rejected_targets"] == 3
 
 
@@ -396,36 +458,84 @@ def test_exact_vertex_check_with_meshes(tmp_path: Path, base_df: pd.DataFrame) -
     cfg = CleanConfig(labels=dataclasses.replace(CleanConfig().labels, nearest_tolerance_mm=5.0))
     clean_manifest(raw, tmp_path / "c.parquet", tmp_path / "r.parquet", cfg, progress=False)
     assert len(read_manifest(tmp_path / "r.parquet", "rejected")) == 0
-    clean_manifest(raw, tmp_path / "c.parquet", tmp_path / "r.parquet", cfg, meshes_dir=meshes, progress=False)
+    clean_manifest(
+        raw, tmp_path / "c.parquet", tmp_path / "r.parquet", cfg, meshes_dir=meshes, progress=False
+    )
     rej = read_manifest(tmp_path / "r.parquet", "rejected")
     assert list(zip(rej["sample_id"], rej["reject_scope"])) == [(df.at[MID, "sample_id"], "left")]
     assert list(rej["reject_reasons"][0]) == ["endpoint_not_vertex"]
     assert rej["reject_values"][0][0] == pytest.approx(off_mm, abs=1e-3)
     (meshes / "ball1.glb").unlink()
     with pytest.raises(KitError, match="ball1"):
-        clean_manifest(raw, tmp_path / "c.parquet", tmp_path / "r.parquet", cfg, meshes_dir=meshes, progress=False)
+        clean_manifest(
+            raw,
+            tmp_path / "c.parquet",
+            tmp_path / "r.parquet",
+            cfg,
+            meshes_dir=meshes,
+            progress=False,
+        )
 
 
 def test_score_against_truth(tmp_path: Path, base_df: pd.DataFrame) -> None:
     df = base_df.copy()
     _jump(df)
     _rotation_at = MID + 6
-    put(df, _rotation_at, "object_R_world_from_object", get(df, _rotation_at, "object_R_world_from_object", (3, 3)) * 1.3)
+    put(
+        df,
+        _rotation_at,
+        "object_R_world_from_object",
+        get(df, _rotation_at, "object_R_world_from_object", (3, 3)) * 1.3,
+    )
     raw = write_raw(df, tmp_path / "raw.parquet")
-    clean_manifest(raw, tmp_path / "c.parquet", tmp_path / "r.parquet", CleanConfig(), progress=False)
+    clean_manifest(
+        raw, tmp_path / "c.parquet", tmp_path / "r.parquet", CleanConfig(), progress=False
+    )
     sid = df["sample_id"]
-    truth = {"inconsistencies": [
-        {"sample_id": sid[MID], "subject_id": "SUB000", "scene_id": "x", "frame_index": 0, "scope": "right", "kind": "temporal_jump"},
-        {"sample_id": sid[_rotation_at], "subject_id": "SUB000", "scene_id": "x", "frame_index": 0, "scope": "frame", "kind": "rotation_invalid"},
-        {"sample_id": sid[3], "subject_id": "SUB000", "scene_id": "x", "frame_index": 0, "scope": "left", "kind": "bone_length"},
-        {"sample_id": "NOPE/none:000000", "subject_id": "NOPE", "scene_id": "none", "frame_index": 0, "scope": "left", "kind": "bone_length"},
-    ]}
+    truth = {
+        "inconsistencies": [
+            {
+                "sample_id": sid[MID],
+                "subject_id": "SUB000",
+                "scene_id": "x",
+                "frame_index": 0,
+                "scope": "right",
+                "kind": "temporal_jump",
+            },
+            {
+                "sample_id": sid[_rotation_at],
+                "subject_id": "SUB000",
+                "scene_id": "x",
+                "frame_index": 0,
+                "scope": "frame",
+                "kind": "rotation_invalid",
+            },
+            {
+                "sample_id": sid[3],
+                "subject_id": "SUB000",
+                "scene_id": "x",
+                "frame_index": 0,
+                "scope": "left",
+                "kind": "bone_length",
+            },
+            {
+                "sample_id": "NOPE/none:000000",
+                "subject_id": "NOPE",
+                "scene_id": "none",
+                "frame_index": 0,
+                "scope": "left",
+                "kind": "bone_length",
+            },
+        ]
+    }
     (tmp_path / "truth.json").write_text(json.dumps(truth))
     s = score_rejected(tmp_path / "r.parquet", tmp_path / "truth.json", raw)
     assert s.precision == 1.0 and s.rejected_rows == 2
     assert s.truth_entries == 3 and s.found_entries == 2 and s.not_in_raw == 1
     assert s.recall == pytest.approx(2 / 3)
-    assert s.per_kind["bone_length"]["recall"] == 0.0 and s.per_kind["temporal_jump"]["recall"] == 1.0
+    assert (
+        s.per_kind["bone_length"]["recall"] == 0.0 and s.per_kind["temporal_jump"]["recall"] == 1.0
+    )
     s_all = score_rejected(tmp_path / "r.parquet", tmp_path / "truth.json")
     assert s_all.truth_entries == 4
     # a wrong scope on the same frame does not match
@@ -437,9 +547,17 @@ def test_score_against_truth(tmp_path: Path, base_df: pd.DataFrame) -> None:
 
 def test_bad_input_is_one_kit_error(tmp_path: Path, base_df: pd.DataFrame) -> None:
     raw = write_raw(base_df, tmp_path / "raw.parquet")
-    clean_manifest(raw, tmp_path / "c.parquet", tmp_path / "r.parquet", CleanConfig(), progress=False)
+    clean_manifest(
+        raw, tmp_path / "c.parquet", tmp_path / "r.parquet", CleanConfig(), progress=False
+    )
     with pytest.raises(KitError, match="expected one of raw"):
-        clean_manifest(tmp_path / "c.parquet", tmp_path / "c2.parquet", tmp_path / "r2.parquet", CleanConfig(), progress=False)
+        clean_manifest(
+            tmp_path / "c.parquet",
+            tmp_path / "c2.parquet",
+            tmp_path / "r2.parquet",
+            CleanConfig(),
+            progress=False,
+        )
     cfg = tmp_path / "bad.toml"
     cfg.write_text("[temporal]\nmax_hand_sped_m_s = 3.0\n")
     with pytest.raises(KitError, match="max_hand_sped_m_s"):
@@ -456,17 +574,64 @@ def test_cli_clean_and_score(tmp_path: Path, base_df: pd.DataFrame) -> None:
     _jump(df)
     raw = write_raw(df, tmp_path / "raw.parquet")
     runner = CliRunner()
-    res = runner.invoke(cli, ["clean", str(raw), "--out-clean", str(tmp_path / "c.parquet"), "--out-rejected",
-                              str(tmp_path / "r.parquet"), "--config", "pipelines/clean.toml", "--summary", str(tmp_path / "s.json")])
+    res = runner.invoke(
+        cli,
+        [
+            "clean",
+            str(raw),
+            "--out-clean",
+            str(tmp_path / "c.parquet"),
+            "--out-rejected",
+            str(tmp_path / "r.parquet"),
+            "--config",
+            "pipelines/clean.toml",
+            "--summary",
+            str(tmp_path / "s.json"),
+        ],
+    )
     assert res.exit_code == 0, res.output
     assert "temporal_jump" in res.output and (tmp_path / "s.json").is_file()
-    (tmp_path / "truth.json").write_text(json.dumps({"inconsistencies": [
-        {"sample_id": df.at[MID, "sample_id"], "subject_id": "SUB000", "scene_id": "x", "frame_index": 90, "scope": "right", "kind": "temporal_jump"}]}))
-    res = runner.invoke(cli, ["clean-score", "--rejected", str(tmp_path / "r.parquet"), "--truth", str(tmp_path / "truth.json"), "--raw", str(raw)])
+    (tmp_path / "truth.json").write_text(
+        json.dumps(
+            {
+                "inconsistencies": [
+                    {
+                        "sample_id": df.at[MID, "sample_id"],
+                        "subject_id": "SUB000",
+                        "scene_id": "x",
+                        "frame_index": 90,
+                        "scope": "right",
+                        "kind": "temporal_jump",
+                    }
+                ]
+            }
+        )
+    )
+    res = runner.invoke(
+        cli,
+        [
+            "clean-score",
+            "--rejected",
+            str(tmp_path / "r.parquet"),
+            "--truth",
+            str(tmp_path / "truth.json"),
+            "--raw",
+            str(raw),
+        ],
+    )
     assert res.exit_code == 0, res.output
     assert "precision 1.0000" in res.output and "recall    1.0000" in res.output
-    res = runner.invoke(cli, ["clean", str(tmp_path / "c.parquet"), "--out-clean", str(tmp_path / "x.parquet"),
-                              "--out-rejected", str(tmp_path / "y.parquet")])
+    res = runner.invoke(
+        cli,
+        [
+            "clean",
+            str(tmp_path / "c.parquet"),
+            "--out-clean",
+            str(tmp_path / "x.parquet"),
+            "--out-rejected",
+            str(tmp_path / "y.parquet"),
+        ],
+    )
     assert res.exit_code == 2 and "error:" in res.output and "Traceback" not in res.output
 
 
@@ -477,14 +642,29 @@ def test_end_to_end_on_a_small_synthetic_mirror(tmp_path: Path) -> None:
     from show3d_kit.data.ingest import ingest
     from show3d_kit.data.synth.config import SynthConfig
 
-    config = SynthConfig(width_px=16, height_px=20, frames_per_recording=240, train_recordings=12,
-                         test_recordings=0, inconsistency_rate=0.05)
+    config = SynthConfig(
+        width_px=16,
+        height_px=20,
+        frames_per_recording=240,
+        train_recordings=12,
+        test_recordings=0,
+        inconsistency_rate=0.05,
+    )
     mirror = tmp_path / "mirror"
     synth.generate_mirror(mirror, config, 1, progress=False)
-    ingest(mirror, mirror / "train_manifest.jsonl", tmp_path / "raw.parquet", fps=10.0, progress=False)
-    summary = clean_manifest(tmp_path / "raw.parquet", tmp_path / "clean.parquet", tmp_path / "rejected.parquet",
-                             load_clean_config("pipelines/clean.toml"), progress=False)
-    score = score_rejected(tmp_path / "rejected.parquet", mirror / "synth_truth.json", tmp_path / "raw.parquet")
+    ingest(
+        mirror, mirror / "train_manifest.jsonl", tmp_path / "raw.parquet", fps=10.0, progress=False
+    )
+    summary = clean_manifest(
+        tmp_path / "raw.parquet",
+        tmp_path / "clean.parquet",
+        tmp_path / "rejected.parquet",
+        load_clean_config("pipelines/clean.toml"),
+        progress=False,
+    )
+    score = score_rejected(
+        tmp_path / "rejected.parquet", mirror / "synth_truth.json", tmp_path / "raw.parquet"
+    )
     assert score.truth_entries >= 14 and len(score.per_kind) == 7
     assert score.precision >= 0.95 and score.recall >= 0.95, score
     assert summary["targets_kept"] + summary["targets_rejected"] == summary["targets_in"]

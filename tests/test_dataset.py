@@ -18,9 +18,13 @@ import torch
 from show3d_kit.constants import NUM_JOINTS, make_sample_id
 from show3d_kit.data.schema import write_manifest
 from show3d_kit.errors import KitError
-from show3d_kit.geometry.camera import PinholeCamera, camera_to_world, inverse_transform, rotate_vectors
+from show3d_kit.geometry.camera import (
+    PinholeCamera,
+    camera_to_world,
+    inverse_transform,
+    rotate_vectors,
+)
 from show3d_kit.training.dataset import FieldDataset, load_manifest
-
 from tests.handmade_mirror import random_rotation  # noqa: E402
 
 NATIVE_W, NATIVE_H = 64, 80
@@ -35,7 +39,9 @@ def _pose(rng: np.random.Generator) -> np.ndarray:
     return T
 
 
-def make_rows(rng: np.random.Generator, recordings: int = 2, frames: int = 12, unlabelled_every: int = 5) -> pd.DataFrame:
+def make_rows(
+    rng: np.random.Generator, recordings: int = 2, frames: int = 12, unlabelled_every: int = 5
+) -> pd.DataFrame:
     """Rows of a train manifest: random calibrated stereo rigs, hands in front of camera 0."""
     rows = []
     for r in range(recordings):
@@ -60,33 +66,61 @@ def make_rows(rng: np.random.Generator, recordings: int = 2, frames: int = 12, u
                 "clip_id": f"{subject}/{scene}#0",
             }
             for cam, T in (("cam0", T0), ("cam1", T1)):
-                row.update({
-                    f"{cam}_fx_px": 50.0 + rng.random(), f"{cam}_fy_px": 51.0 + rng.random(),
-                    f"{cam}_cx_px": 31.5 + rng.normal(), f"{cam}_cy_px": 39.5 + rng.normal(),
-                    f"{cam}_width_px": NATIVE_W, f"{cam}_height_px": NATIVE_H,
-                    f"{cam}_T_world_from_cam_mm": T.reshape(-1), f"{cam}_is_synthesized": False,
-                })
+                row.update(
+                    {
+                        f"{cam}_fx_px": 50.0 + rng.random(),
+                        f"{cam}_fy_px": 51.0 + rng.random(),
+                        f"{cam}_cx_px": 31.5 + rng.normal(),
+                        f"{cam}_cy_px": 39.5 + rng.normal(),
+                        f"{cam}_width_px": NATIVE_W,
+                        f"{cam}_height_px": NATIVE_H,
+                        f"{cam}_T_world_from_cam_mm": T.reshape(-1),
+                        f"{cam}_is_synthesized": False,
+                    }
+                )
             for h, hand in enumerate(("left", "right")):
-                joints_cam = rng.normal(scale=30.0, size=(NUM_JOINTS, 3)) + [(-1) ** (h + 1) * 60.0, 0.0, 400.0]
+                joints_cam = rng.normal(scale=30.0, size=(NUM_JOINTS, 3)) + [
+                    (-1) ** (h + 1) * 60.0,
+                    0.0,
+                    400.0,
+                ]
                 joints_world = camera_to_world(T0, joints_cam)
                 field_world = rng.normal(scale=40.0, size=(NUM_JOINTS, 3))
                 missing = unlabelled_every and (k + h) % unlabelled_every == 0
                 both_missing = unlabelled_every and k % (2 * unlabelled_every) == 3
                 row[f"{hand}_confidence"] = 0.9
-                row[f"{hand}_landmarks_world_mm"] = None if (h == 1 and missing) else joints_world.reshape(-1)
-                row[f"{hand}_to_object_mm"] = None if (missing or both_missing) else field_world.reshape(-1)
+                row[f"{hand}_landmarks_world_mm"] = (
+                    None if (h == 1 and missing) else joints_world.reshape(-1)
+                )
+                row[f"{hand}_to_object_mm"] = (
+                    None if (missing or both_missing) else field_world.reshape(-1)
+                )
             rows.append(row)
     return pd.DataFrame(rows)
 
 
-def make_store(root: Path, df: pd.DataFrame, rng: np.random.Generator, *, skip: set[str] = frozenset(),
-               high: int = 256) -> Path:
+def make_store(
+    root: Path,
+    df: pd.DataFrame,
+    rng: np.random.Generator,
+    *,
+    skip: set[str] = frozenset(),
+    high: int = 256,
+) -> Path:
     """A frame store holding every row's frame (random uint8 frames below ``high``) except recordings in ``skip``."""
     root.mkdir(parents=True, exist_ok=True)
-    (root / "store.json").write_text(json.dumps({
-        "width_px": STORE_W, "height_px": STORE_H, "source_width_px": NATIVE_W, "source_height_px": NATIVE_H,
-        "stride": STRIDE, "window": 7,
-    }))
+    (root / "store.json").write_text(
+        json.dumps(
+            {
+                "width_px": STORE_W,
+                "height_px": STORE_H,
+                "source_width_px": NATIVE_W,
+                "source_height_px": NATIVE_H,
+                "stride": STRIDE,
+                "window": 7,
+            }
+        )
+    )
     for (subject, scene), group in df.groupby(["subject_id", "scene_id"]):
         if f"{subject}/{scene}" in skip:
             continue
@@ -94,7 +128,10 @@ def make_store(root: Path, df: pd.DataFrame, rng: np.random.Generator, *, skip: 
         folder.mkdir(parents=True)
         frames = sorted(int(f) for f in group["frame_index"])
         for view in ("headset0", "headset1"):
-            np.save(folder / f"{view}.npy", rng.integers(0, high, size=(len(frames), STORE_H, STORE_W), dtype=np.uint8))
+            np.save(
+                folder / f"{view}.npy",
+                rng.integers(0, high, size=(len(frames), STORE_H, STORE_W), dtype=np.uint8),
+            )
         (folder / "frames.json").write_text(json.dumps(frames))
     return root
 
@@ -121,7 +158,10 @@ def test_contract_shapes_and_target_rows(split) -> None:
     labelled = df["left_to_object_mm"].notna() | df["right_to_object_mm"].notna()
     assert 0 < len(ds) == int(labelled.sum()) < len(df)
     sample = ds[0]
-    assert sample["images"].shape == (7, 2, STORE_H, STORE_W) and sample["images"].dtype == torch.float32
+    assert (
+        sample["images"].shape == (7, 2, STORE_H, STORE_W)
+        and sample["images"].dtype == torch.float32
+    )
     assert 0.0 <= float(sample["images"].min()) and float(sample["images"].max()) <= 1.0
     assert sample["K_px"].shape == (2, 3, 3)
     assert sample["T_cam0_from_cam_m"].shape == (2, 4, 4)
@@ -168,9 +208,18 @@ def test_targets_in_camera0(split) -> None:
         np.testing.assert_allclose(T[1][:3, :3], rel[:3, :3], atol=1e-6)
         np.testing.assert_allclose(T[1][:3, 3], rel[:3, 3] / 1000.0, atol=1e-6)
         for v, cam in enumerate(("cam0", "cam1")):
-            native = PinholeCamera(row[f"{cam}_fx_px"], row[f"{cam}_fy_px"], row[f"{cam}_cx_px"], row[f"{cam}_cy_px"],
-                                   NATIVE_W, NATIVE_H, T0)
-            np.testing.assert_allclose(s["K_px"][v].double().numpy(), native.resized(16, 20).K, atol=1e-4)
+            native = PinholeCamera(
+                row[f"{cam}_fx_px"],
+                row[f"{cam}_fy_px"],
+                row[f"{cam}_cx_px"],
+                row[f"{cam}_cy_px"],
+                NATIVE_W,
+                NATIVE_H,
+                T0,
+            )
+            np.testing.assert_allclose(
+                s["K_px"][v].double().numpy(), native.resized(16, 20).K, atol=1e-4
+            )
     assert checked > 10
 
 
@@ -195,7 +244,9 @@ def test_resized_images(split) -> None:
     img = ds[2]["images"].numpy()
     assert img.shape == (1, 2, 24, 16)
     row = np.load(store / "SUB000" / "obj0_1" / "headset0.npy")[2]
-    np.testing.assert_allclose(img[0, 0], cv2.resize(row, (16, 24), interpolation=cv2.INTER_AREA) / 255.0, atol=1e-6)
+    np.testing.assert_allclose(
+        img[0, 0], cv2.resize(row, (16, 24), interpolation=cv2.INTER_AREA) / 255.0, atol=1e-6
+    )
 
 
 def test_never_extracted_is_one_clear_error(tmp_path: Path) -> None:
@@ -213,4 +264,6 @@ def test_never_extracted_is_one_clear_error(tmp_path: Path) -> None:
     with pytest.raises(KitError, match=r"sample SUB000/obj0_1:000000: frame 0 .*never extracted"):
         FieldDataset(load_manifest(manifest), store, window=1, input_size_px=(16, 20))
     with pytest.raises(KitError, match="not a frame store"):
-        FieldDataset(load_manifest(manifest), tmp_path / "nowhere", window=1, input_size_px=(16, 20))
+        FieldDataset(
+            load_manifest(manifest), tmp_path / "nowhere", window=1, input_size_px=(16, 20)
+        )

@@ -23,8 +23,13 @@ def _write(path: Path, seed: int, order=None, meta=None, mask=None) -> dict:
     fields = {h: rng.normal(0, 50, (N, 21, 3)) for h in ("left", "right")}
     masks = mask or {h: np.ones(N, bool) for h in ("left", "right")}
     order = np.arange(N) if order is None else np.asarray(order)
-    write_predictions(path, IDS[order], {h: f[order] for h, f in fields.items()}, {h: m[order] for h, m in masks.items()},
-                      meta or {"made_by": f"seed{seed}"})
+    write_predictions(
+        path,
+        IDS[order],
+        {h: f[order] for h, f in fields.items()},
+        {h: m[order] for h, m in masks.items()},
+        meta or {"made_by": f"seed{seed}"},
+    )
     return fields
 
 
@@ -33,13 +38,26 @@ def test_self_ensemble_is_identity(tmp_path: Path) -> None:
     e = ensemble_files([tmp_path / "a.npz", tmp_path / "a.npz"], tmp_path / "e.npz")
     a = read_predictions(tmp_path / "a.npz")
     assert np.array_equal(e.left_to_object_mm, a.left_to_object_mm)
-    assert np.array_equal(read_predictions(tmp_path / "e.npz").right_to_object_mm, a.right_to_object_mm)
+    assert np.array_equal(
+        read_predictions(tmp_path / "e.npz").right_to_object_mm, a.right_to_object_mm
+    )
 
 
 def test_weights_one_zero_give_first_and_row_order_does_not_matter(tmp_path: Path) -> None:
     fa = _write(tmp_path / "a.npz", 1)
     fb = _write(tmp_path / "b.npz", 2, order=np.random.default_rng(0).permutation(N))
-    r = CliRunner().invoke(cli, ["ensemble", str(tmp_path / "a.npz"), str(tmp_path / "b.npz"), "--weights", "1,0", "--out", str(tmp_path / "e.npz")])
+    r = CliRunner().invoke(
+        cli,
+        [
+            "ensemble",
+            str(tmp_path / "a.npz"),
+            str(tmp_path / "b.npz"),
+            "--weights",
+            "1,0",
+            "--out",
+            str(tmp_path / "e.npz"),
+        ],
+    )
     assert r.exit_code == 0, r.output
     e = read_predictions(tmp_path / "e.npz")
     assert np.array_equal(e.left_to_object_mm, fa["left"])
@@ -74,6 +92,7 @@ def test_refusals(tmp_path: Path) -> None:
     arrays["metadata"] = np.asarray(json.dumps({"frame": "world", "units": "mm", "made_by": "x"}))
     np.savez(tmp_path / "same.npz", **arrays)
     from show3d_kit.submission.ensemble import ensemble_predictions
+
     a = read_predictions(tmp_path / "a.npz")
     b = read_predictions(tmp_path / "same.npz")
     object.__setattr__(b, "metadata", {**b.metadata, "frame": "cam0"})
@@ -81,10 +100,25 @@ def test_refusals(tmp_path: Path) -> None:
         ensemble_predictions([a, b], [0.5, 0.5], ["a.npz", "b.npz"])
     # Different sample sets, named.
     fewer = tmp_path / "fewer.npz"
-    write_predictions(fewer, IDS[:-1], {h: np.zeros((N - 1, 21, 3)) for h in ("left", "right")},
-                      {h: np.ones(N - 1, bool) for h in ("left", "right")}, {"made_by": "x"})
-    r = CliRunner().invoke(cli, ["ensemble", str(tmp_path / "a.npz"), str(fewer), "--out", str(tmp_path / "e.npz")])
-    assert r.exit_code != 0 and "different sample set" in r.output and IDS[-1] in r.output and "Traceback" not in r.output
+    write_predictions(
+        fewer,
+        IDS[:-1],
+        {h: np.zeros((N - 1, 21, 3)) for h in ("left", "right")},
+        {h: np.ones(N - 1, bool) for h in ("left", "right")},
+        {"made_by": "x"},
+    )
+    r = CliRunner().invoke(
+        cli, ["ensemble", str(tmp_path / "a.npz"), str(fewer), "--out", str(tmp_path / "e.npz")]
+    )
+    assert (
+        r.exit_code != 0
+        and "different sample set" in r.output
+        and IDS[-1] in r.output
+        and "Traceback" not in r.output
+    )
     assert not (tmp_path / "e.npz").exists()
-    r = CliRunner().invoke(cli, ["ensemble", str(tmp_path / "a.npz"), "--weights", "1,2", "--out", str(tmp_path / "e.npz")])
+    r = CliRunner().invoke(
+        cli,
+        ["ensemble", str(tmp_path / "a.npz"), "--weights", "1,2", "--out", str(tmp_path / "e.npz")],
+    )
     assert r.exit_code != 0 and "weights" in r.output

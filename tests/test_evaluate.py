@@ -13,7 +13,7 @@ from click.testing import CliRunner
 
 from show3d_kit.cli.main import cli
 from show3d_kit.constants import make_sample_id
-from show3d_kit.data.schema import RAW_SCHEMA, write_manifest
+from show3d_kit.data.schema import write_manifest
 from show3d_kit.evaluation.evaluate import evaluate
 from show3d_kit.evaluation.labels import read_labels, write_labels
 from show3d_kit.submission.jsonl import write_rows
@@ -31,7 +31,9 @@ def make_frames(n_scenes: int = 2, per_scene: int = 6) -> list[tuple[str, str, i
     return out
 
 
-def make_manifest(path: Path, frames: list[tuple[str, str, int]], fields: dict, has: dict, kind: str = "eval") -> None:
+def make_manifest(
+    path: Path, frames: list[tuple[str, str, int]], fields: dict, has: dict, kind: str = "eval"
+) -> None:
     """A minimal valid parquet manifest of ``kind`` with the given labels."""
     n = len(frames)
     eye = np.eye(4).reshape(-1)
@@ -48,13 +50,24 @@ def make_manifest(path: Path, frames: list[tuple[str, str, int]], fields: dict, 
         "clip_id": [f"{f[0]}/{f[1]}#0" for f in frames],
     }
     for cam in ("cam0", "cam1"):
-        cols.update({f"{cam}_fx_px": [500.0] * n, f"{cam}_fy_px": [500.0] * n, f"{cam}_cx_px": [512.0] * n,
-                     f"{cam}_cy_px": [640.0] * n, f"{cam}_width_px": [1024] * n, f"{cam}_height_px": [1280] * n,
-                     f"{cam}_T_world_from_cam_mm": [eye] * n, f"{cam}_is_synthesized": [False] * n})
+        cols.update(
+            {
+                f"{cam}_fx_px": [500.0] * n,
+                f"{cam}_fy_px": [500.0] * n,
+                f"{cam}_cx_px": [512.0] * n,
+                f"{cam}_cy_px": [640.0] * n,
+                f"{cam}_width_px": [1024] * n,
+                f"{cam}_height_px": [1280] * n,
+                f"{cam}_T_world_from_cam_mm": [eye] * n,
+                f"{cam}_is_synthesized": [False] * n,
+            }
+        )
     for h in HANDS:
         cols[f"{h}_confidence"] = [0.9] * n
         cols[f"{h}_landmarks_world_mm"] = [np.zeros(63)] * n
-        cols[f"{h}_to_object_mm"] = [fields[h][i].reshape(-1) if has[h][i] else None for i in range(n)]
+        cols[f"{h}_to_object_mm"] = [
+            fields[h][i].reshape(-1) if has[h][i] else None for i in range(n)
+        ]
     df = pd.DataFrame(cols)
     write_manifest(df, path, kind, view_rule="headset0")
 
@@ -83,8 +96,20 @@ def data(tmp_path: Path) -> dict:
     zp = tmp_path / "sub.zip"
     with zipfile.ZipFile(zp, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.write(jl, "predictions.jsonl")
-    return dict(tmp=tmp_path, ids=ids, gt=gt, has=has, pred=pred, mask=mask, manifest=manifest,
-                labels=labels_jsonl, npz=npz, jsonl=jl, zip=zp, frames=frames)
+    return dict(
+        tmp=tmp_path,
+        ids=ids,
+        gt=gt,
+        has=has,
+        pred=pred,
+        mask=mask,
+        manifest=manifest,
+        labels=labels_jsonl,
+        npz=npz,
+        jsonl=jl,
+        zip=zp,
+        frames=frames,
+    )
 
 
 def reference_evaluate(pred_jsonl: Path, labels_jsonl: Path) -> dict:
@@ -110,16 +135,29 @@ def reference_evaluate(pred_jsonl: Path, labels_jsonl: Path) -> dict:
             predicted += 1
             errs.append(np.linalg.norm(np.asarray(p) - np.asarray(lab[key]), axis=1))
         e = np.concatenate(errs)
-        out[key] = {"ade_mm": e.mean(), "acc@10mm": (e <= 10).mean(), "acc@50mm": (e <= 50).mean(),
-                    "acc@100mm": (e <= 100).mean(), "recall": predicted / targets}
+        out[key] = {
+            "ade_mm": e.mean(),
+            "acc@10mm": (e <= 10).mean(),
+            "acc@50mm": (e <= 50).mean(),
+            "acc@100mm": (e <= 100).mean(),
+            "recall": predicted / targets,
+        }
     return out
 
 
 def test_all_formats_agree_with_reference(data: dict) -> None:
     ref = reference_evaluate(data["jsonl"], data["labels"])
-    assert evaluate(data["npz"], data["manifest"], manifest=None)["fields"]["left_to_object"]["num_targets"] > 0
-    results = [evaluate(p, lab, manifest=data["manifest"]) for p in (data["npz"], data["jsonl"], data["zip"])
-               for lab in (data["manifest"], data["labels"])]
+    assert (
+        evaluate(data["npz"], data["manifest"], manifest=None)["fields"]["left_to_object"][
+            "num_targets"
+        ]
+        > 0
+    )
+    results = [
+        evaluate(p, lab, manifest=data["manifest"])
+        for p in (data["npz"], data["jsonl"], data["zip"])
+        for lab in (data["manifest"], data["labels"])
+    ]
     for res in results:
         for key, expect in ref.items():
             for name, v in expect.items():
@@ -139,7 +177,9 @@ def test_labels_roundtrip_exact(data: dict) -> None:
     for h in HANDS:
         assert (lab.has_target[h] == data["has"][h][rows]).all()
         m = lab.has_target[h]
-        assert np.array_equal(lab.fields_mm[h][m], data["gt"][h][rows][m])  # repr round-trips float64
+        assert np.array_equal(
+            lab.fields_mm[h][m], data["gt"][h][rows][m]
+        )  # repr round-trips float64
     # one line per frame with at least one target
     n_lines = sum(1 for _ in open(data["labels"]))
     assert n_lines == int((data["has"]["left"] | data["has"]["right"]).sum())
@@ -147,12 +187,30 @@ def test_labels_roundtrip_exact(data: dict) -> None:
 
 def test_json_output_keys(data: dict) -> None:
     out = data["tmp"] / "m.json"
-    r = CliRunner().invoke(cli, ["evaluate", str(data["npz"]), "--labels", str(data["manifest"]), "--json", str(out)])
+    r = CliRunner().invoke(
+        cli, ["evaluate", str(data["npz"]), "--labels", str(data["manifest"]), "--json", str(out)]
+    )
     assert r.exit_code == 0, r.output
     res = json.loads(out.read_text())
     assert set(res["fields"]) == {"left_to_object", "right_to_object"}
-    assert set(res["fields"]["left_to_object"]) == {"ade_mm", "acc@10mm", "acc@50mm", "acc@100mm", "recall", "num_targets", "num_predicted"}
-    for k in ("mean_ade_mm", "mean_recall", "paper", "acc_m_s2", "by_object", "by_subject", "by_joint"):
+    assert set(res["fields"]["left_to_object"]) == {
+        "ade_mm",
+        "acc@10mm",
+        "acc@50mm",
+        "acc@100mm",
+        "recall",
+        "num_targets",
+        "num_predicted",
+    }
+    for k in (
+        "mean_ade_mm",
+        "mean_recall",
+        "paper",
+        "acc_m_s2",
+        "by_object",
+        "by_subject",
+        "by_joint",
+    ):
         assert k in res
     assert "ADE mm" in r.output
 
@@ -161,7 +219,20 @@ def test_baselines(data: dict) -> None:
     runner = CliRunner()
     for kind in ("zeros", "train-mean"):
         out = data["tmp"] / f"{kind}.npz"
-        r = runner.invoke(cli, ["baseline", "--kind", kind, "--train", str(data["manifest"]), "--manifest", str(data["manifest"]), "--out", str(out)])
+        r = runner.invoke(
+            cli,
+            [
+                "baseline",
+                "--kind",
+                kind,
+                "--train",
+                str(data["manifest"]),
+                "--manifest",
+                str(data["manifest"]),
+                "--out",
+                str(out),
+            ],
+        )
         assert r.exit_code == 0, r.output
         res = evaluate(out, data["manifest"])
         for f in res["fields"].values():
@@ -172,7 +243,9 @@ def test_baselines(data: dict) -> None:
     assert zeros["fields"]["left_to_object"]["ade_mm"] == pytest.approx(expect)
     mean = evaluate(data["tmp"] / "train-mean.npz", data["manifest"])
     mu = data["gt"]["left"][m].mean(axis=0)
-    assert mean["fields"]["left_to_object"]["ade_mm"] == pytest.approx(np.linalg.norm(data["gt"]["left"][m] - mu, axis=-1).mean())
+    assert mean["fields"]["left_to_object"]["ade_mm"] == pytest.approx(
+        np.linalg.norm(data["gt"]["left"][m] - mu, axis=-1).mean()
+    )
 
 
 # --------------------------------------------------------------------------
@@ -182,7 +255,11 @@ def test_baselines(data: dict) -> None:
 
 def _row(sid: str, left="ok", right=None) -> str:
     field = [[1.0, 2.0, 3.0]] * 21
-    d = {"sample_id": sid, "left_to_object": field if left == "ok" else left, "right_to_object": right}
+    d = {
+        "sample_id": sid,
+        "left_to_object": field if left == "ok" else left,
+        "right_to_object": right,
+    }
     return json.dumps(d)
 
 
@@ -210,7 +287,10 @@ def _assert_clean_failure(code: int, output: str, name: str, *needles: str) -> N
         (lambda ids: _row(ids[0]) + "\n" + _row(ids[0]) + "\n", "duplicate"),
         (lambda ids: _row(ids[0]) + "\n" + _row(ids[1])[:-40] + "\n", "line 2"),
         (lambda ids: "", "empty"),
-        (lambda ids: _row(ids[0]) + "\n" + _row("AAA001/mug_x_00:999999") + "\n", "unknown sample_id"),
+        (
+            lambda ids: _row(ids[0]) + "\n" + _row("AAA001/mug_x_00:999999") + "\n",
+            "unknown sample_id",
+        ),
         (lambda ids: _row("ZZZ999/other_scene_00:000000") + "\n", "another split"),
     ],
     ids=["nan", "inf", "shape20", "duplicate", "truncated", "empty", "unknown", "other-split"],

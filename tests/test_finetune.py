@@ -20,16 +20,29 @@ from show3d_kit.training.finetune import finetune, finetune_all, object_targets 
 from show3d_kit.training.loop import train  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-TINY = {"epochs": 1, "global_batch": 2, "micro_batch": 2, "max_steps": 2, "workers": 0, "progress": False,
-        "checkpoint_every_steps": 100}
+TINY = {
+    "epochs": 1,
+    "global_batch": 2,
+    "micro_batch": 2,
+    "max_steps": 2,
+    "workers": 0,
+    "progress": False,
+    "checkpoint_every_steps": 100,
+}
 
 
 @pytest.fixture(scope="module")
 def base(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("ft")
     manifest, store, df = make_split(tmp)
-    ckpt = train("dino_direct", REPO / "pipelines/train/smoke.toml", manifest, store, tmp / "base",
-                 overrides=dict(TINY))
+    ckpt = train(
+        "dino_direct",
+        REPO / "pipelines/train/smoke.toml",
+        manifest,
+        store,
+        tmp / "base",
+        overrides=dict(TINY),
+    )
     return manifest, store, df, ckpt, tmp
 
 
@@ -38,7 +51,9 @@ def test_expert_starts_from_the_base_and_sees_only_its_object(base):
     counts = object_targets(manifest)
     alias = max(counts, key=counts.get)
     out = tmp / "expert_lr0"
-    path = finetune(ckpt, alias, manifest, store, out, overrides=dict(TINY, lr_backbone=0.0, lr_head=0.0))
+    path = finetune(
+        ckpt, alias, manifest, store, out, overrides=dict(TINY, lr_backbone=0.0, lr_head=0.0)
+    )
     seen = read_manifest(out / "train_object.parquet", "train")
     assert set(seen["object_alias"]) == {alias}
     assert len(seen) == int((df["object_alias"] == alias).sum())
@@ -48,7 +63,9 @@ def test_expert_starts_from_the_base_and_sees_only_its_object(base):
         assert torch.equal(v, expert["model"][k]), k
     # with a learning rate the expert moves away from the base
     moved = finetune(ckpt, alias, manifest, store, tmp / "expert", overrides=dict(TINY))
-    assert any(not torch.equal(v, load_checkpoint(moved)["model"][k]) for k, v in base_state.items())
+    assert any(
+        not torch.equal(v, load_checkpoint(moved)["model"][k]) for k, v in base_state.items()
+    )
     # a complete expert is kept as it is
     before = (tmp / "expert" / "checkpoint.pt").stat().st_mtime_ns
     finetune(ckpt, alias, manifest, store, tmp / "expert", overrides=dict(TINY))
@@ -62,10 +79,14 @@ def test_finetune_all_respects_min_targets_and_predict_routes(base):
     manifest, store, df, ckpt, tmp = base
     counts = object_targets(manifest)
     threshold = sorted(counts.values())[-1]
-    experts = finetune_all(ckpt, manifest, store, tmp / "experts", min_targets=threshold, overrides=dict(TINY))
+    experts = finetune_all(
+        ckpt, manifest, store, tmp / "experts", min_targets=threshold, overrides=dict(TINY)
+    )
     assert set(experts) == {a for a, n in counts.items() if n >= threshold}
     plain = read_predictions(predict(ckpt, manifest, store, tmp / "plain.npz"))
-    routed = read_predictions(predict(ckpt, manifest, store, tmp / "routed.npz", experts=tmp / "experts"))
+    routed = read_predictions(
+        predict(ckpt, manifest, store, tmp / "routed.npz", experts=tmp / "experts")
+    )
     assert list(plain.sample_ids) == list(routed.sample_ids)
     alias_of = dict(zip(df["sample_id"], df["object_alias"]))
     is_expert = np.array([alias_of[s] in experts for s in plain.sample_ids])

@@ -31,7 +31,9 @@ def random_batch(rng: np.random.Generator, B: int = 6, T: int = 3) -> dict[str, 
         Tc[b, 1, :3, :3] = _rotation(rng)
         Tc[b, 1, :3, 3] = rng.normal(scale=0.05, size=3) + [0.1, 0, 0]
     return {
-        "images": torch.rand(B, T, 2, H, W, generator=torch.Generator().manual_seed(int(rng.integers(1 << 30)))),
+        "images": torch.rand(
+            B, T, 2, H, W, generator=torch.Generator().manual_seed(int(rng.integers(1 << 30)))
+        ),
         "K_px": torch.tensor(K, dtype=torch.float64),
         "T_cam0_from_cam_m": torch.tensor(Tc, dtype=torch.float64),
         "R_world_from_cam0": torch.tensor(np.stack([_rotation(rng, 3.0) for _ in range(B)])),
@@ -77,11 +79,15 @@ def test_flipped_extrinsics_are_proper_rigid_and_images_mirror() -> None:
     R = out["T_cam0_from_cam_m"][..., :3, :3]
     torch.testing.assert_close(R @ R.mT, torch.eye(3, dtype=R.dtype).expand_as(R))
     assert torch.allclose(torch.linalg.det(R), torch.ones(R.shape[:2], dtype=R.dtype))
-    torch.testing.assert_close(out["T_cam0_from_cam_m"][:, 0], torch.eye(4, dtype=R.dtype).expand(6, 4, 4))
+    torch.testing.assert_close(
+        out["T_cam0_from_cam_m"][:, 0], torch.eye(4, dtype=R.dtype).expand(6, 4, 4)
+    )
     # pixel (u, v) of the input lands on (W - 1 - u, v)
     for b in range(6):
         if flip[b]:
-            torch.testing.assert_close(out["images"][b, ..., :, 3], batch["images"][b, ..., :, W - 1 - 3])
+            torch.testing.assert_close(
+                out["images"][b, ..., :, 3], batch["images"][b, ..., :, W - 1 - 3]
+            )
         else:
             torch.testing.assert_close(out["images"][b], batch["images"][b])
             torch.testing.assert_close(out["K_px"][b], batch["K_px"][b])
@@ -95,7 +101,9 @@ def test_hands_swap_and_mirror_with_their_masks() -> None:
     out = flip_batch(batch, flip)
     m = torch.tensor([-1.0, 1.0, 1.0], dtype=torch.float64)
     for key in ("field_cam0_mm", "joints_cam0_mm"):
-        torch.testing.assert_close(out[key][0, 0], batch[key][0, 1] * m)  # new left = mirrored old right
+        torch.testing.assert_close(
+            out[key][0, 0], batch[key][0, 1] * m
+        )  # new left = mirrored old right
         torch.testing.assert_close(out[key][0, 1], batch[key][0, 0] * m)
         torch.testing.assert_close(out[key][1], batch[key][1])
     for key in ("has_target", "has_joints"):
@@ -112,4 +120,6 @@ def test_flip_decisions_are_seeded_by_step() -> None:
     draws = torch.stack([flip_decisions(3, s, 16, 0.5) for s in range(200)])
     assert not torch.equal(draws[0], draws[1])
     assert 0.4 < float(draws.float().mean()) < 0.6
-    assert not bool(flip_decisions(3, 10, 16, 0.0).any()) and bool(flip_decisions(3, 10, 16, 1.0).all())
+    assert not bool(flip_decisions(3, 10, 16, 0.0).any()) and bool(
+        flip_decisions(3, 10, 16, 1.0).all()
+    )

@@ -15,9 +15,7 @@ from show3d_kit.data import labels as L
 from show3d_kit.data.ingest import ingest
 from show3d_kit.data.mirror import read_calibration, read_hand_poses, read_object_poses
 from show3d_kit.data.schema import read_manifest, stack_column
-from show3d_kit.errors import KitError
 from tests import handmade_mirror as hm
-
 from tests.shared_paths import OFFICIAL as SHARED
 
 
@@ -29,7 +27,9 @@ def mirror(tmp_path_factory) -> tuple[Path, dict]:
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "show3d_kit.cli.main", *args], capture_output=True, text=True)
+    return subprocess.run(
+        [sys.executable, "-m", "show3d_kit.cli.main", *args], capture_output=True, text=True
+    )
 
 
 @pytest.mark.parametrize("view_rule", ["headset0", "both"])
@@ -52,13 +52,23 @@ def test_ingest_gives_the_official_labels(mirror, tmp_path, view_rule, fps):
     # The awkward cases were really exercised.
     ids = dict(zip(df["sample_id"], range(len(df))))
     s0 = hm.SCENES[0]
-    assert df["left_to_object_mm"].iloc[ids[f"{hm.SUBJECT}/{s0}:000000"]] is None  # confidence exactly 0.5
-    assert df["left_to_object_mm"].iloc[ids[f"{hm.SUBJECT}/{s0}:000012"]] is None  # headset0 synthesized
-    assert df["right_to_object_mm"].iloc[ids[f"{hm.SUBJECT}/{s0}:000024"]] is None  # object confidence 0.5
+    assert (
+        df["left_to_object_mm"].iloc[ids[f"{hm.SUBJECT}/{s0}:000000"]] is None
+    )  # confidence exactly 0.5
+    assert (
+        df["left_to_object_mm"].iloc[ids[f"{hm.SUBJECT}/{s0}:000012"]] is None
+    )  # headset0 synthesized
+    assert (
+        df["right_to_object_mm"].iloc[ids[f"{hm.SUBJECT}/{s0}:000024"]] is None
+    )  # object confidence 0.5
     if fps == 10:
         row6 = df.iloc[ids[f"{hm.SUBJECT}/{s0}:000006"]]
-        assert row6["left_to_object_mm"] is None and row6["left_landmarks_world_mm"] is None  # null landmarks
-        assert pd.isna(row6["right_confidence"]) and row6["right_to_object_mm"] is None  # absent key
+        assert (
+            row6["left_to_object_mm"] is None and row6["left_landmarks_world_mm"] is None
+        )  # null landmarks
+        assert (
+            pd.isna(row6["right_confidence"]) and row6["right_to_object_mm"] is None
+        )  # absent key
         row30 = df.iloc[ids[f"{hm.SUBJECT}/{s0}:000030"]]
         assert pd.isna(row30["object_confidence"]) and row30["object_R_world_from_object"] is None
         assert row30["left_to_object_mm"] is None  # no object pose: no target
@@ -96,9 +106,13 @@ def test_official_meshes_read():
         pytest.skip("../shared not present")
     from show3d_kit.data.glb import read_glb
 
-    sizes = {p.stem: read_glb(p).vertices_mm.shape[0] for p in sorted((SHARED / "objects").glob("*.glb"))}
+    sizes = {
+        p.stem: read_glb(p).vertices_mm.shape[0] for p in sorted((SHARED / "objects").glob("*.glb"))
+    }
     assert len(sizes) == 21
-    assert min(sizes.values()) == 887 and max(sizes.values()) == 10484  # FORMAT.md: 887 to 10,484 vertices
+    assert (
+        min(sizes.values()) == 887 and max(sizes.values()) == 10484
+    )  # FORMAT.md: 887 to 10,484 vertices
 
 
 def test_official_manifests_read():
@@ -118,7 +132,9 @@ def test_calibration_and_hand_pose_readers(mirror):
     sdir = root / "scenes" / hm.SUBJECT / hm.SCENES[0]
     c = read_calibration(sdir / "camera_calibration" / "headset0.json")
     assert (c.width_px, c.height_px) == (hm.W, hm.H) and c.frames[12].is_synthesized
-    hands = read_hand_poses(root / "hand_pose/v2/scenes" / hm.SUBJECT / hm.SCENES[0] / "hand_pose.json")
+    hands = read_hand_poses(
+        root / "hand_pose/v2/scenes" / hm.SUBJECT / hm.SCENES[0] / "hand_pose.json"
+    )
     assert "right" not in hands[6] and hands[6]["left"].landmarks_world_mm is None
 
 
@@ -132,20 +148,44 @@ def _copy_mirror(src: Path, dst: Path) -> Path:
 @pytest.mark.parametrize(
     "damage, expect",
     [
-        (lambda r: (r / "scenes" / hm.SUBJECT / hm.SCENES[0] / "headset1.mp4").unlink(), "headset1.mp4: video not found"),
-        (lambda r: (r / "scenes" / hm.SUBJECT / hm.SCENES[0] / "camera_calibration" / "headset0.json").write_text("{oops"), "headset0.json: camera calibration is not valid JSON"),
-        (lambda r: (r / "objects" / "mug.glb").write_bytes(b"glTF\x02\0\0\0garbage"), "mug.glb: corrupt GLB"),
-        (lambda r: (r / "train_manifest.jsonl").write_text('{"object_alias": "mug", "scene_id": "mug_absent_0000", "subject_id": "TST001"}\n'), "recording 1: scene TST001/mug_absent_0000 of the manifest is not in the mirror"),
+        (
+            lambda r: (r / "scenes" / hm.SUBJECT / hm.SCENES[0] / "headset1.mp4").unlink(),
+            "headset1.mp4: video not found",
+        ),
+        (
+            lambda r: (
+                r / "scenes" / hm.SUBJECT / hm.SCENES[0] / "camera_calibration" / "headset0.json"
+            ).write_text("{oops"),
+            "headset0.json: camera calibration is not valid JSON",
+        ),
+        (
+            lambda r: (r / "objects" / "mug.glb").write_bytes(b"glTF\x02\0\0\0garbage"),
+            "mug.glb: corrupt GLB",
+        ),
+        (
+            lambda r: (r / "train_manifest.jsonl").write_text(
+                '{"object_alias": "mug", "scene_id": "mug_absent_0000", "subject_id": "TST001"}\n'
+            ),
+            "recording 1: scene TST001/mug_absent_0000 of the manifest is not in the mirror",
+        ),
     ],
 )
 def test_bad_mirror_gives_one_clear_line(mirror, tmp_path, damage, expect):
     root = _copy_mirror(mirror[0], tmp_path / "m")
     damage(root)
     out = tmp_path / "raw.parquet"
-    res = run_cli("ingest", "--root", str(root), "--manifest", str(root / "train_manifest.jsonl"), "--out", str(out))
+    res = run_cli(
+        "ingest",
+        "--root",
+        str(root),
+        "--manifest",
+        str(root / "train_manifest.jsonl"),
+        "--out",
+        str(out),
+    )
     assert res.returncode == 2
     assert "Traceback" not in res.stderr
-    lines = [l for l in res.stderr.splitlines() if l.startswith("error:")]
+    lines = [line for line in res.stderr.splitlines() if line.startswith("error:")]
     assert len(lines) == 1 and expect in lines[0], res.stderr
     assert not out.exists() and not list(tmp_path.glob(".raw.parquet*"))
 
@@ -187,5 +227,9 @@ def test_extract_frame_past_the_end(mirror, tmp_path):
         vw.write(np.zeros((hm.H, hm.W, 3), np.uint8))
     vw.release()
     res = run_cli("extract", "--manifest", str(raw), "--out", str(tmp_path / "store"))
-    assert res.returncode == 2 and "past the end of the video" in res.stderr and "headset0.mp4" in res.stderr
+    assert (
+        res.returncode == 2
+        and "past the end of the video" in res.stderr
+        and "headset0.mp4" in res.stderr
+    )
     assert "Traceback" not in res.stderr

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from show3d_kit.evaluation.evaluate import score
 from show3d_kit.evaluation.labels import LabelSet
 from show3d_kit.evaluation.metrics import field_metrics, joint_errors_mm, temporal_acc_sums
-from show3d_kit.evaluation.evaluate import score
 from show3d_kit.submission.predfile import make_predictions
 
 SCENE = "mug_drinking_ab12"
@@ -66,10 +66,24 @@ def golden_set() -> tuple:
 #        ade = 35; acc@10 = 0; acc@50 = 1 (50 <= 50); acc@100 = 1
 # mean_ade = (285/42 + 35)/2; mean_recall = (2/3 + 1)/2; paper Acc@10 = 39/84 = 46.43 %
 GOLDEN = {
-    "left_to_object": {"ade_mm": 285 / 42, "acc@10mm": 39 / 42, "acc@50mm": 40 / 42, "acc@100mm": 41 / 42,
-                       "recall": 2 / 3, "num_targets": 3, "num_predicted": 2},
-    "right_to_object": {"ade_mm": 35.0, "acc@10mm": 0.0, "acc@50mm": 1.0, "acc@100mm": 1.0,
-                        "recall": 1.0, "num_targets": 2, "num_predicted": 2},
+    "left_to_object": {
+        "ade_mm": 285 / 42,
+        "acc@10mm": 39 / 42,
+        "acc@50mm": 40 / 42,
+        "acc@100mm": 41 / 42,
+        "recall": 2 / 3,
+        "num_targets": 3,
+        "num_predicted": 2,
+    },
+    "right_to_object": {
+        "ade_mm": 35.0,
+        "acc@10mm": 0.0,
+        "acc@50mm": 1.0,
+        "acc@100mm": 1.0,
+        "recall": 1.0,
+        "num_targets": 2,
+        "num_predicted": 2,
+    },
 }
 
 
@@ -89,7 +103,9 @@ def test_golden_fields() -> None:
 def test_ground_truth_gives_zero() -> None:
     _, labels = golden_set()
     fields = {h: np.nan_to_num(labels.fields_mm[h]) for h in ("left", "right")}
-    preds = make_predictions(labels.sample_ids, fields, {h: np.ones(3, bool) for h in fields}, {"made_by": "gt"})
+    preds = make_predictions(
+        labels.sample_ids, fields, {h: np.ones(3, bool) for h in fields}, {"made_by": "gt"}
+    )
     res = score(preds, labels, by=("object", "subject", "joint"))
     for f in res["fields"].values():
         assert f["ade_mm"] == 0.0 and f["recall"] == 1.0 and f["acc@10mm"] == 1.0
@@ -118,9 +134,27 @@ def test_missing_hand_with_equal_errors_leaves_ade_alone() -> None:
     same[2] = (12, 16, 0)
     mask_r = preds.right_predicted.copy()
     left = np.nan_to_num(preds.left_to_object_mm)
-    both = score(make_predictions(IDS, {"left": left, "right": same}, {"left": preds.left_predicted, "right": mask_r}, {"made_by": "t"}), labels, by=())
+    both = score(
+        make_predictions(
+            IDS,
+            {"left": left, "right": same},
+            {"left": preds.left_predicted, "right": mask_r},
+            {"made_by": "t"},
+        ),
+        labels,
+        by=(),
+    )
     mask_r[2] = False
-    one = score(make_predictions(IDS, {"left": left, "right": same}, {"left": preds.left_predicted, "right": mask_r}, {"made_by": "t"}), labels, by=())
+    one = score(
+        make_predictions(
+            IDS,
+            {"left": left, "right": same},
+            {"left": preds.left_predicted, "right": mask_r},
+            {"made_by": "t"},
+        ),
+        labels,
+        by=(),
+    )
     assert both["fields"]["right_to_object"]["ade_mm"] == pytest.approx(20.0)
     assert one["fields"]["right_to_object"]["ade_mm"] == pytest.approx(20.0)
     assert one["fields"]["right_to_object"]["recall"] == pytest.approx(0.5)
@@ -136,7 +170,10 @@ def test_missing_hand_with_equal_errors_leaves_ade_alone() -> None:
 
 def test_hand_without_target_is_ignored() -> None:
     preds, labels = golden_set()
-    fields = {"left": np.nan_to_num(preds.left_to_object_mm), "right": preds.right_to_object_mm.copy()}
+    fields = {
+        "left": np.nan_to_num(preds.left_to_object_mm),
+        "right": preds.right_to_object_mm.copy(),
+    }
     mask = {"left": preds.left_predicted, "right": preds.right_predicted.copy()}
     a = score(make_predictions(IDS, fields, mask, {"made_by": "t"}), labels, by=())
     fields["right"][1] = -123.0

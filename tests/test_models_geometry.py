@@ -39,16 +39,24 @@ def rig(t1_m=(0.1, 0.0, 0.0), yaw_deg: float = 0.0) -> torch.Tensor:
     """(1, 2, 4, 4) camera-to-camera-0 transforms; camera 1 at t1, turned by yaw."""
     a = math.radians(yaw_deg)
     T1 = torch.eye(4)
-    T1[:3, :3] = torch.tensor([[math.cos(a), 0.0, math.sin(a)], [0.0, 1.0, 0.0], [-math.sin(a), 0.0, math.cos(a)]])
+    T1[:3, :3] = torch.tensor(
+        [[math.cos(a), 0.0, math.sin(a)], [0.0, 1.0, 0.0], [-math.sin(a), 0.0, math.cos(a)]]
+    )
     T1[:3, 3] = torch.tensor(t1_m)
     return torch.stack([torch.eye(4), T1])[None]
 
 
-def bump_maps(points_cam0_m: torch.Tensor, K: torch.Tensor, T: torch.Tensor, sigma_px: float = 1.5) -> torch.Tensor:
+def bump_maps(
+    points_cam0_m: torch.Tensor, K: torch.Tensor, T: torch.Tensor, sigma_px: float = 1.5
+) -> torch.Tensor:
     """(1, 2, C, H, W): channel c of each view is a Gaussian bump at point c's projection."""
     px, _, _ = project_to_views(points_cam0_m[None], K, T, (W, H))  # (1, V, C, 2)
-    vv, uu = torch.meshgrid(torch.arange(H, dtype=torch.float32), torch.arange(W, dtype=torch.float32), indexing="ij")
-    d2 = (uu[None, None] - px[0, :, :, 0, None, None]) ** 2 + (vv[None, None] - px[0, :, :, 1, None, None]) ** 2
+    vv, uu = torch.meshgrid(
+        torch.arange(H, dtype=torch.float32), torch.arange(W, dtype=torch.float32), indexing="ij"
+    )
+    d2 = (uu[None, None] - px[0, :, :, 0, None, None]) ** 2 + (
+        vv[None, None] - px[0, :, :, 1, None, None]
+    ) ** 2
     return torch.exp(-d2 / (2 * sigma_px**2))[None]  # (1, V, C, H, W)
 
 
@@ -75,7 +83,9 @@ def test_sampling_convention_reads_cell_centres() -> None:
     h, w = H // stride, W // stride
     u_centres = (torch.arange(w, dtype=torch.float32) + 0.5) * stride - 0.5
     fmap = u_centres.view(1, 1, 1, w).expand(1, 1, h, w).contiguous()
-    pix = torch.tensor([[[u_centres[1].item() + 2.5, 40.0], [u_centres[5].item(), 10.0], [100.25, 77.0]]])
+    pix = torch.tensor(
+        [[[u_centres[1].item() + 2.5, 40.0], [u_centres[5].item(), 10.0], [100.25, 77.0]]]
+    )
     got = sample_at_pixels(fmap, pix, (W, H))[0, :, 0]
     torch.testing.assert_close(got, pix[0, :, 0])
 
@@ -88,7 +98,9 @@ def test_epipolar_search_finds_the_true_depth() -> None:
     coarse_depth = z_true * torch.tensor([0.9, 1.12])  # the coarse endpoint is off in depth only
     q = 40.0 * torch.eye(2)  # joint j attends channel j
     mult = depth_multipliers(EPIPOLAR_CANDIDATES_K, 0.5)
-    ray = epipolar_search(q[None, None], uv0[None, None], coarse_depth[None, None], maps, K, T, (W, H), mult)
+    ray = epipolar_search(
+        q[None, None], uv0[None, None], coarse_depth[None, None], maps, K, T, (W, H), mult
+    )
     assert ray.candidates_cam0_m.shape == (1, 1, 2, EPIPOLAR_CANDIDATES_K, 3)
     depths = ray.candidates_cam0_m[0, 0, :, :, 2]
     for j in range(2):
@@ -96,7 +108,12 @@ def test_epipolar_search_finds_the_true_depth() -> None:
         prob = ray.prob[0, 0, j]
         assert int(torch.argmax(prob)) == nearest
         assert float(prob[max(nearest - 1, 0) : nearest + 2].sum()) > 0.9
-        step = float((ray.candidates_cam0_m[0, 0, j, nearest + 1] - ray.candidates_cam0_m[0, 0, j, nearest]).norm())
+        step = float(
+            (
+                ray.candidates_cam0_m[0, 0, j, nearest + 1]
+                - ray.candidates_cam0_m[0, 0, j, nearest]
+            ).norm()
+        )
         assert float((ray.endpoint_cam0_m[0, 0, j] - truth[j]).norm()) < step
 
 
@@ -110,14 +127,23 @@ def expected_validity(cands: np.ndarray, K: np.ndarray, T: np.ndarray) -> np.nda
         with np.errstate(divide="ignore", invalid="ignore"):
             u = K[v, 0, 0] * X[:, 0] / z + K[v, 0, 2]
             vv = K[v, 1, 1] * X[:, 1] / z + K[v, 1, 2]
-        ok &= np.isfinite(X).all(1) & (z > 0) & (u >= -0.5) & (u < W - 0.5) & (vv >= -0.5) & (vv < H - 0.5)
+        ok &= (
+            np.isfinite(X).all(1)
+            & (z > 0)
+            & (u >= -0.5)
+            & (u < W - 0.5)
+            & (vv >= -0.5)
+            & (vv < H - 0.5)
+        )
     return ok
 
 
 def test_epipolar_masking_removes_exactly_the_invalid_candidates() -> None:
     # camera 1 0.45 m ahead and 0.1 m aside: near candidates are behind it, mid ones project outside it
     K, T = intrinsics(), rig(t1_m=(0.1, 0.0, 0.45))
-    uv0 = torch.tensor([[[[70.0, 50.0], [300.0, 50.0]]]])  # the second ray starts outside camera 0's image
+    uv0 = torch.tensor(
+        [[[[70.0, 50.0], [300.0, 50.0]]]]
+    )  # the second ray starts outside camera 0's image
     depth = torch.tensor([[[0.6, 0.6]]])
     mult = depth_multipliers(EPIPOLAR_CANDIDATES_K, 0.5)
     maps = torch.randn(1, 2, 8, H // 8, W // 8)
@@ -144,7 +170,9 @@ def hand_endpoints(seed: int = 0, spread_m: float = 0.03) -> torch.Tensor:
 def test_support_has_945_candidates_and_centre_is_the_parent() -> None:
     parent = hand_endpoints()
     sup = build_support(parent)
-    assert sup.candidates_cam0_m.shape == (1, 2, SUPPORT_CANDIDATES, 3) and SUPPORT_CANDIDATES == 945
+    assert (
+        sup.candidates_cam0_m.shape == (1, 2, SUPPORT_CANDIDATES, 3) and SUPPORT_CANDIDATES == 945
+    )
     assert sup.source_joint.shape == (945,) and int(sup.source_joint[904]) == 20
     # k = j * 45 + p * 9 + l; centre offset (p = 0) at multiplier 1 (l = 4) is the parent endpoint
     centre = sup.candidates_cam0_m[:, :, torch.arange(NUM_JOINTS) * 45 + 4]
@@ -153,9 +181,14 @@ def test_support_has_945_candidates_and_centre_is_the_parent() -> None:
     torch.testing.assert_close(depth_ratio, torch.exp(torch.linspace(-0.25, 0.25, 9)))
     # offsets: left/right/up/down by the radius in normalised image coordinates, same depth
     k = 3 * 45
-    n = sup.candidates_cam0_m[0, 0, k : k + 45 : 9, :2] / sup.candidates_cam0_m[0, 0, k : k + 45 : 9, 2:]
+    n = (
+        sup.candidates_cam0_m[0, 0, k : k + 45 : 9, :2]
+        / sup.candidates_cam0_m[0, 0, k : k + 45 : 9, 2:]
+    )
     r = float(sup.radius[0, 0])
-    torch.testing.assert_close(n - n[0], torch.tensor([[0, 0], [-r, 0], [r, 0], [0, -r], [0, r]]), atol=1e-6, rtol=0)
+    torch.testing.assert_close(
+        n - n[0], torch.tensor([[0, 0], [-r, 0], [r, 0], [0, -r], [0, r]]), atol=1e-6, rtol=0
+    )
     torch.testing.assert_close(sup.z_base_m, parent[..., 2].median(dim=-1).values)
 
 
@@ -195,7 +228,15 @@ def test_every_joint_can_select_any_candidate() -> None:
     aux = torch.zeros(1, 2, NUM_JOINTS, 945)
     aux[0, 1, 0, 3 * 45 + 4] = 1e4  # right hand, joint 0 -> joint 3's candidate
     aux[0, 1, 20, 4] = 1e4  # joint 20 -> joint 0's candidate
-    res = sel(torch.randn(1, 2, NUM_JOINTS, 8), sup, torch.randn(1, 2, 8, H // 8, W // 8), K, T, (W, H), aux)
+    res = sel(
+        torch.randn(1, 2, NUM_JOINTS, 8),
+        sup,
+        torch.randn(1, 2, 8, H // 8, W // 8),
+        K,
+        T,
+        (W, H),
+        aux,
+    )
     assert res.valid[0, 1, 3 * 45 + 4] and res.valid[0, 1, 4]
     torch.testing.assert_close(res.endpoint_cam0_m[0, 1, 0], parent[0, 1, 3], atol=1e-5, rtol=0)
     torch.testing.assert_close(res.endpoint_cam0_m[0, 1, 20], parent[0, 1, 0], atol=1e-5, rtol=0)
@@ -207,7 +248,9 @@ def test_surface_selector_masks_candidates_outside_either_view() -> None:
     parent[0, 0, :, 0] += 0.16  # left hand near the right border of the images
     sup = build_support(parent)
     sel = SurfaceSelector(dim=8, hidden=16)
-    res = sel(torch.randn(1, 2, NUM_JOINTS, 8), sup, torch.randn(1, 2, 8, H // 8, W // 8), K, T, (W, H))
+    res = sel(
+        torch.randn(1, 2, NUM_JOINTS, 8), sup, torch.randn(1, 2, 8, H // 8, W // 8), K, T, (W, H)
+    )
     for hand in range(2):
         want = expected_validity(sup.candidates_cam0_m[0, hand].numpy(), K[0].numpy(), T[0].numpy())
         np.testing.assert_array_equal(res.valid[0, hand].numpy(), want)
@@ -218,7 +261,11 @@ def test_surface_selector_masks_candidates_outside_either_view() -> None:
 def test_gate_is_zero_without_valid_candidates_and_at_initialisation() -> None:
     gate = ResidualGate(dim=8, hidden=16)
     rep = torch.randn(1, 2, NUM_JOINTS, 8)
-    pooled, ent, score = torch.randn(1, 2, NUM_JOINTS, 48), torch.rand(1, 2, NUM_JOINTS), torch.randn(1, 2, NUM_JOINTS)
+    pooled, ent, score = (
+        torch.randn(1, 2, NUM_JOINTS, 48),
+        torch.rand(1, 2, NUM_JOINTS),
+        torch.randn(1, 2, NUM_JOINTS),
+    )
     valid = torch.ones(1, 2, NUM_JOINTS, dtype=torch.bool)
     gamma0 = gate(rep, pooled, ent, score, valid)
     assert torch.equal(gamma0, torch.zeros_like(gamma0))
@@ -239,7 +286,9 @@ def test_gate_target_matches_its_closed_form() -> None:
     f_surf = torch.tensor([[10.0, 0, 0]] * 3 + [[0.0, 0, 0]])
     f_gt = torch.tensor([[5.0, 3.0, 0.0], [-5.0, 1.0, 0.0], [20.0, 0.0, 7.0], [3.0, 3.0, 3.0]])
     alpha = gate_target(f_gt, f_par, f_surf)
-    torch.testing.assert_close(alpha, torch.tensor([0.5, 0.0, 1.0, 0.0]))  # inside, clipped at 0, at 1, d = 0
+    torch.testing.assert_close(
+        alpha, torch.tensor([0.5, 0.0, 1.0, 0.0])
+    )  # inside, clipped at 0, at 1, d = 0
     g = torch.Generator().manual_seed(3)
     fp, fs, fg = (torch.randn(50, 3, generator=g) * 30 for _ in range(3))
     d = (fs - fp).numpy()
@@ -261,7 +310,9 @@ def test_soft_target_and_kl() -> None:
     f_k = 1000 * cands[0, 0] - joints[0, 0, 0]
     e = ((f_k - f_gt[0, 0, 0]) ** 2).sum(-1)
     ratio = pi[0, 0, 0, 3] / pi[0, 0, 0, 9]
-    torch.testing.assert_close(ratio, torch.exp(-(e[3] - e[9]) / (2 * SOFT_TARGET_SIGMA_MM**2)), rtol=1e-4, atol=0)
+    torch.testing.assert_close(
+        ratio, torch.exp(-(e[3] - e[9]) / (2 * SOFT_TARGET_SIGMA_MM**2)), rtol=1e-4, atol=0
+    )
     logits = torch.log(pi.clamp(min=1e-30))
     assert float(kl_to_selection(pi, logits, valid).abs().max()) < 1e-4
     assert float(kl_to_selection(pi, torch.zeros_like(logits), valid).min()) > 0.01
@@ -282,5 +333,9 @@ def test_two_view_calibration_maps_both_views_onto_the_same_point() -> None:
     depth2[:, 1] *= 1.1
     _, fused2 = fuse_views(px, depth2, weight, K, T)
     moved = (fused2 - truth).norm(dim=-1)
-    torch.testing.assert_close(moved, weight[:, 1] * 0.1 * (per_view[:, 1] - T[:, 1, None, :3, 3]).norm(dim=-1),
-                               atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(
+        moved,
+        weight[:, 1] * 0.1 * (per_view[:, 1] - T[:, 1, None, :3, 3]).norm(dim=-1),
+        atol=1e-5,
+        rtol=1e-4,
+    )

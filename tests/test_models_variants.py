@@ -46,7 +46,9 @@ def test_registry_covers_the_ablation_rows() -> None:
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_variant_forward_backward(variant: str) -> None:
     model = smoke_model(variant)
-    assert model.variant == variant and model.window == (1 if variant in ("official_resnet50", "dino_direct") else 7)
+    assert model.variant == variant and model.window == (
+        1 if variant in ("official_resnet50", "dino_direct") else 7
+    )
     batch = synthetic_batch(2, model.window, model.input_size_px, seed=1)
     out = model(batch)
     assert out["field_cam0_mm"].shape == (2, 2, NUM_JOINTS, 3)
@@ -61,7 +63,9 @@ def test_variant_forward_backward(variant: str) -> None:
     assert all(torch.isfinite(g).all() for g in grads)
     n = count_parameters(model)
     assert n["backbone"] > 0 and n["head"] > 0
-    assert len(model.backbone_parameters()) + len(model.head_parameters()) == len(list(model.parameters()))
+    assert len(model.backbone_parameters()) + len(model.head_parameters()) == len(
+        list(model.parameters())
+    )
 
 
 @pytest.mark.parametrize("variant", ["official_resnet50", "full_jssr"])
@@ -88,8 +92,18 @@ def test_full_jssr_starts_at_its_parent_and_has_every_part() -> None:
     assert out["support_cam0_m"].shape == (2, 2, 945, 3) and out["support_valid"].any()
     assert out["ray_prob"].shape == (2, 2, NUM_JOINTS, 32)
     _, parts = model.loss(batch, out)
-    for key in ("field_mm", "joints_mm", "field_dir_mm", "endpoint_mm", "view_endpoint", "field_par_mm",
-                "surf", "surf_kl", "surf_ade_mm", "surf_gate"):
+    for key in (
+        "field_mm",
+        "joints_mm",
+        "field_dir_mm",
+        "endpoint_mm",
+        "view_endpoint",
+        "field_par_mm",
+        "surf",
+        "surf_kl",
+        "surf_ade_mm",
+        "surf_gate",
+    ):
         assert key in parts and torch.isfinite(parts[key])
     # the gate gets a gradient at initialisation (through d f_final / d gamma)
     parts["total"].backward()
@@ -146,11 +160,15 @@ def test_bad_inputs_and_configs_are_kit_errors(tmp_path: Path) -> None:
     assert isinstance(cfg.input_size_px, tuple)
 
 
-def test_backbone_weights_load_from_local_files(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+def test_backbone_weights_load_from_local_files(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
     from safetensors.torch import save_file
 
     torch.manual_seed(0)
-    src = Backbone("vit_small_patch16_dinov3", (64, 80), {"embed_dim": 64, "depth": 2, "num_heads": 2})
+    src = Backbone(
+        "vit_small_patch16_dinov3", (64, 80), {"embed_dim": 64, "depth": 2, "num_heads": 2}
+    )
     sd = {f"module.backbone.{k}": v.clone() for k, v in src.net.state_dict().items()}
     sd["module.backbone.extra_head.weight"] = torch.zeros(3)
     del sd["module.backbone.blocks.1.mlp.fc2.bias"]
@@ -160,18 +178,26 @@ def test_backbone_weights_load_from_local_files(tmp_path: Path, caplog: pytest.L
     torch.save({"state_dict": sd}, pth)
     for path in (st, pth):
         torch.manual_seed(1)
-        dst = Backbone("vit_small_patch16_dinov3", (64, 80), {"embed_dim": 64, "depth": 2, "num_heads": 2})
+        dst = Backbone(
+            "vit_small_patch16_dinov3", (64, 80), {"embed_dim": 64, "depth": 2, "num_heads": 2}
+        )
         report = load_backbone_weights(dst, path)
-        assert report.missing == ("blocks.1.mlp.fc2.bias",) and report.unexpected == ("extra_head.weight",)
+        assert report.missing == ("blocks.1.mlp.fc2.bias",) and report.unexpected == (
+            "extra_head.weight",
+        )
         assert "missing 1" in report.line() and "unexpected 1" in report.line()
         assert torch.equal(dst.net.blocks[0].attn.qkv.weight, src.net.blocks[0].attn.qkv.weight)
-    wrong = Backbone("vit_small_patch16_dinov3", (64, 80), {"embed_dim": 32, "depth": 2, "num_heads": 2})
+    wrong = Backbone(
+        "vit_small_patch16_dinov3", (64, 80), {"embed_dim": 32, "depth": 2, "num_heads": 2}
+    )
     with pytest.raises(KitError, match="shape"):
         load_backbone_weights(wrong, st)
     with pytest.raises(KitError, match="not found"):
         load_backbone_weights(wrong, tmp_path / "absent.pth")
     # through the config: build_model loads the file
-    model = build_model("dino_direct", replace(load_variant_config("dino_direct", "smoke"), weights=str(st)))
+    model = build_model(
+        "dino_direct", replace(load_variant_config("dino_direct", "smoke"), weights=str(st))
+    )
     assert torch.equal(model.backbone.net.patch_embed.proj.weight, src.net.patch_embed.proj.weight)
 
 
@@ -193,19 +219,28 @@ def test_variant_trains_on_a_dataset_batch(tmp_path: Path, variant: str) -> None
     """A batch from the training Dataset (the kit's own data path) goes through forward and backward."""
     from torch.utils.data import DataLoader
 
-    from tests.test_dataset import make_split
     from show3d_kit.training.dataset import FieldDataset, load_manifest
+    from tests.test_dataset import make_split
 
     manifest, store, _ = make_split(tmp_path)
     model = smoke_model(variant)
-    ds = FieldDataset(load_manifest(manifest), store, window=model.window, input_size_px=model.input_size_px)
+    ds = FieldDataset(
+        load_manifest(manifest), store, window=model.window, input_size_px=model.input_size_px
+    )
     batch = next(iter(DataLoader(ds, batch_size=2)))
-    assert batch["images"].shape[1:] == (model.window, 2, model.input_size_px[1], model.input_size_px[0])
+    assert batch["images"].shape[1:] == (
+        model.window,
+        2,
+        model.input_size_px[1],
+        model.input_size_px[0],
+    )
     out = model(batch)
     total, parts = model.loss(batch, out)
     assert all(torch.isfinite(p) for p in parts.values())
     total.backward()
-    assert any(p.grad is not None and bool(p.grad.abs().sum() > 0) for p in model.backbone_parameters())
+    assert any(
+        p.grad is not None and bool(p.grad.abs().sum() > 0) for p in model.backbone_parameters()
+    )
 
 
 def test_geometric_stage_stays_float32_under_bf16_autocast() -> None:
@@ -214,7 +249,13 @@ def test_geometric_stage_stays_float32_under_bf16_autocast() -> None:
     with torch.autocast(device_type="cpu", dtype=torch.bfloat16):
         out = model(batch)
         total, _ = model.loss(batch, out)
-    for key in ("field_cam0_mm", "joints_cam0_mm", "endpoint_coarse_cam0_m", "support_cam0_m", "gamma"):
+    for key in (
+        "field_cam0_mm",
+        "joints_cam0_mm",
+        "endpoint_coarse_cam0_m",
+        "support_cam0_m",
+        "gamma",
+    ):
         assert out[key].dtype == torch.float32 and torch.isfinite(out[key]).all(), key
     assert torch.equal(out["field_cam0_mm"], out["field_par_cam0_mm"])
     total.backward()

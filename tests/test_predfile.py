@@ -23,11 +23,20 @@ def _arrays(n: int = 3):
 
 def test_roundtrip(tmp_path: Path) -> None:
     fields, mask = _arrays()
-    meta = {"made_by": "test", "variant": "full_jssr", "checkpoint_sha256": "ab" * 32, "config": {"lr": 1e-4}}
+    meta = {
+        "made_by": "test",
+        "variant": "full_jssr",
+        "checkpoint_sha256": "ab" * 32,
+        "config": {"lr": 1e-4},
+    }
     write_predictions(tmp_path / "p.npz", IDS, fields, mask, meta)
     p = read_predictions(tmp_path / "p.npz")
     assert p.sample_ids.tolist() == IDS
-    assert p.metadata["frame"] == "world" and p.metadata["units"] == "mm" and p.metadata["config"] == {"lr": 1e-4}
+    assert (
+        p.metadata["frame"] == "world"
+        and p.metadata["units"] == "mm"
+        and p.metadata["config"] == {"lr": 1e-4}
+    )
     assert np.array_equal(p.left_to_object_mm[mask["left"]], fields["left"][mask["left"]])
     assert np.isnan(p.left_to_object_mm[1]).all()  # not predicted -> NaN in the file
     assert p.left_predicted.tolist() == [True, False, True]
@@ -48,10 +57,14 @@ def test_non_predicted_nan_is_fine_predicted_nan_is_not(tmp_path: Path) -> None:
 def _write_raw(path: Path, **override) -> None:
     fields, mask = _arrays()
     arrays = {
-        "format": np.asarray("show3d_kit.predictions"), "format_version": np.asarray(1),
-        "sample_ids": np.asarray(IDS), "metadata": np.asarray(json.dumps({"frame": "world", "units": "mm", "made_by": "x"})),
-        "left_to_object_mm": fields["left"], "right_to_object_mm": fields["right"],
-        "left_predicted": mask["left"], "right_predicted": mask["right"],
+        "format": np.asarray("show3d_kit.predictions"),
+        "format_version": np.asarray(1),
+        "sample_ids": np.asarray(IDS),
+        "metadata": np.asarray(json.dumps({"frame": "world", "units": "mm", "made_by": "x"})),
+        "left_to_object_mm": fields["left"],
+        "right_to_object_mm": fields["right"],
+        "left_predicted": mask["left"],
+        "right_predicted": mask["right"],
     }
     arrays.update(override)
     arrays = {k: v for k, v in arrays.items() if v is not None}
@@ -65,15 +78,38 @@ def _write_raw(path: Path, **override) -> None:
         ({"left_to_object_mm": np.zeros((3, 21, 3), np.float32)}, "float64"),
         ({"right_predicted": np.ones(3, np.int8)}, "bool"),
         ({"sample_ids": np.asarray([IDS[0], IDS[0], IDS[2]])}, "duplicate"),
-        ({"metadata": np.asarray(json.dumps({"frame": "cam0", "units": "mm", "made_by": "x"}))}, "world frame"),
-        ({"metadata": np.asarray(json.dumps({"frame": "world", "units": "m", "made_by": "x"}))}, "millimetres"),
+        (
+            {"metadata": np.asarray(json.dumps({"frame": "cam0", "units": "mm", "made_by": "x"}))},
+            "world frame",
+        ),
+        (
+            {"metadata": np.asarray(json.dumps({"frame": "world", "units": "m", "made_by": "x"}))},
+            "millimetres",
+        ),
         ({"metadata": np.asarray("{oops")}, "not JSON"),
         ({"right_predicted": None}, "missing"),
-        ({"sample_ids": np.asarray([], dtype="<U5"), "left_to_object_mm": np.zeros((0, 21, 3)),
-          "right_to_object_mm": np.zeros((0, 21, 3)), "left_predicted": np.zeros(0, bool),
-          "right_predicted": np.zeros(0, bool)}, "no predictions"),
+        (
+            {
+                "sample_ids": np.asarray([], dtype="<U5"),
+                "left_to_object_mm": np.zeros((0, 21, 3)),
+                "right_to_object_mm": np.zeros((0, 21, 3)),
+                "left_predicted": np.zeros(0, bool),
+                "right_predicted": np.zeros(0, bool),
+            },
+            "no predictions",
+        ),
     ],
-    ids=["shape", "dtype", "mask-dtype", "duplicate", "frame", "units", "meta-json", "missing", "empty"],
+    ids=[
+        "shape",
+        "dtype",
+        "mask-dtype",
+        "duplicate",
+        "frame",
+        "units",
+        "meta-json",
+        "missing",
+        "empty",
+    ],
 )
 def test_reader_rejects(tmp_path: Path, override: dict, needle: str) -> None:
     path = tmp_path / "p.npz"

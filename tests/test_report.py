@@ -22,12 +22,10 @@ from show3d_kit.constants import HANDS, JOINT_NAMES, NUM_JOINTS, make_sample_id
 from show3d_kit.data.frame_store import FrameStore
 from show3d_kit.data.schema import write_manifest
 from show3d_kit.errors import KitError
-from show3d_kit.geometry.camera import PinholeCamera
 from show3d_kit.report.inputs import read_eval
 from show3d_kit.report.overlays import GT_BGR, PRED_BGR, camera_of, draw_overlay
 from show3d_kit.report.report import choose_frames, make_report
 from show3d_kit.submission.predfile import write_predictions
-
 from tests.handmade_mirror import random_rotation
 from tests.test_dataset import NATIVE_H, NATIVE_W, STORE_H, STORE_W
 from tests.test_dataset import make_store as make_dataset_store
@@ -38,7 +36,10 @@ FRAMES_PER_REC = 4
 def grid_joints_cam(hand: int) -> np.ndarray:
     """21 joints on a 6-wide grid 20 mm apart at 400 mm depth; the right hand below the left."""
     j = np.arange(NUM_JOINTS)
-    return np.stack([-50.0 + 20.0 * (j % 6), -70.0 + 20.0 * (j // 6) + 90.0 * hand, np.full(NUM_JOINTS, 400.0)], -1)
+    return np.stack(
+        [-50.0 + 20.0 * (j % 6), -70.0 + 20.0 * (j // 6) + 90.0 * hand, np.full(NUM_JOINTS, 400.0)],
+        -1,
+    )
 
 
 def make_rows(rng: np.random.Generator) -> pd.DataFrame:
@@ -54,17 +55,30 @@ def make_rows(rng: np.random.Generator) -> pd.DataFrame:
             rel[:3, 3] = [60.0, 0.0, 0.0]
             T1 = T0 @ rel
             row = {
-                "sample_id": make_sample_id(subject, scene, frame), "subject_id": subject, "scene_id": scene,
-                "object_alias": scene.split("_")[0], "frame_index": frame, "is_untracked": False,
-                "object_confidence": 1.0, "object_R_world_from_object": np.eye(3).reshape(-1),
-                "object_t_world_mm": np.zeros(3), "clip_id": f"{subject}/{scene}#0",
+                "sample_id": make_sample_id(subject, scene, frame),
+                "subject_id": subject,
+                "scene_id": scene,
+                "object_alias": scene.split("_")[0],
+                "frame_index": frame,
+                "is_untracked": False,
+                "object_confidence": 1.0,
+                "object_R_world_from_object": np.eye(3).reshape(-1),
+                "object_t_world_mm": np.zeros(3),
+                "clip_id": f"{subject}/{scene}#0",
             }
             for cam, T in (("cam0", T0), ("cam1", T1)):
-                row.update({
-                    f"{cam}_fx_px": 50.0, f"{cam}_fy_px": 50.0, f"{cam}_cx_px": 31.5, f"{cam}_cy_px": 39.5,
-                    f"{cam}_width_px": NATIVE_W, f"{cam}_height_px": NATIVE_H,
-                    f"{cam}_T_world_from_cam_mm": T.reshape(-1), f"{cam}_is_synthesized": False,
-                })
+                row.update(
+                    {
+                        f"{cam}_fx_px": 50.0,
+                        f"{cam}_fy_px": 50.0,
+                        f"{cam}_cx_px": 31.5,
+                        f"{cam}_cy_px": 39.5,
+                        f"{cam}_width_px": NATIVE_W,
+                        f"{cam}_height_px": NATIVE_H,
+                        f"{cam}_T_world_from_cam_mm": T.reshape(-1),
+                        f"{cam}_is_synthesized": False,
+                    }
+                )
             for h, hand in enumerate(HANDS):
                 joints_world = grid_joints_cam(h) @ T0[:3, :3].T + T0[:3, 3]
                 no_target = (r, k, h) == (1, 3, 1)  # one right hand without a target
@@ -112,21 +126,40 @@ def setup(tmp_path_factory):
     (results / "dino_direct").mkdir(parents=True)
     fields, masks, mags = crafted_prediction(df, rng)
     ids = df["sample_id"].to_numpy()
-    write_predictions(results / "full_jssr" / "predictions.npz", ids, fields, masks, {"variant": "full_jssr"})
+    write_predictions(
+        results / "full_jssr" / "predictions.npz", ids, fields, masks, {"variant": "full_jssr"}
+    )
     zeros = {h: np.zeros((len(df), NUM_JOINTS, 3)) for h in HANDS}
     ones = {h: np.ones(len(df), dtype=bool) for h in HANDS}
-    write_predictions(results / "dino_direct" / "predictions.npz", ids, zeros, ones, {"made_by": "dino_direct"})
+    write_predictions(
+        results / "dino_direct" / "predictions.npz", ids, zeros, ones, {"made_by": "dino_direct"}
+    )
     np.savez(results / "history.npz", loss=np.arange(3.0))  # an npz that is not a prediction file
-    pd.DataFrame({
-        "method": ["DINO-Direct", "+ Full JSSR"], "key": ["dino_direct", "full_jssr"],
-        "left_ade_mm": [30.0, 20.0], "right_ade_mm": [31.0, 21.0],
-        "mean_ade_mm": [30.5, 20.5], "acc10_percent": [10.0, 20.0],
-    }).to_csv(results / "ablation.csv", index=False)
+    pd.DataFrame(
+        {
+            "method": ["DINO-Direct", "+ Full JSSR"],
+            "key": ["dino_direct", "full_jssr"],
+            "left_ade_mm": [30.0, 20.0],
+            "right_ade_mm": [31.0, 21.0],
+            "mean_ade_mm": [30.5, 20.5],
+            "acc10_percent": [10.0, 20.0],
+        }
+    ).to_csv(results / "ablation.csv", index=False)
     (results / "ablation.md").write_text("| Method | Left |\n|---|---|\n")
     out = tmp / "report"
     index = make_report(results, eval_path, store, out, frames=3, seed=1)
-    return {"tmp": tmp, "df": df, "eval": eval_path, "store": store, "results": results, "out": out,
-            "index": index, "masks": masks, "mags": mags, "fields": fields}
+    return {
+        "tmp": tmp,
+        "df": df,
+        "eval": eval_path,
+        "store": store,
+        "results": results,
+        "out": out,
+        "index": index,
+        "masks": masks,
+        "mags": mags,
+        "fields": fields,
+    }
 
 
 def test_index_references_every_plot_and_image(setup) -> None:
@@ -163,9 +196,17 @@ def test_plotted_per_joint_ade_is_the_hand_computation(setup) -> None:
     np.testing.assert_allclose(got, _hand_per_joint(setup), rtol=1e-9)
     # zeros: the error is the label's length
     df = setup["df"]
-    gts = [np.asarray(v).reshape(NUM_JOINTS, 3) for h in HANDS for v in df[f"{h}_to_object_mm"] if v is not None]
-    np.testing.assert_allclose(data["variants"]["dino_direct"]["both_mm"],
-                               np.linalg.norm(np.stack(gts), axis=-1).mean(axis=0), rtol=1e-9)
+    gts = [
+        np.asarray(v).reshape(NUM_JOINTS, 3)
+        for h in HANDS
+        for v in df[f"{h}_to_object_mm"]
+        if v is not None
+    ]
+    np.testing.assert_allclose(
+        data["variants"]["dino_direct"]["both_mm"],
+        np.linalg.norm(np.stack(gts), axis=-1).mean(axis=0),
+        rtol=1e-9,
+    )
 
 
 def test_per_object_and_recomputed_table(setup) -> None:
@@ -177,7 +218,9 @@ def test_per_object_and_recomputed_table(setup) -> None:
         for h, hand in enumerate(HANDS):
             has = df[f"{hand}_to_object_mm"].map(lambda v: v is not None).to_numpy()
             errs.append(mags[has & masks[hand] & (df["object_alias"] == obj).to_numpy(), h])
-        assert data["variants"]["full_jssr"]["ade_mm"][k] == pytest.approx(np.concatenate(errs).mean())
+        assert data["variants"]["full_jssr"]["ade_mm"][k] == pytest.approx(
+            np.concatenate(errs).mean()
+        )
     table = pd.read_csv(setup["out"] / "recomputed.csv")
     row = table[table["Method"] == "+ Full JSSR"].iloc[0]
     has_left = df["left_to_object_mm"].map(lambda v: v is not None).to_numpy() & masks["left"]
@@ -198,7 +241,9 @@ def _pooled_mags(setup) -> np.ndarray:
     return np.concatenate(out)
 
 
-def _project_by_hand(row: pd.Series, cam: str, points_world: np.ndarray, width: int, height: int) -> np.ndarray:
+def _project_by_hand(
+    row: pd.Series, cam: str, points_world: np.ndarray, width: int, height: int
+) -> np.ndarray:
     T = np.asarray(row[f"{cam}_T_world_from_cam_mm"]).reshape(4, 4)
     pc = (points_world - T[:3, 3]) @ T[:3, :3]
     sx, sy = width / row[f"{cam}_width_px"], height / row[f"{cam}_height_px"]
@@ -211,12 +256,22 @@ def test_overlay_puts_true_joint_and_endpoint_at_their_projection(setup) -> None
     df = setup["df"]
     row = df.iloc[0]
     store = FrameStore(setup["store"])
-    images = [store.get(row["subject_id"], row["scene_id"], v, int(row["frame_index"])) for v in ("headset0", "headset1")]
+    images = [
+        store.get(row["subject_id"], row["scene_id"], v, int(row["frame_index"]))
+        for v in ("headset0", "headset1")
+    ]
     joints = {h: np.asarray(row[f"{h}_landmarks_world_mm"]).reshape(NUM_JOINTS, 3) for h in HANDS}
     gt = {h: np.asarray(row[f"{h}_to_object_mm"]).reshape(NUM_JOINTS, 3) for h in HANDS}
     pred = {h: setup["fields"][h][0] for h in HANDS}
-    ov = draw_overlay(images, [camera_of(row, c) for c in ("cam0", "cam1")], joints, gt, pred,
-                      view_names=["headset0", "headset1"], header=["a", "b"])
+    ov = draw_overlay(
+        images,
+        [camera_of(row, c) for c in ("cam0", "cam1")],
+        joints,
+        gt,
+        pred,
+        view_names=["headset0", "headset1"],
+        header=["a", "b"],
+    )
     w, h = STORE_W * ov.scale, STORE_H * ov.scale
     checked_ends = 0
     for view, cam in enumerate(("cam0", "cam1")):
@@ -224,9 +279,13 @@ def test_overlay_puts_true_joint_and_endpoint_at_their_projection(setup) -> None
         all_joints = np.concatenate([_project_by_hand(row, cam, joints[hd], w, h) for hd in HANDS])
         for hand in HANDS:
             uv = _project_by_hand(row, cam, joints[hand], w, h)
-            assert ((uv > 10) & (uv < [w - 10, h - 10])).all()  # the layout keeps joints on the image
+            assert (
+                (uv > 10) & (uv < [w - 10, h - 10])
+            ).all()  # the layout keeps joints on the image
             panel = ov.image_bgr[y0 : y0 + h, x0 : x0 + w]
-            _, blobs = cv2.connectedComponents((panel == GT_BGR).all(axis=-1).astype(np.uint8), connectivity=4)
+            _, blobs = cv2.connectedComponents(
+                (panel == GT_BGR).all(axis=-1).astype(np.uint8), connectivity=4
+            )
             for (u, v), (pu, pv) in zip(np.rint(uv).astype(int), uv):
                 assert tuple(panel[v, u]) == GT_BGR
                 # the green disc (inside its black ring) is centred on the projection
@@ -257,7 +316,9 @@ def test_frames_are_seeded_and_fully_labelled(setup) -> None:
     a = choose_frames(ev, store, 3, seed=5)
     assert a == choose_frames(ev, store, 3, seed=5)
     assert len({(ev.df["subject_id"][i]) for i in a[:2]}) == 2  # one per recording first
-    assert all(ev.has_target["left"][i] and ev.has_target["right"][i] for i in choose_frames(ev, store, 99))
+    assert all(
+        ev.has_target["left"][i] and ev.has_target["right"][i] for i in choose_frames(ev, store, 99)
+    )
     assert len(choose_frames(ev, store, 99)) == 2 * FRAMES_PER_REC - 1
 
 
@@ -269,28 +330,67 @@ def test_bad_inputs_are_one_clear_error(setup, tmp_path: Path) -> None:
     ids = np.array([make_sample_id("SUB000", "obj0_1", 0), make_sample_id("ZZZ", "obj9_1", 6)])
     z = {h: np.zeros((2, NUM_JOINTS, 3)) for h in HANDS}
     write_predictions(other, ids, z, {h: np.ones(2, dtype=bool) for h in HANDS}, {"variant": "x"})
-    with pytest.raises(KitError, match=r"1 of 2 predicted samples are not in the evaluation manifest.*'ZZZ/obj9_1:000006'"):
+    with pytest.raises(
+        KitError,
+        match=r"1 of 2 predicted samples are not in the evaluation manifest.*'ZZZ/obj9_1:000006'",
+    ):
         make_report(s["results"], s["eval"], s["store"], tmp_path / "r", {"x": other})
     with pytest.raises(KitError, match="would replace the results folder"):
         make_report(s["results"], s["eval"], s["store"], s["results"])
     assert not (tmp_path / "r").exists()
-    result = CliRunner().invoke(cli, ["report", "--results", str(s["results"]), "--eval", str(s["eval"]),
-                                      "--store", str(s["store"]), "--out", str(tmp_path / "r"),
-                                      "--pred", f"x={other}"])
+    result = CliRunner().invoke(
+        cli,
+        [
+            "report",
+            "--results",
+            str(s["results"]),
+            "--eval",
+            str(s["eval"]),
+            "--store",
+            str(s["store"]),
+            "--out",
+            str(tmp_path / "r"),
+            "--pred",
+            f"x={other}",
+        ],
+    )
     assert result.exit_code == 2
-    lines = result.stderr.strip().splitlines() if hasattr(result, "stderr") else result.output.strip().splitlines()
+    lines = (
+        result.stderr.strip().splitlines()
+        if hasattr(result, "stderr")
+        else result.output.strip().splitlines()
+    )
     assert len(lines) == 1 and lines[0].startswith("error:") and "ZZZ/obj9_1:000006" in lines[0]
 
 
 def test_cli_writes_the_report(setup, tmp_path: Path) -> None:
     s = setup
     out = tmp_path / "cli_report"
-    result = CliRunner().invoke(cli, ["report", "--results", str(s["results"]), "--eval", str(s["eval"]),
-                                      "--store", str(s["store"]), "--out", str(out), "--frames", "1",
-                                      "--pred", f"mine={s['results'] / 'full_jssr' / 'predictions.npz'}"])
+    result = CliRunner().invoke(
+        cli,
+        [
+            "report",
+            "--results",
+            str(s["results"]),
+            "--eval",
+            str(s["eval"]),
+            "--store",
+            str(s["store"]),
+            "--out",
+            str(out),
+            "--frames",
+            "1",
+            "--pred",
+            f"mine={s['results'] / 'full_jssr' / 'predictions.npz'}",
+        ],
+    )
     assert result.exit_code == 0, result.output
     assert (out / "index.html").is_file()
-    assert {e["variant"] for e in json.loads((out / "overlays.json").read_text())} == {"full_jssr", "dino_direct", "mine"}
+    assert {e["variant"] for e in json.loads((out / "overlays.json").read_text())} == {
+        "full_jssr",
+        "dino_direct",
+        "mine",
+    }
 
 
 def test_discovered_predictions_of_another_set_are_skipped(setup, tmp_path: Path) -> None:
@@ -300,8 +400,13 @@ def test_discovered_predictions_of_another_set_are_skipped(setup, tmp_path: Path
     (results / "ablation.csv").write_text((s["results"] / "ablation.csv").read_text())
     ids = np.array([make_sample_id("ZZZ", "obj9_1", 6)])
     z = {h: np.zeros((1, NUM_JOINTS, 3)) for h in HANDS}
-    write_predictions(results / "test_set" / "predictions.npz", ids, z, {h: np.ones(1, dtype=bool) for h in HANDS},
-                      {"variant": "full_jssr"})
+    write_predictions(
+        results / "test_set" / "predictions.npz",
+        ids,
+        z,
+        {h: np.ones(1, dtype=bool) for h in HANDS},
+        {"variant": "full_jssr"},
+    )
     with pytest.raises(KitError, match="no prediction file of the evaluation manifest's samples"):
         make_report(results, s["eval"], s["store"], tmp_path / "r")
     good = s["results"] / "full_jssr" / "predictions.npz"
@@ -310,5 +415,7 @@ def test_discovered_predictions_of_another_set_are_skipped(setup, tmp_path: Path
     assert "shares no sample with the evaluation manifest" in page
     assert not list((tmp_path / "r" / "overlays").glob("*.png"))
     with pytest.raises(KitError, match="columns missing: acc10_percent"):
-        (results / "ablation.csv").write_text("method,left_ade_mm,right_ade_mm,mean_ade_mm\nA,1,2,3\n")
+        (results / "ablation.csv").write_text(
+            "method,left_ade_mm,right_ade_mm,mean_ade_mm\nA,1,2,3\n"
+        )
         make_report(results, s["eval"], s["store"], tmp_path / "r", {"mine": good})

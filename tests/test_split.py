@@ -25,15 +25,29 @@ def make_rows(subject: str, scene: str, n_frames: int, rng: np.random.Generator)
     for k in range(n_frames):
         f = k * STEP
         row = {
-            "sample_id": make_sample_id(subject, scene, f), "subject_id": subject, "scene_id": scene,
-            "object_alias": scene.split("_", 1)[0], "frame_index": f, "is_untracked": False,
-            "object_confidence": 0.9, "object_R_world_from_object": np.eye(3).reshape(-1),
+            "sample_id": make_sample_id(subject, scene, f),
+            "subject_id": subject,
+            "scene_id": scene,
+            "object_alias": scene.split("_", 1)[0],
+            "frame_index": f,
+            "is_untracked": False,
+            "object_confidence": 0.9,
+            "object_R_world_from_object": np.eye(3).reshape(-1),
             "object_t_world_mm": np.array([0.0, 0.0, 400.0]),
         }
         for cam in ("cam0", "cam1"):
-            row.update({f"{cam}_fx_px": 450.0, f"{cam}_fy_px": 450.0, f"{cam}_cx_px": 511.5, f"{cam}_cy_px": 639.5,
-                        f"{cam}_width_px": 1024, f"{cam}_height_px": 1280,
-                        f"{cam}_T_world_from_cam_mm": np.eye(4).reshape(-1), f"{cam}_is_synthesized": False})
+            row.update(
+                {
+                    f"{cam}_fx_px": 450.0,
+                    f"{cam}_fy_px": 450.0,
+                    f"{cam}_cx_px": 511.5,
+                    f"{cam}_cy_px": 639.5,
+                    f"{cam}_width_px": 1024,
+                    f"{cam}_height_px": 1280,
+                    f"{cam}_T_world_from_cam_mm": np.eye(4).reshape(-1),
+                    f"{cam}_is_synthesized": False,
+                }
+            )
         for hand in ("left", "right"):
             row[f"{hand}_confidence"] = 0.9
             row[f"{hand}_landmarks_world_mm"] = rng.normal(size=63) + 300.0
@@ -43,14 +57,22 @@ def make_rows(subject: str, scene: str, n_frames: int, rng: np.random.Generator)
 
 
 RECORDINGS = [
-    ("AAA001", "mug_drink_0001", 150), ("AAA001", "box_open_0002", 120), ("BBB002", "mug_pour_0003", 160),
-    ("BBB002", "ball_throw_0004", 140), ("CCC003", "box_close_0005", 130), ("CCC003", "ball_roll_0006", 150),
+    ("AAA001", "mug_drink_0001", 150),
+    ("AAA001", "box_open_0002", 120),
+    ("BBB002", "mug_pour_0003", 160),
+    ("BBB002", "ball_throw_0004", 140),
+    ("CCC003", "box_close_0005", 130),
+    ("CCC003", "ball_roll_0006", 150),
 ]
 
 
 def make_df(recordings=RECORDINGS) -> pd.DataFrame:
     rows = []
-    for subject, scene, n in recordings:  # each recording its own generator: adding one changes no other
+    for (
+        subject,
+        scene,
+        n,
+    ) in recordings:  # each recording its own generator: adding one changes no other
         rows += make_rows(subject, scene, n, np.random.default_rng(zlib.crc32(scene.encode())))
     return pd.DataFrame(rows)
 
@@ -82,23 +104,40 @@ def test_clip_split_counts_add_up(clean_path: Path, clip_split) -> None:
     train = read_manifest(out / "train.parquet", "train")
     evals = read_manifest(out / "eval.parquet", "eval")
     assert report["input_targets"] == n_targets(df)
-    assert report["train"]["targets"] == n_targets(train) and report["eval"]["targets"] == n_targets(evals)
-    assert report["train"]["targets"] + report["eval"]["targets"] == report["input_targets"] - report["dropped_targets"]
+    assert report["train"]["targets"] == n_targets(train) and report["eval"][
+        "targets"
+    ] == n_targets(evals)
+    assert (
+        report["train"]["targets"] + report["eval"]["targets"]
+        == report["input_targets"] - report["dropped_targets"]
+    )
     assert report["dropped_targets"] > 0 and report["eval"]["targets"] > 0
-    assert report["train"]["frames"] == len(train) and report["train"]["clips"] == train["clip_id"].nunique()
-    assert json.loads((out / "split_report.json").read_text())["eval"]["targets"] == report["eval"]["targets"]
+    assert (
+        report["train"]["frames"] == len(train)
+        and report["train"]["clips"] == train["clip_id"].nunique()
+    )
+    assert (
+        json.loads((out / "split_report.json").read_text())["eval"]["targets"]
+        == report["eval"]["targets"]
+    )
     # every written frame has a target; the sides follow the seeded hash of the clip
     assert (train["left_to_object_mm"].notna() | train["right_to_object_mm"].notna()).all()
     for side, part in ((False, train), (True, evals)):
         assert all((hash_unit(0, c) < 0.3) == side for c in part["clip_id"])
-    assert (train["frame_index"] // 120 == train["clip_id"].str.rsplit("#", n=1).str[1].astype(int)).all()
+    assert (
+        train["frame_index"] // 120 == train["clip_id"].str.rsplit("#", n=1).str[1].astype(int)
+    ).all()
 
 
 def test_clip_split_windows_stay_on_their_side(clip_split) -> None:
     out, _ = clip_split
     train = read_manifest(out / "train.parquet", "train")
     evals = read_manifest(out / "eval.parquet", "eval")
-    eval_frames = {(r.subject_id, r.scene_id, f) for r in evals.itertuples() for f in range(r.frame_index // 120 * 120, r.frame_index // 120 * 120 + 120)}
+    eval_frames = {
+        (r.subject_id, r.scene_id, f)
+        for r in evals.itertuples()
+        for f in range(r.frame_index // 120 * 120, r.frame_index // 120 * 120 + 120)
+    }
     for r in train.itertuples():
         for k in range(-3, 4):
             assert (r.subject_id, r.scene_id, r.frame_index + 6 * k) not in eval_frames
@@ -107,20 +146,30 @@ def test_clip_split_windows_stay_on_their_side(clip_split) -> None:
 
 def test_determinism(clean_path: Path, clip_split, tmp_path: Path) -> None:
     out, report = clip_split
-    again = split_manifest(clean_path, tmp_path, SplitConfig(holdout_fraction=0.3))
+    split_manifest(clean_path, tmp_path, SplitConfig(holdout_fraction=0.3))
     for kind in ("train", "eval"):
         a = read_manifest(out / f"{kind}.parquet", kind)["sample_id"].tolist()
         b = read_manifest(tmp_path / f"{kind}.parquet", kind)["sample_id"].tolist()
         assert a == b
     other = split_manifest(clean_path, tmp_path / "s1", SplitConfig(holdout_fraction=0.3, seed=1))
-    assert other["eval"]["targets"] != report["eval"]["targets"] or other["eval"]["clips"] != report["eval"]["clips"]
+    assert (
+        other["eval"]["targets"] != report["eval"]["targets"]
+        or other["eval"]["clips"] != report["eval"]["clips"]
+    )
 
 
 def test_adding_recordings_moves_no_clip(clip_split, tmp_path: Path) -> None:
     out, _ = clip_split
-    more = RECORDINGS[:3] + [("DDD004", "mug_stir_0007", 200)] + RECORDINGS[3:] + [("EEE005", "box_lift_0008", 90)]
+    more = (
+        RECORDINGS[:3]
+        + [("DDD004", "mug_stir_0007", 200)]
+        + RECORDINGS[3:]
+        + [("EEE005", "box_lift_0008", 90)]
+    )
     df = make_df(more)
-    bigger = split_manifest(write_clean(df, tmp_path / "more.parquet"), tmp_path, SplitConfig(holdout_fraction=0.3))
+    bigger = split_manifest(
+        write_clean(df, tmp_path / "more.parquet"), tmp_path, SplitConfig(holdout_fraction=0.3)
+    )
     for kind in ("train", "eval"):
         old = read_manifest(out / f"{kind}.parquet", kind)
         new = read_manifest(tmp_path / f"{kind}.parquet", kind)
@@ -135,8 +184,13 @@ def test_check_fails_on_overlapping_pair(clip_split, tmp_path: Path) -> None:
     evals = read_manifest(out / "eval.parquet", "eval")
     # an eval frame copied into the training file
     leak = evals.iloc[[0]].copy()
-    write_manifest(pd.concat([train, leak], ignore_index=True), tmp_path / "train.parquet", "train",
-                   view_rule="headset0", provenance=train.attrs["provenance"])
+    write_manifest(
+        pd.concat([train, leak], ignore_index=True),
+        tmp_path / "train.parquet",
+        "train",
+        view_rule="headset0",
+        provenance=train.attrs["provenance"],
+    )
     problems = check_split(tmp_path / "train.parquet", out / "eval.parquet")
     assert any(f"sample {leak['sample_id'].iloc[0]} is in both files" in p for p in problems)
     assert any(f"clip {leak['clip_id'].iloc[0]} is in both files" in p for p in problems)
@@ -152,26 +206,40 @@ def test_check_fails_on_overlapping_pair(clip_split, tmp_path: Path) -> None:
     near["sample_id"] = make_sample_id(subject, scene, c * 120 - 6)
     near["clip_id"] = f"{subject}/{scene}#{c - 1:05d}"
     kept = train[train["sample_id"] != near["sample_id"].iloc[0]]
-    write_manifest(pd.concat([kept, near], ignore_index=True), tmp_path / "t2.parquet", "train",
-                   view_rule="headset0", provenance=train.attrs["provenance"])
+    write_manifest(
+        pd.concat([kept, near], ignore_index=True),
+        tmp_path / "t2.parquet",
+        "train",
+        view_rule="headset0",
+        provenance=train.attrs["provenance"],
+    )
     problems = check_split(tmp_path / "t2.parquet", out / "eval.parquet")
     assert (
         f"train sample {near['sample_id'].iloc[0]}: window frame(s) {c * 120}, {c * 120 + 6}, {c * 120 + 12} "
         "inside eval clips or eval windows"
     ) in problems
     # its window also reaches the eval targets' windows: those are listed too, nothing else
-    assert all("window frame(s)" in p and (near["sample_id"].iloc[0] in p or p.startswith("eval sample")) for p in problems)
+    assert all(
+        "window frame(s)" in p and (near["sample_id"].iloc[0] in p or p.startswith("eval sample"))
+        for p in problems
+    )
     # the CLI lists the problems and exits non-zero
     from show3d_kit.cli.main import cli
 
-    res = CliRunner().invoke(cli, ["split-check", str(tmp_path / "t2.parquet"), str(out / "eval.parquet")])
+    res = CliRunner().invoke(
+        cli, ["split-check", str(tmp_path / "t2.parquet"), str(out / "eval.parquet")]
+    )
     assert res.exit_code == 1 and "window frame(s)" in res.output
-    res = CliRunner().invoke(cli, ["split-check", str(out / "train.parquet"), str(out / "eval.parquet")])
+    res = CliRunner().invoke(
+        cli, ["split-check", str(out / "train.parquet"), str(out / "eval.parquet")]
+    )
     assert res.exit_code == 0 and "no overlap" in res.output
 
 
 @pytest.mark.parametrize("by,holdout", [("subject", ("BBB002",)), ("object", ("mug", "ball"))])
-def test_subject_and_object_splits_hold_out_exactly(clean_path: Path, tmp_path: Path, by: str, holdout) -> None:
+def test_subject_and_object_splits_hold_out_exactly(
+    clean_path: Path, tmp_path: Path, by: str, holdout
+) -> None:
     report = split_manifest(clean_path, tmp_path, SplitConfig(by=by, holdout=holdout))
     col = "subject_id" if by == "subject" else "object_alias"
     train = read_manifest(tmp_path / "train.parquet", "train")
@@ -184,9 +252,17 @@ def test_subject_and_object_splits_hold_out_exactly(clean_path: Path, tmp_path: 
     # a shared subject / object is reported
     leak = train.iloc[[0]].copy()
     leak[col] = evals[col].iloc[0]
-    write_manifest(pd.concat([train, leak.assign(sample_id="Z/z:000000")], ignore_index=True), tmp_path / "t.parquet",
-                   "train", view_rule="headset0", provenance=train.attrs["provenance"])
-    assert any(f"{by} {evals[col].iloc[0]} is in both files" in p for p in check_split(tmp_path / "t.parquet", tmp_path / "eval.parquet"))
+    write_manifest(
+        pd.concat([train, leak.assign(sample_id="Z/z:000000")], ignore_index=True),
+        tmp_path / "t.parquet",
+        "train",
+        view_rule="headset0",
+        provenance=train.attrs["provenance"],
+    )
+    assert any(
+        f"{by} {evals[col].iloc[0]} is in both files" in p
+        for p in check_split(tmp_path / "t.parquet", tmp_path / "eval.parquet")
+    )
 
 
 def test_bad_input_is_one_kit_error(clean_path: Path, clip_split, tmp_path: Path) -> None:
@@ -209,10 +285,30 @@ def test_bad_input_is_one_kit_error(clean_path: Path, clip_split, tmp_path: Path
 def test_cli_split(clean_path: Path, tmp_path: Path) -> None:
     from show3d_kit.cli.main import cli
 
-    res = CliRunner().invoke(cli, ["split", str(clean_path), "--out-dir", str(tmp_path), "--config", "pipelines/split.toml",
-                                   "--by", "subject", "--holdout", "AAA001,CCC003", "--seed", "3"])
+    res = CliRunner().invoke(
+        cli,
+        [
+            "split",
+            str(clean_path),
+            "--out-dir",
+            str(tmp_path),
+            "--config",
+            "pipelines/split.toml",
+            "--by",
+            "subject",
+            "--holdout",
+            "AAA001,CCC003",
+            "--seed",
+            "3",
+        ],
+    )
     assert res.exit_code == 0, res.output
     assert "held out: AAA001, CCC003" in res.output
-    assert set(read_manifest(tmp_path / "eval.parquet", "eval")["subject_id"]) == {"AAA001", "CCC003"}
-    res = CliRunner().invoke(cli, ["split", str(clean_path), "--out-dir", str(tmp_path), "--holdout", "AAA001"])
+    assert set(read_manifest(tmp_path / "eval.parquet", "eval")["subject_id"]) == {
+        "AAA001",
+        "CCC003",
+    }
+    res = CliRunner().invoke(
+        cli, ["split", str(clean_path), "--out-dir", str(tmp_path), "--holdout", "AAA001"]
+    )
     assert res.exit_code == 2 and "error:" in res.output

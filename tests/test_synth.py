@@ -19,15 +19,32 @@ from show3d_kit.data.synth.headset import intrinsics
 from show3d_kit.data.synth.layout import object_pose_doc
 from show3d_kit.data.synth.mirror import load_meshes, plan_mirror
 from show3d_kit.data.synth.objects import PROCEDURAL_ALIASES, procedural_mesh
-from show3d_kit.data.synth.render import LEFT_HAND, OBJECT, RIGHT_HAND, Background, TableTexture, render_view
+from show3d_kit.data.synth.render import (
+    LEFT_HAND,
+    OBJECT,
+    RIGHT_HAND,
+    Background,
+    TableTexture,
+    render_view,
+)
 from show3d_kit.data.synth.scene import frame_points, make_surfaces
 from show3d_kit.geometry.camera import world_to_camera
-
-TINY = SynthConfig(width_px=64, height_px=80, frames_per_recording=48, train_subjects=1, train_recordings=2,
-                   test_recordings=1, objects=("mug", "keyboard"), t_column_fraction=0.5,
-                   synthesized_runs=1.0, hand_null_runs=0.5, inconsistencies_min_per_kind=1,
-                   inconsistency_margin_samples=1)
 from tests.shared_paths import OFFICIAL_MESHES
+
+TINY = SynthConfig(
+    width_px=64,
+    height_px=80,
+    frames_per_recording=48,
+    train_subjects=1,
+    train_recordings=2,
+    test_recordings=1,
+    objects=("mug", "keyboard"),
+    t_column_fraction=0.5,
+    synthesized_runs=1.0,
+    hand_null_runs=0.5,
+    inconsistencies_min_per_kind=1,
+    inconsistency_margin_samples=1,
+)
 
 
 @pytest.fixture(scope="module")
@@ -80,29 +97,43 @@ def test_layout_and_documented_keys(tiny_mirror):
             assert T.shape == (4, 4) and np.allclose(T[3], [0, 0, 0, 1])
             assert np.allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-5)
             assert isinstance(by_index["0"]["is_synthesized"], bool)
-        assert json.loads((sdir / "metadata" / "frame_info.json").read_text()) == {"fps": 60, "num_frames": 48}
-        obj = json.loads((root / "object_pose/v1/scenes" / subject / scene / "object_pose.json").read_text())
+        assert json.loads((sdir / "metadata" / "frame_info.json").read_text()) == {
+            "fps": 60,
+            "num_frames": 48,
+        }
+        obj = json.loads(
+            (root / "object_pose/v1/scenes" / subject / scene / "object_pose.json").read_text()
+        )
         forms = set()
         for entry in obj.values():
             assert np.array(entry["R"]).shape == (3, 3) and 0.0 <= entry["confidence"] <= 1.0
             forms.add(np.array(entry["t"]).shape)
         assert forms in ({(3,)}, {(3, 1)})
-        hands = json.loads((root / "hand_pose/v2/scenes" / subject / scene / "hand_pose.json").read_text())
+        hands = json.loads(
+            (root / "hand_pose/v2/scenes" / subject / scene / "hand_pose.json").read_text()
+        )
         assert set(map(int, hands)) <= set(range(48))
         for entry in hands.values():
             assert set(entry["hand_poses"]) <= {"0", "1"}
             for pose in entry["hand_poses"].values():
                 assert set(pose) == {"confidence", "landmarks_3d_mm"}
-                assert pose["landmarks_3d_mm"] is None or np.array(pose["landmarks_3d_mm"]).shape == (NUM_JOINTS, 3)
+                assert pose["landmarks_3d_mm"] is None or np.array(
+                    pose["landmarks_3d_mm"]
+                ).shape == (NUM_JOINTS, 3)
     for alias in TINY.objects:
         mesh = read_glb(root / "objects" / f"{alias}.glb")
         assert np.allclose(mesh.vertices_mm, procedural_mesh(alias).vertices_mm, atol=1e-3)
     train = [json.loads(line) for line in (root / "train_manifest.jsonl").read_text().splitlines()]
-    assert len(train) == 2 and all(set(r) == {"object_alias", "scene_id", "subject_id"} for r in train)
+    assert len(train) == 2 and all(
+        set(r) == {"object_alias", "scene_id", "subject_id"} for r in train
+    )
     assert all(r["object_alias"] == r["scene_id"].split("_", 1)[0] for r in train)
     test = [json.loads(line) for line in (root / "test_manifest.jsonl").read_text().splitlines()]
     assert [r["frame_index"] for r in test] == [0, 12, 24, 36]
-    assert all(set(r) == {"frame_index", "object_alias", "sample_id", "scene_id", "subject_id"} for r in test)
+    assert all(
+        set(r) == {"frame_index", "object_alias", "sample_id", "scene_id", "subject_id"}
+        for r in test
+    )
     assert test[1]["sample_id"] == f"{test[1]['subject_id']}/{test[1]['scene_id']}:000012"
     assert {r["subject_id"] for r in test}.isdisjoint({r["subject_id"] for r in train})
     truth = json.loads((root / "synth_truth.json").read_text())
@@ -150,12 +181,21 @@ def test_same_seed_same_mirror_other_seed_differs(tiny_mirror, tmp_path):
 
 def _render_recording_views(config: SynthConfig, rec, meshes, frames):
     intr = intrinsics(config)
-    surf = make_surfaces(config, meshes[rec.alias], rec.hands, rec.skin_tone, 5, np.random.default_rng(1))
+    surf = make_surfaces(
+        config, meshes[rec.alias], rec.hands, rec.skin_tone, 5, np.random.default_rng(1)
+    )
     bg = Background(intr, TableTexture(np.random.default_rng(2)))
     for f in frames:
         pts = frame_points(surf, rec.truth, f)
-        views = [render_view(pts, rec.truth.T_world_from_cam[v, f], intr, bg.key(rec.truth.T_world_from_cam[v, f]))
-                 for v in (0, 1)]
+        views = [
+            render_view(
+                pts,
+                rec.truth.T_world_from_cam[v, f],
+                intr,
+                bg.key(rec.truth.T_world_from_cam[v, f]),
+            )
+            for v in (0, 1)
+        ]
         yield f, intr, pts, views
 
 
@@ -173,12 +213,14 @@ def test_stereo_is_real_and_hands_occlude_the_object(default_plan):
     diffs, random_diffs, occluded, hand_pixels = [], [], 0, 0
     for rec in recordings[:3]:
         verts = meshes[rec.alias].vertices_mm
-        for f, intr, pts, views in _render_recording_views(config, rec, meshes, range(0, 240, 40)):
+        for f, intr, _pts, views in _render_recording_views(config, rec, meshes, range(0, 240, 40)):
             world = verts @ rec.truth.R_obj[f].T + rec.truth.t_obj_mm[f]
             seen, pix = [], []
             for v in (0, 1):
                 u, vv, z = _project(intr, rec.truth.T_world_from_cam[v, f], world)
-                inside = (z > 0) & (u >= 0) & (u < intr.width_px) & (vv >= 0) & (vv < intr.height_px)
+                inside = (
+                    (z > 0) & (u >= 0) & (u < intr.width_px) & (vv >= 0) & (vv < intr.height_px)
+                )
                 uc, vc = np.clip(u, 0, intr.width_px - 1), np.clip(vv, 0, intr.height_px - 1)
                 depth = views[v].depth_mm[vc, uc]
                 label = views[v].label[vc, uc]
@@ -216,7 +258,12 @@ def test_zbuffer_keeps_the_nearest_surface(default_plan):
         # no visible sample is nearer than what its pixel shows (up to the 0.1 mm quantum)
         assert (views[0].depth_mm[vi[ok], ui[ok]] <= pc[ok, 2] + 0.2).mean() > 0.995
         is_hand = np.isin(pts.label[facing][ok], (LEFT_HAND, RIGHT_HAND))
-        assert np.isin(views[0].label[vi[ok][is_hand], ui[ok][is_hand]], (LEFT_HAND, RIGHT_HAND, OBJECT)).mean() > 0.9
+        assert (
+            np.isin(
+                views[0].label[vi[ok][is_hand], ui[ok][is_hand]], (LEFT_HAND, RIGHT_HAND, OBJECT)
+            ).mean()
+            > 0.9
+        )
 
 
 def test_truth_file_places_only_sampled_spaced_frames(default_plan):
@@ -232,10 +279,15 @@ def test_truth_file_places_only_sampled_spaced_frames(default_plan):
         rec = by_key[(row["subject_id"], row["scene_id"])]
         assert not rec.is_test
         f = row["frame_index"]
-        assert not rec.ann.messy[max(f - margin, 0):f + margin + 1].any()
+        assert not rec.ann.messy[max(f - margin, 0) : f + margin + 1].any()
         assert has_target(rec.ann, f).all()
-        others = [r["frame_index"] for r in truth if r["scene_id"] == row["scene_id"] and r is not row
-                  and r["subject_id"] == row["subject_id"]]
+        others = [
+            r["frame_index"]
+            for r in truth
+            if r["scene_id"] == row["scene_id"]
+            and r is not row
+            and r["subject_id"] == row["subject_id"]
+        ]
         assert all(abs(f - g) > margin for g in others)
     assert min(counts.values()) >= config.inconsistencies_min_per_kind
     assert len({(r["subject_id"], r["scene_id"]) for r in truth}) >= 8  # spread over recordings
@@ -251,7 +303,9 @@ def test_inconsistencies_have_their_documented_geometry(default_plan):
         moved = np.linalg.norm(lm - true, axis=-1)  # (2, 21)
         h = HANDS.index(row["scope"]) if row["scope"] in HANDS else None
         if kind == "bone_length":
-            assert (moved[h] > 0).sum() == 1 and 30 <= moved[h].max() <= 60 and moved[1 - h].max() == 0
+            assert (
+                (moved[h] > 0).sum() == 1 and 30 <= moved[h].max() <= 60 and moved[1 - h].max() == 0
+            )
         elif kind == "temporal_jump":
             assert np.allclose(moved[h], moved[h][0]) and 120 <= moved[h][0] <= 250
         elif kind == "hands_swapped":
@@ -280,7 +334,10 @@ def test_clean_hands_have_plausible_bone_lengths(default_plan):
             assert bones.min() > 5 and bones.max() < 130
             assert (bones.std(0) / bones.mean(0)).max() < 0.02  # rigid bones
             middle = FINGER_CHAINS[2]
-            length = sum(np.linalg.norm(lm[:, a] - lm[:, b], axis=-1) for a, b in zip(middle[:-1], middle[1:]))
+            length = sum(
+                np.linalg.norm(lm[:, a] - lm[:, b], axis=-1)
+                for a, b in zip(middle[:-1], middle[1:])
+            )
             assert 160 < length.mean() < 205  # wrist to middle tip, along the finger
 
 
@@ -293,14 +350,19 @@ def test_messy_parts_and_field_distribution(default_plan):
     assert any((a.hand_confidence == 0.5).any() for a in anns)
     assert any((~a.object_present).any() for a in anns)
     assert any((a.object_confidence <= 0.5).any() for a in anns)
-    assert any((a.synthesized[0] & ~a.synthesized[1]).any() or (a.synthesized[1] & ~a.synthesized[0]).any()
-               for a in anns)
+    assert any(
+        (a.synthesized[0] & ~a.synthesized[1]).any() or (a.synthesized[1] & ~a.synthesized[0]).any()
+        for a in anns
+    )
     assert any(a.synthesized.any() for a in anns)
     # in a synthesized run the written pose is interpolated, not the true one
     a, rec = next((r.ann, r) for r in recordings if r.ann.synthesized.any())
     v, f = np.argwhere(a.synthesized)[0]
-    assert f == 0 or f == rec.truth.n_frames - 1 or not np.allclose(a.T_world_from_cam[v, f],
-                                                                     rec.truth.T_world_from_cam[v, f])
+    assert (
+        f == 0
+        or f == rec.truth.n_frames - 1
+        or not np.allclose(a.T_world_from_cam[v, f], rec.truth.T_world_from_cam[v, f])
+    )
     # joint-to-object distances (nearest vertex) from contact to ~25 cm
     from scipy.spatial import cKDTree
 
@@ -308,7 +370,9 @@ def test_messy_parts_and_field_distribution(default_plan):
     d = []
     for rec in recordings[:8]:
         for f in range(0, rec.truth.n_frames, 12):
-            tree = cKDTree(meshes[rec.alias].vertices_mm @ rec.truth.R_obj[f].T + rec.truth.t_obj_mm[f])
+            tree = cKDTree(
+                meshes[rec.alias].vertices_mm @ rec.truth.R_obj[f].T + rec.truth.t_obj_mm[f]
+            )
             d.append(tree.query(rec.truth.joints_mm[:, f].reshape(-1, 3))[0])
     d = np.concatenate(d)
     assert d.min() < 15 and np.percentile(d, 95) > 100 and np.percentile(d, 50) < 150
@@ -335,13 +399,17 @@ def test_cli_writes_and_refuses_to_overwrite(tmp_path):
     from show3d_kit.cli.main import cli
 
     config = tmp_path / "tiny.toml"
-    config.write_text('width_px = 64\nheight_px = 80\nframes_per_recording = 24\ntrain_subjects = 1\n'
-                      'train_recordings = 1\ntest_recordings = 0\nobjects = ["cansoup"]\n')
+    config.write_text(
+        "width_px = 64\nheight_px = 80\nframes_per_recording = 24\ntrain_subjects = 1\n"
+        'train_recordings = 1\ntest_recordings = 0\nobjects = ["cansoup"]\n'
+    )
     out = tmp_path / "m"
     runner = CliRunner()
-    res = runner.invoke(cli, ["synth", "--out", str(out), "--seed", "1", "--config", str(config), "--workers", "1"])
+    res = runner.invoke(
+        cli, ["synth", "--out", str(out), "--seed", "1", "--config", str(config), "--workers", "1"]
+    )
     assert res.exit_code == 0, res.output
-    summary = json.loads(res.stdout[res.stdout.index("{"):])
+    summary = json.loads(res.stdout[res.stdout.index("{") :])
     assert summary["recordings"] == 1 and summary["frames"] == 24
     assert (out / "test_manifest.jsonl").read_text() == ""
     res = runner.invoke(cli, ["synth", "--out", str(out), "--seed", "1", "--config", str(config)])
@@ -351,15 +419,20 @@ def test_cli_writes_and_refuses_to_overwrite(tmp_path):
     assert res.exit_code == 2 and "portrait" in res.output
 
 
-@pytest.mark.skipif(not (OFFICIAL_MESHES / "mug.glb").is_file(), reason="official meshes not available")
+@pytest.mark.skipif(
+    not (OFFICIAL_MESHES / "mug.glb").is_file(), reason="official meshes not available"
+)
 def test_official_meshes_are_used_and_copied(tmp_path):
-    config = dataclasses.replace(TINY, objects=("mug",), train_recordings=1, test_recordings=0,
-                                 frames_per_recording=24)
+    config = dataclasses.replace(
+        TINY, objects=("mug",), train_recordings=1, test_recordings=0, frames_per_recording=24
+    )
     out = tmp_path / "m"
     generate_mirror(out, config, seed=0, meshes_dir=OFFICIAL_MESHES, progress=False)
     assert (out / "objects" / "mug.glb").read_bytes() == (OFFICIAL_MESHES / "mug.glb").read_bytes()
-    (subject, scene), = _recordings(out)
-    obj = json.loads((out / "object_pose/v1/scenes" / subject / scene / "object_pose.json").read_text())
+    ((subject, scene),) = _recordings(out)
+    obj = json.loads(
+        (out / "object_pose/v1/scenes" / subject / scene / "object_pose.json").read_text()
+    )
     mesh = read_glb(OFFICIAL_MESHES / "mug.glb")
     entry = next(iter(obj.values()))
     world = mesh.vertices_mm @ np.array(entry["R"]).T + np.array(entry["t"]).reshape(3)

@@ -12,7 +12,6 @@ import os
 import signal
 import subprocess
 import sys
-import textwrap
 import time
 import tomllib
 from pathlib import Path
@@ -38,14 +37,23 @@ BUILT: list[nn.Module] = []
 class TinyModel(nn.Module):
     """Follows the model API: variant, window, input_size_px, two parameter groups, forward, loss."""
 
-    def __init__(self, variant: str, window: int = 1, width: int = 16, height: int = 20,
-                 dropout: float = 0.2, sleep_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        variant: str,
+        window: int = 1,
+        width: int = 16,
+        height: int = 20,
+        dropout: float = 0.2,
+        sleep_s: float = 0.0,
+    ) -> None:
         super().__init__()
         self.variant = variant
         self.window = window
         self.input_size_px = (width, height)
         self.sleep_s = sleep_s
-        self.backbone = nn.Sequential(nn.Conv2d(2 * window, 4, 3, stride=2), nn.ReLU(), nn.AdaptiveAvgPool2d(2), nn.Flatten())
+        self.backbone = nn.Sequential(
+            nn.Conv2d(2 * window, 4, 3, stride=2), nn.ReLU(), nn.AdaptiveAvgPool2d(2), nn.Flatten()
+        )
         self.head = nn.Sequential(nn.Dropout(dropout), nn.Linear(16 + 18 + 16, 2 * 21 * 3))
 
     def backbone_parameters(self):
@@ -59,8 +67,14 @@ class TinyModel(nn.Module):
             time.sleep(self.sleep_s)
         x = batch["images"].flatten(1, 2)
         B = x.shape[0]
-        feats = torch.cat([self.backbone(x), batch["K_px"].reshape(B, -1) / 50.0,
-                           batch["T_cam0_from_cam_m"][:, 1].reshape(B, -1)], dim=1)
+        feats = torch.cat(
+            [
+                self.backbone(x),
+                batch["K_px"].reshape(B, -1) / 50.0,
+                batch["T_cam0_from_cam_m"][:, 1].reshape(B, -1),
+            ],
+            dim=1,
+        )
         return {"field_cam0_mm": self.head(feats).view(B, 2, 21, 3) * 20.0}
 
     def loss(self, batch, outputs):
@@ -121,8 +135,15 @@ torch.save(t.BUILT[-1].state_dict(), os.path.join(sys.argv[1], "rank%s.pt" % os.
 
 def _script(tmp: Path, manifest: Path, store: Path, cfg: Path, model_cfg: Path) -> Path:
     path = tmp / "run_train.py"
-    path.write_text(SCRIPT.format(tests=str(REPO / "tests"), cfg=str(cfg), manifest=str(manifest),
-                                  store=str(store), model_cfg=str(model_cfg)))
+    path.write_text(
+        SCRIPT.format(
+            tests=str(REPO / "tests"),
+            cfg=str(cfg),
+            manifest=str(manifest),
+            store=str(store),
+            model_cfg=str(model_cfg),
+        )
+    )
     return path
 
 
@@ -143,7 +164,9 @@ def test_train_writes_run_log_and_checkpoint(tmp_path: Path) -> None:
     manifest, store, df = make_split(tmp_path)
     cfg, model_cfg = _configs(tmp_path)
     out = tmp_path / "run"
-    path = train("dino_direct", cfg, manifest, store, out, model_config_path=model_cfg, factory=FACTORY)
+    path = train(
+        "dino_direct", cfg, manifest, store, out, model_config_path=model_cfg, factory=FACTORY
+    )
     run = json.loads((out / "run.json").read_text())
     assert run["status"] == "complete" and run["variant"] == "dino_direct"
     n_targets = int((df["left_to_object_mm"].notna() | df["right_to_object_mm"].notna()).sum())
@@ -156,11 +179,25 @@ def test_train_writes_run_log_and_checkpoint(tmp_path: Path) -> None:
     assert lines[0]["lr_head"] == pytest.approx(1e-2 / 2)  # warm-up step 1 of 2
     payload = load_checkpoint(path)
     assert payload["step"] == run["total_steps"] and payload["variant"] == "dino_direct"
-    assert {"model", "optimizer", "scheduler", "rng", "sampler", "train_config", "model_config", "git_commit", "inputs"} <= set(payload)
+    assert {
+        "model",
+        "optimizer",
+        "scheduler",
+        "rng",
+        "sampler",
+        "train_config",
+        "model_config",
+        "git_commit",
+        "inputs",
+    } <= set(payload)
     # the weights changed, and a second run is refused without --resume
-    assert not torch.equal(payload["model"]["head.1.weight"], _build("dino_direct", {}).state_dict()["head.1.weight"])
+    assert not torch.equal(
+        payload["model"]["head.1.weight"], _build("dino_direct", {}).state_dict()["head.1.weight"]
+    )
     with pytest.raises(KitError, match="--resume"):
-        train("dino_direct", cfg, manifest, store, out, model_config_path=model_cfg, factory=FACTORY)
+        train(
+            "dino_direct", cfg, manifest, store, out, model_config_path=model_cfg, factory=FACTORY
+        )
 
 
 @pytest.mark.slow
@@ -180,7 +217,9 @@ def test_sigkill_then_resume_ends_with_the_same_weights(tmp_path: Path) -> None:
     run = json.loads((killed / "run.json").read_text())
     step = load_checkpoint(killed / "checkpoint.pt")["step"]
     assert run["status"] == "running" and 0 < step < run["total_steps"]
-    subprocess.run([sys.executable, str(script), str(killed), "--resume"], env=_env(), cwd=REPO, check=True)
+    subprocess.run(
+        [sys.executable, str(script), str(killed), "--resume"], env=_env(), cwd=REPO, check=True
+    )
     subprocess.run([sys.executable, str(script), str(full)], env=_env(), cwd=REPO, check=True)
     a = load_checkpoint(full / "checkpoint.pt")
     b = load_checkpoint(killed / "checkpoint.pt")
@@ -198,9 +237,21 @@ def test_torchrun_two_processes_agree(tmp_path: Path) -> None:
     script = _script(tmp_path, manifest, store, cfg, model_cfg)
     out = tmp_path / "ddp"
     subprocess.run(
-        [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29517",
-         str(script), str(out)],
-        env=_env(), cwd=REPO, check=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "torch.distributed.run",
+            "--nproc_per_node",
+            "2",
+            "--master_port",
+            "29517",
+            str(script),
+            str(out),
+        ],
+        env=_env(),
+        cwd=REPO,
+        check=True,
+        timeout=120,
     )
     run = json.loads((out / "run.json").read_text())
     assert run["status"] == "complete" and run["world_size"] == 2 and run["accumulation"] == 1
@@ -214,47 +265,141 @@ def test_bad_input_is_refused(tmp_path: Path) -> None:
     manifest, store, _ = make_split(tmp_path)
     cfg, model_cfg = _configs(tmp_path)
     with pytest.raises(KitError, match="unknown variant 'dino_indirect'"):
-        train("dino_indirect", cfg, manifest, store, tmp_path / "a", model_config_path=model_cfg, factory=FACTORY)
+        train(
+            "dino_indirect",
+            cfg,
+            manifest,
+            store,
+            tmp_path / "a",
+            model_config_path=model_cfg,
+            factory=FACTORY,
+        )
     with pytest.raises(KitError, match="unknown config key 'learning_rate'"):
-        train("dino_direct", cfg, manifest, store, tmp_path / "a", model_config_path=model_cfg, factory=FACTORY,
-              overrides={"learning_rate": 1.0})
+        train(
+            "dino_direct",
+            cfg,
+            manifest,
+            store,
+            tmp_path / "a",
+            model_config_path=model_cfg,
+            factory=FACTORY,
+            overrides={"learning_rate": 1.0},
+        )
     bad = tmp_path / "bad.toml"
     bad.write_text(TRAIN_TOML + "epochz = 3\n")
     with pytest.raises(KitError, match="unknown config key 'epochz'"):
-        train("dino_direct", bad, manifest, store, tmp_path / "a", model_config_path=model_cfg, factory=FACTORY)
+        train(
+            "dino_direct",
+            bad,
+            manifest,
+            store,
+            tmp_path / "a",
+            model_config_path=model_cfg,
+            factory=FACTORY,
+        )
     with pytest.raises(KitError, match="not a multiple of micro_batch"):
-        train("dino_direct", cfg, manifest, store, tmp_path / "a", model_config_path=model_cfg, factory=FACTORY,
-              overrides={"micro_batch": 3})
+        train(
+            "dino_direct",
+            cfg,
+            manifest,
+            store,
+            tmp_path / "a",
+            model_config_path=model_cfg,
+            factory=FACTORY,
+            overrides={"micro_batch": 3},
+        )
     out = tmp_path / "run"
-    train("dino_direct", cfg, manifest, store, out, model_config_path=model_cfg, factory=FACTORY,
-          overrides={"epochs": 1})
+    train(
+        "dino_direct",
+        cfg,
+        manifest,
+        store,
+        out,
+        model_config_path=model_cfg,
+        factory=FACTORY,
+        overrides={"epochs": 1},
+    )
     with pytest.raises(KitError, match="variant 'dino_direct', not 'temporal7'"):
-        train("temporal7", cfg, manifest, store, out, model_config_path=model_cfg, factory=FACTORY, resume=True,
-              overrides={"epochs": 1})
+        train(
+            "temporal7",
+            cfg,
+            manifest,
+            store,
+            out,
+            model_config_path=model_cfg,
+            factory=FACTORY,
+            resume=True,
+            overrides={"epochs": 1},
+        )
     with pytest.raises(KitError, match="variant 'dino_direct', not 'temporal7'"):
-        train("temporal7", cfg, manifest, store, tmp_path / "b", model_config_path=model_cfg, factory=FACTORY,
-              weights=out / "checkpoint.pt")
+        train(
+            "temporal7",
+            cfg,
+            manifest,
+            store,
+            tmp_path / "b",
+            model_config_path=model_cfg,
+            factory=FACTORY,
+            weights=out / "checkpoint.pt",
+        )
     with pytest.raises(KitError, match="config differs from the checkpoint's in epochs"):
-        train("dino_direct", cfg, manifest, store, out, model_config_path=model_cfg, factory=FACTORY, resume=True)
+        train(
+            "dino_direct",
+            cfg,
+            manifest,
+            store,
+            out,
+            model_config_path=model_cfg,
+            factory=FACTORY,
+            resume=True,
+        )
     empty = tmp_path / "empty_store"
     empty.mkdir()
     (empty / "store.json").write_text((store / "store.json").read_text())
     with pytest.raises(KitError, match="never extracted"):
-        train("dino_direct", cfg, manifest, empty, tmp_path / "c", model_config_path=model_cfg, factory=FACTORY)
+        train(
+            "dino_direct",
+            cfg,
+            manifest,
+            empty,
+            tmp_path / "c",
+            model_config_path=model_cfg,
+            factory=FACTORY,
+        )
 
 
 def test_resume_of_a_complete_run_changes_nothing(tmp_path: Path) -> None:
     manifest, store, _ = make_split(tmp_path)
     cfg, model_cfg = _configs(tmp_path)
     out = tmp_path / "run"
-    train("dino_direct", cfg, manifest, store, out, model_config_path=model_cfg, factory=FACTORY, overrides={"epochs": 1})
+    train(
+        "dino_direct",
+        cfg,
+        manifest,
+        store,
+        out,
+        model_config_path=model_cfg,
+        factory=FACTORY,
+        overrides={"epochs": 1},
+    )
     before = load_checkpoint(out / "checkpoint.pt")
-    train("dino_direct", cfg, manifest, store, out, model_config_path=model_cfg, factory=FACTORY, resume=True,
-          overrides={"epochs": 1})
+    train(
+        "dino_direct",
+        cfg,
+        manifest,
+        store,
+        out,
+        model_config_path=model_cfg,
+        factory=FACTORY,
+        resume=True,
+        overrides={"epochs": 1},
+    )
     after = load_checkpoint(out / "checkpoint.pt")
     assert before["step"] == after["step"]
     _assert_same_state(before["model"], after["model"])
-    assert np.isfinite([json.loads(x)["loss"] for x in (out / "log.jsonl").read_text().splitlines()]).all()
+    assert np.isfinite(
+        [json.loads(x)["loss"] for x in (out / "log.jsonl").read_text().splitlines()]
+    ).all()
 
 
 def test_predict_rotates_to_world_for_every_row_without_labels(tmp_path: Path) -> None:
@@ -265,14 +410,24 @@ def test_predict_rotates_to_world_for_every_row_without_labels(tmp_path: Path) -
 
     manifest, store, df = make_split(tmp_path)
     cfg, model_cfg = _configs(tmp_path)
-    ck = train("dino_direct", cfg, manifest, store, tmp_path / "run", model_config_path=model_cfg, factory=FACTORY,
-               overrides={"epochs": 1})
+    ck = train(
+        "dino_direct",
+        cfg,
+        manifest,
+        store,
+        tmp_path / "run",
+        model_config_path=model_cfg,
+        factory=FACTORY,
+        overrides={"epochs": 1},
+    )
     raw = read_manifest(manifest)
     for hand in ("left", "right"):
         raw[f"{hand}_to_object_mm"] = None
     unlabelled = tmp_path / "test_raw.parquet"
     write_manifest(raw, unlabelled, "raw", view_rule="headset0")
-    out = predict(ck, unlabelled, store, tmp_path / "p.npz", factory=FACTORY, progress=False, batch_size=5)
+    out = predict(
+        ck, unlabelled, store, tmp_path / "p.npz", factory=FACTORY, progress=False, batch_size=5
+    )
     preds = read_predictions(out)
     assert list(preds.sample_ids) == list(df["sample_id"])
     assert preds.left_predicted.all() and preds.right_predicted.all()
@@ -280,7 +435,9 @@ def test_predict_rotates_to_world_for_every_row_without_labels(tmp_path: Path) -
     assert len(preds.metadata["checkpoint_sha256"]) == 64 and preds.metadata["units"] == "mm"
     # the world field is R_world_from_cam0 @ the model's camera-0 field
     model = BUILT[-1]
-    ds = FieldDataset(read_manifest(unlabelled), store, window=1, input_size_px=(16, 20), targets_only=False)
+    ds = FieldDataset(
+        read_manifest(unlabelled), store, window=1, input_size_px=(16, 20), targets_only=False
+    )
     batch = torch.utils.data.default_collate([ds[i] for i in range(len(ds))])
     with torch.no_grad():
         cam0 = model(batch)["field_cam0_mm"].double()
@@ -289,15 +446,40 @@ def test_predict_rotates_to_world_for_every_row_without_labels(tmp_path: Path) -
     np.testing.assert_allclose(preds.left_to_object_mm, want[:, 0], atol=1e-3)
     np.testing.assert_allclose(preds.right_to_object_mm, want[:, 1], atol=1e-3)
     with pytest.raises(KitError, match="variant 'dino_direct', not 'temporal7'"):
-        predict(ck, unlabelled, store, tmp_path / "q.npz", factory=FACTORY, variant="temporal7", progress=False)
+        predict(
+            ck,
+            unlabelled,
+            store,
+            tmp_path / "q.npz",
+            factory=FACTORY,
+            variant="temporal7",
+            progress=False,
+        )
     # an expert for one object alias takes that alias's rows
     experts = tmp_path / "experts"
     experts.mkdir()
-    ck2 = train("dino_direct", cfg, manifest, store, tmp_path / "run2", model_config_path=model_cfg, factory=FACTORY,
-                overrides={"epochs": 1, "seed": 5})
+    ck2 = train(
+        "dino_direct",
+        cfg,
+        manifest,
+        store,
+        tmp_path / "run2",
+        model_config_path=model_cfg,
+        factory=FACTORY,
+        overrides={"epochs": 1, "seed": 5},
+    )
     (experts / "obj1.pt").write_bytes(ck2.read_bytes())
-    mixed = read_predictions(predict(ck, unlabelled, store, tmp_path / "e.npz", experts=experts, factory=FACTORY,
-                                     progress=False))
+    mixed = read_predictions(
+        predict(
+            ck,
+            unlabelled,
+            store,
+            tmp_path / "e.npz",
+            experts=experts,
+            factory=FACTORY,
+            progress=False,
+        )
+    )
     is1 = (df["object_alias"] == "obj1").to_numpy()
     np.testing.assert_allclose(mixed.left_to_object_mm[~is1], preds.left_to_object_mm[~is1])
     assert not np.allclose(mixed.left_to_object_mm[is1], preds.left_to_object_mm[is1])
@@ -316,30 +498,118 @@ def test_cli_real_models_and_bad_input(tmp_path: Path) -> None:
     from show3d_kit.submission.predfile import read_predictions
 
     manifest, store, _ = make_split(tmp_path)
-    common = ["--config", str(REPO / "pipelines/train/smoke.toml"), "--train", str(manifest), "--store", str(store)]
-    res = _cli("train", "--variant", "dino_direct", *common, "--out", str(tmp_path / "run"),
-               "--set", "max_steps=2", "--set", "global_batch=4", "--set", "micro_batch=2", "--workers", "0")
+    common = [
+        "--config",
+        str(REPO / "pipelines/train/smoke.toml"),
+        "--train",
+        str(manifest),
+        "--store",
+        str(store),
+    ]
+    res = _cli(
+        "train",
+        "--variant",
+        "dino_direct",
+        *common,
+        "--out",
+        str(tmp_path / "run"),
+        "--set",
+        "max_steps=2",
+        "--set",
+        "global_batch=4",
+        "--set",
+        "micro_batch=2",
+        "--workers",
+        "0",
+    )
     assert res.exit_code == 0, res.output
     ck = tmp_path / "run" / "checkpoint.pt"
-    res = _cli("predict", "--checkpoint", str(ck), "--manifest", str(manifest), "--store", str(store),
-               "--out", str(tmp_path / "p.npz"))
+    res = _cli(
+        "predict",
+        "--checkpoint",
+        str(ck),
+        "--manifest",
+        str(manifest),
+        "--store",
+        str(store),
+        "--out",
+        str(tmp_path / "p.npz"),
+    )
     assert res.exit_code == 0, res.output
     assert read_predictions(tmp_path / "p.npz").metadata["variant"] == "dino_direct"
     bad = [
-        (["train", "--variant", "dino_indirect", *common, "--out", str(tmp_path / "x")], "unknown variant"),
-        (["train", "--variant", "dino_direct", *common, "--out", str(tmp_path / "x"), "--set", "lr=1"],
-         "unknown config key 'lr'"),
-        (["train", "--variant", "temporal7", *common, "--out", str(tmp_path / "run"), "--resume",
-          "--set", "max_steps=2", "--set", "global_batch=4", "--set", "micro_batch=2"], "not 'temporal7'"),
-        (["predict", "--checkpoint", str(ck), "--manifest", str(manifest), "--store", str(store),
-          "--out", str(tmp_path / "q.npz"), "--variant", "full_jssr"], "not 'full_jssr'"),
-        (["predict", "--checkpoint", str(ck), "--manifest", str(manifest), "--store", str(tmp_path),
-          "--out", str(tmp_path / "q.npz")], "not a frame store"),
+        (
+            ["train", "--variant", "dino_indirect", *common, "--out", str(tmp_path / "x")],
+            "unknown variant",
+        ),
+        (
+            [
+                "train",
+                "--variant",
+                "dino_direct",
+                *common,
+                "--out",
+                str(tmp_path / "x"),
+                "--set",
+                "lr=1",
+            ],
+            "unknown config key 'lr'",
+        ),
+        (
+            [
+                "train",
+                "--variant",
+                "temporal7",
+                *common,
+                "--out",
+                str(tmp_path / "run"),
+                "--resume",
+                "--set",
+                "max_steps=2",
+                "--set",
+                "global_batch=4",
+                "--set",
+                "micro_batch=2",
+            ],
+            "not 'temporal7'",
+        ),
+        (
+            [
+                "predict",
+                "--checkpoint",
+                str(ck),
+                "--manifest",
+                str(manifest),
+                "--store",
+                str(store),
+                "--out",
+                str(tmp_path / "q.npz"),
+                "--variant",
+                "full_jssr",
+            ],
+            "not 'full_jssr'",
+        ),
+        (
+            [
+                "predict",
+                "--checkpoint",
+                str(ck),
+                "--manifest",
+                str(manifest),
+                "--store",
+                str(tmp_path),
+                "--out",
+                str(tmp_path / "q.npz"),
+            ],
+            "not a frame store",
+        ),
     ]
     for args, message in bad:
         res = _cli(*args)
         assert res.exit_code == 2, (args, res.output)
-        assert message in res.output and res.output.count("\n") == 1 and "Traceback" not in res.output
+        assert (
+            message in res.output and res.output.count("\n") == 1 and "Traceback" not in res.output
+        )
 
 
 def test_train_all_writes_the_table_and_resumes(tmp_path: Path) -> None:
@@ -351,10 +621,22 @@ def test_train_all_writes_the_table_and_resumes(tmp_path: Path) -> None:
     write_manifest(read_manifest(manifest).iloc[::2], eval_manifest, "eval", view_rule="headset0")
     over = {"epochs": 1, "global_batch": 4, "micro_batch": 4, "workers": 0, "progress": False}
     variants = ("dino_direct", "twoview_endpoints")
-    md = train_all(manifest, eval_manifest, store, tmp_path / "results", variants=variants, overrides=over,
-                   progress=False)
+    md = train_all(
+        manifest,
+        eval_manifest,
+        store,
+        tmp_path / "results",
+        variants=variants,
+        overrides=over,
+        progress=False,
+    )
     text = md.read_text()
-    for name in ("Zeros (reference)", "Training mean (reference)", "DINO-Direct", "+ Two-view Endpoints"):
+    for name in (
+        "Zeros (reference)",
+        "Training mean (reference)",
+        "DINO-Direct",
+        "+ Two-view Endpoints",
+    ):
         assert f"| {name} |" in text
     lines = (tmp_path / "results" / "ablation.csv").read_text().splitlines()
     assert lines[0].startswith("method,key,left_ade_mm,right_ade_mm,mean_ade_mm,acc10_percent")
@@ -364,5 +646,13 @@ def test_train_all_writes_the_table_and_resumes(tmp_path: Path) -> None:
         assert mean == pytest.approx((left + right) / 2) and 0.0 <= acc <= 100.0
     ck = tmp_path / "results" / "runs" / "dino_direct" / "checkpoint.pt"
     stamp = ck.stat().st_mtime_ns
-    train_all(manifest, eval_manifest, store, tmp_path / "results", variants=variants, overrides=over, progress=False)
+    train_all(
+        manifest,
+        eval_manifest,
+        store,
+        tmp_path / "results",
+        variants=variants,
+        overrides=over,
+        progress=False,
+    )
     assert ck.stat().st_mtime_ns == stamp  # complete runs are not trained again

@@ -5,4 +5,11 @@ from show3d_kit.clean.clean import clean_manifest, format_summary
 from show3d_kit.clean.config import CleanConfig, load_clean_config
 from show3d_kit.clean.score import format_score, score_rejected
 
-__all__ = ["CleanConfig", "clean_manifest", "format_score", "format_summary", "load_clean_config", "score_rejected"]
+__all__ = [
+    "CleanConfig",
+    "clean_manifest",
+    "format_score",
+    "format_summary",
+    "load_clean_config",
+    "score_rejected",
+]

@@ -25,7 +25,14 @@ import pandas as pd
 
 from show3d_kit.clean.config import CleanConfig
 from show3d_kit.constants import BONES, CONFIDENCE_THRESHOLD, HANDS, MM_PER_M, WRIST
-from show3d_kit.data.schema import CAMS, camera_matrices, confidence_column, labels_of, landmarks_column, stack_column
+from show3d_kit.data.schema import (
+    CAMS,
+    camera_matrices,
+    confidence_column,
+    labels_of,
+    landmarks_column,
+    stack_column,
+)
 from show3d_kit.errors import KitError
 from show3d_kit.geometry.camera import project, translation, world_to_camera
 
@@ -95,14 +102,19 @@ def frame_arrays(df: pd.DataFrame) -> FrameArrays:
     for hand in HANDS:
         landmarks[hand], has_lm[hand] = stack_column(df, landmarks_column(hand))
         fields[hand], has_t[hand] = labels[hand]
-        conf[hand] = pd.to_numeric(df[confidence_column(hand)], errors="coerce").to_numpy(dtype=np.float64)
+        conf[hand] = pd.to_numeric(df[confidence_column(hand)], errors="coerce").to_numpy(
+            dtype=np.float64
+        )
     R, has_R = stack_column(df, "object_R_world_from_object", (3, 3))
     t, has_t3 = stack_column(df, "object_t_world_mm", (3,))
     K, T, size = {}, {}, {}
     for cam in CAMS:
         K[cam], T[cam] = camera_matrices(df, cam)
         size[cam] = np.stack(
-            [df[f"{cam}_width_px"].to_numpy(dtype=np.float64), df[f"{cam}_height_px"].to_numpy(dtype=np.float64)],
+            [
+                df[f"{cam}_width_px"].to_numpy(dtype=np.float64),
+                df[f"{cam}_height_px"].to_numpy(dtype=np.float64),
+            ],
             axis=1,
         )
     return FrameArrays(
@@ -117,7 +129,9 @@ def frame_arrays(df: pd.DataFrame) -> FrameArrays:
         field_mm=fields,
         has_target=has_t,
         confidence=conf,
-        object_confidence=pd.to_numeric(df["object_confidence"], errors="coerce").to_numpy(dtype=np.float64),
+        object_confidence=pd.to_numeric(df["object_confidence"], errors="coerce").to_numpy(
+            dtype=np.float64
+        ),
         has_pose=has_R & has_t3,
         R_world_from_object=R,
         t_world_mm=t,
@@ -137,7 +151,9 @@ def _nan(n: int) -> np.ndarray:
 
 
 def _finding(reason: str, scope: str, values: np.ndarray, flags: np.ndarray) -> Finding:
-    return Finding(reason, scope, np.asarray(values, dtype=np.float64), np.asarray(flags, dtype=bool) & True)
+    return Finding(
+        reason, scope, np.asarray(values, dtype=np.float64), np.asarray(flags, dtype=bool) & True
+    )
 
 
 def rotation_error(R: np.ndarray) -> np.ndarray:
@@ -178,7 +194,9 @@ def neighbours(arr: FrameArrays, valid: np.ndarray, max_gap_frames: int) -> Neig
             return out
         if shift > 0:  # next
             a, b = order[:-shift], order[shift:]
-            ok = (rec[:-shift] == rec[shift:]) & (np.abs(fr[shift:] - fr[:-shift]) <= max_gap_frames * shift)
+            ok = (rec[:-shift] == rec[shift:]) & (
+                np.abs(fr[shift:] - fr[:-shift]) <= max_gap_frames * shift
+            )
         else:
             s = -shift
             a, b = order[s:], order[:-s]
@@ -198,7 +216,9 @@ class TemporalReference:
     neighbour_speed_m_s: np.ndarray  # (N,) the neighbours' own speed
 
 
-def temporal_reference(points: np.ndarray, frames: np.ndarray, nb: Neighbours, fps: float) -> TemporalReference:
+def temporal_reference(
+    points: np.ndarray, frames: np.ndarray, nb: Neighbours, fps: float
+) -> TemporalReference:
     """Linear interpolation between the previous and next neighbour; at the end of a run,
     the nearer neighbour itself (its speed measured against the one beyond it)."""
     n = len(frames)
@@ -220,7 +240,9 @@ def temporal_reference(points: np.ndarray, frames: np.ndarray, nb: Neighbours, f
         if len(j):
             ref[j] = points[near[j]]
             dt[j] = np.abs(frames[near[j]] - frames[j]) / fps
-            speed[j] = _dist_m(points[near[j]], points[far[j]]) / (np.abs(frames[far[j]] - frames[near[j]]) / fps)
+            speed[j] = _dist_m(points[near[j]], points[far[j]]) / (
+                np.abs(frames[far[j]] - frames[near[j]]) / fps
+            )
     return TemporalReference(ref=ref, dt_s=dt, neighbour_speed_m_s=speed)
 
 
@@ -246,19 +268,46 @@ def check_non_finite(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
     for hand in HANDS:
         lm, has = arr.landmarks_mm[hand], arr.has_landmarks[hand]
         bad_lm = (~np.isfinite(lm)).sum(axis=(1, 2)).astype(float)
-        out.append(_finding("non_finite_landmarks", hand, np.where(has, bad_lm, np.nan), has & (bad_lm > 0)))
-        out.append(_finding("label_without_landmarks", hand, np.zeros(arr.n), arr.has_target[hand] & ~has))
+        out.append(
+            _finding(
+                "non_finite_landmarks", hand, np.where(has, bad_lm, np.nan), has & (bad_lm > 0)
+            )
+        )
+        out.append(
+            _finding("label_without_landmarks", hand, np.zeros(arr.n), arr.has_target[hand] & ~has)
+        )
         with np.errstate(invalid="ignore"):
             spread = np.linalg.norm(lm - lm.mean(axis=1, keepdims=True), axis=-1).max(axis=1)
         ok = has & (bad_lm == 0)
         out.append(
-            _finding("degenerate_landmarks", hand, np.where(ok, spread, np.nan), ok & (spread < cfg.finite.min_hand_spread_mm))
+            _finding(
+                "degenerate_landmarks",
+                hand,
+                np.where(ok, spread, np.nan),
+                ok & (spread < cfg.finite.min_hand_spread_mm),
+            )
         )
         f = arr.field_mm[hand]
         bad_f = (~np.isfinite(f)).sum(axis=(1, 2)).astype(float)
-        out.append(_finding("non_finite_label", hand, np.where(arr.has_target[hand], bad_f, np.nan), arr.has_target[hand] & (bad_f > 0)))
-    bad_pose = (~np.isfinite(arr.R_world_from_object)).sum(axis=(1, 2)) + (~np.isfinite(arr.t_world_mm)).sum(axis=1)
-    out.append(_finding("non_finite_pose", FRAME, np.where(arr.has_pose, bad_pose, np.nan), arr.has_pose & (bad_pose > 0)))
+        out.append(
+            _finding(
+                "non_finite_label",
+                hand,
+                np.where(arr.has_target[hand], bad_f, np.nan),
+                arr.has_target[hand] & (bad_f > 0),
+            )
+        )
+    bad_pose = (~np.isfinite(arr.R_world_from_object)).sum(axis=(1, 2)) + (
+        ~np.isfinite(arr.t_world_mm)
+    ).sum(axis=1)
+    out.append(
+        _finding(
+            "non_finite_pose",
+            FRAME,
+            np.where(arr.has_pose, bad_pose, np.nan),
+            arr.has_pose & (bad_pose > 0),
+        )
+    )
     return out
 
 
@@ -282,7 +331,14 @@ def check_rotation(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
     """An object rotation that is not a rotation: ``||R^T R - I||_F`` or ``|det R - 1|``."""
     err = rotation_error(arr.R_world_from_object)
     ok = arr.valid_pose()
-    return [_finding("rotation_invalid", FRAME, np.where(ok, err, np.nan), ok & (err > cfg.rotation.max_error))]
+    return [
+        _finding(
+            "rotation_invalid",
+            FRAME,
+            np.where(ok, err, np.nan),
+            ok & (err > cfg.rotation.max_error),
+        )
+    ]
 
 
 def bone_lengths_mm(landmarks_mm: np.ndarray) -> np.ndarray:
@@ -314,11 +370,17 @@ def check_bone_lengths(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
             rel = np.where(np.isnan(median), np.nan, rel)
             rel_max = np.nanmax(np.where(np.isnan(rel), -np.inf, rel), axis=1)
         rel_max = np.where(rows, rel_max, np.nan)
-        out.append(_finding("bone_length", hand, rel_max, rows & (rel_max > c.max_relative_deviation)))
+        out.append(
+            _finding("bone_length", hand, rel_max, rows & (rel_max > c.max_relative_deviation))
+        )
         below = np.clip(c.min_length_mm - L, 0, None)
         above = np.clip(L - c.max_length_mm, 0, None)
         outside = np.maximum(below, above).max(axis=1)
-        out.append(_finding("bone_length_range", hand, np.where(valid, outside, np.nan), valid & (outside > 0)))
+        out.append(
+            _finding(
+                "bone_length_range", hand, np.where(valid, outside, np.nan), valid & (outside > 0)
+            )
+        )
     return out
 
 
@@ -339,7 +401,9 @@ def check_temporal_jumps(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
         tr = temporal_reference(arr.landmarks_mm[hand], arr.frame_index, nb, c.fps)
         with np.errstate(invalid="ignore", divide="ignore"):
             speed = _dist_m(arr.landmarks_mm[hand], tr.ref) / tr.dt_s
-            flag = (speed > c.max_hand_speed_m_s) & (tr.neighbour_speed_m_s < c.neighbour_agreement_ratio * speed)
+            flag = (speed > c.max_hand_speed_m_s) & (
+                tr.neighbour_speed_m_s < c.neighbour_agreement_ratio * speed
+            )
         out.append(_finding("temporal_jump", hand, speed, valid & flag))
     return out
 
@@ -374,21 +438,29 @@ def check_joint_jumps(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
         with np.errstate(invalid="ignore", divide="ignore"):
             speed = np.linalg.norm(local - tr.ref, axis=-1) / MM_PER_M / tr.dt_s[:, None]  # (N, 21)
             nref = _per_joint_neighbour_speed(local, arr.frame_index, nb, c.fps)
-            flag = ((speed > c.max_joint_speed_m_s) & (nref < c.neighbour_agreement_ratio * speed)).any(axis=1)
+            flag = (
+                (speed > c.max_joint_speed_m_s) & (nref < c.neighbour_agreement_ratio * speed)
+            ).any(axis=1)
             value = np.where(np.isnan(speed), -np.inf, speed).max(axis=1)
         value = np.where(np.isfinite(value), value, np.nan)
         out.append(_finding("joint_jump", hand, value, valid & flag))
     return out
 
 
-def _per_joint_neighbour_speed(points: np.ndarray, frames: np.ndarray, nb: Neighbours, fps: float) -> np.ndarray:
+def _per_joint_neighbour_speed(
+    points: np.ndarray, frames: np.ndarray, nb: Neighbours, fps: float
+) -> np.ndarray:
     """(N, J) speed of each joint between the two neighbours a reference was built from."""
     n, J = points.shape[:2]
     out = np.full((n, J), np.nan)
     p, q = nb.prev, nb.next
     both = (p >= 0) & (q >= 0)
     i = np.flatnonzero(both)
-    out[i] = np.linalg.norm(points[q[i]] - points[p[i]], axis=-1) / MM_PER_M / ((frames[q[i]] - frames[p[i]]) / fps)[:, None]
+    out[i] = (
+        np.linalg.norm(points[q[i]] - points[p[i]], axis=-1)
+        / MM_PER_M
+        / ((frames[q[i]] - frames[p[i]]) / fps)[:, None]
+    )
     for near, far in ((q, nb.next2), (p, nb.prev2)):
         j = np.flatnonzero(~both & (near >= 0) & (far >= 0))
         dt = (np.abs(frames[far[j]] - frames[near[j]]) / fps)[:, None]
@@ -404,7 +476,8 @@ def _object_centres_mm(arr: FrameArrays) -> np.ndarray:
     obj_pts = {hand: object_frame(arr, arr.endpoints_mm(hand)) for hand in HANDS}
     for code in range(len(arr.object_aliases)):
         pts = [
-            obj_pts[hand][(arr.object_code == code) & arr.has_target[hand] & valid].reshape(-1, 3) for hand in HANDS
+            obj_pts[hand][(arr.object_code == code) & arr.has_target[hand] & valid].reshape(-1, 3)
+            for hand in HANDS
         ]
         allp = np.concatenate(pts)
         allp = allp[np.isfinite(allp).all(axis=1)]
@@ -420,7 +493,14 @@ def object_frame(arr: FrameArrays, points_world_mm: np.ndarray) -> np.ndarray:
     Solves with ``R`` rather than multiplying by ``R^T`` so that a stored rotation
     with rounded digits still maps a posed vertex back onto itself exactly."""
     out = np.full(points_world_mm.shape, np.nan)
-    ok = arr.valid_pose() & (np.abs(np.linalg.det(np.where(np.isfinite(arr.R_world_from_object), arr.R_world_from_object, 0))) > 1e-6)
+    ok = arr.valid_pose() & (
+        np.abs(
+            np.linalg.det(
+                np.where(np.isfinite(arr.R_world_from_object), arr.R_world_from_object, 0)
+            )
+        )
+        > 1e-6
+    )
     i = np.flatnonzero(ok)
     if len(i):
         rel = points_world_mm[i] - arr.t_world_mm[i, None, :]
@@ -429,7 +509,9 @@ def object_frame(arr: FrameArrays, points_world_mm: np.ndarray) -> np.ndarray:
 
 
 def _headset_centre_mm(arr: FrameArrays) -> np.ndarray:
-    return 0.5 * (translation(arr.T_world_from_cam["cam0"]) + translation(arr.T_world_from_cam["cam1"]))
+    return 0.5 * (
+        translation(arr.T_world_from_cam["cam0"]) + translation(arr.T_world_from_cam["cam1"])
+    )
 
 
 def check_object_far(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
@@ -437,7 +519,14 @@ def check_object_far(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
     valid = arr.valid_pose()
     centre = _object_centres_mm(arr)
     dist = np.linalg.norm(centre - _headset_centre_mm(arr), axis=1)
-    return [_finding("object_far", FRAME, np.where(valid, dist, np.nan), valid & (dist > cfg.cameras.max_object_distance_mm))]
+    return [
+        _finding(
+            "object_far",
+            FRAME,
+            np.where(valid, dist, np.nan),
+            valid & (dist > cfg.cameras.max_object_distance_mm),
+        )
+    ]
 
 
 def check_object_jump(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
@@ -449,7 +538,9 @@ def check_object_jump(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
     tr = temporal_reference(centre, arr.frame_index, nb, c.fps)
     with np.errstate(invalid="ignore", divide="ignore"):
         speed = np.linalg.norm(centre - tr.ref, axis=-1) / MM_PER_M / tr.dt_s
-        flag = (speed > c.max_object_speed_m_s) & (tr.neighbour_speed_m_s < c.neighbour_agreement_ratio * speed)
+        flag = (speed > c.max_object_speed_m_s) & (
+            tr.neighbour_speed_m_s < c.neighbour_agreement_ratio * speed
+        )
     return [_finding("object_jump", FRAME, speed, valid & flag)]
 
 
@@ -457,7 +548,14 @@ def check_hands_coincide(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
     """The two hands' landmarks coinciding (mean joint distance, mm)."""
     both = arr.valid_hand("left") & arr.valid_hand("right")
     d = _mean_joint_distance(arr.landmarks_mm["left"], arr.landmarks_mm["right"])
-    return [_finding("hands_coincide", FRAME, np.where(both, d, np.nan), both & (d < cfg.hand_pair.coincide_mm))]
+    return [
+        _finding(
+            "hands_coincide",
+            FRAME,
+            np.where(both, d, np.nan),
+            both & (d < cfg.hand_pair.coincide_mm),
+        )
+    ]
 
 
 def check_hands_swapped(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
@@ -472,13 +570,19 @@ def check_hands_swapped(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
         nb = neighbours(arr, arr.valid_hand(hand), cfg.temporal.max_gap_frames)
         tr[hand] = temporal_reference(arr.landmarks_mm[hand], arr.frame_index, nb, cfg.temporal.fps)
     with np.errstate(invalid="ignore", divide="ignore"):
-        own = 0.5 * (_mean_joint_distance(L, tr["left"].ref) + _mean_joint_distance(R, tr["right"].ref))
-        cross = 0.5 * (_mean_joint_distance(L, tr["right"].ref) + _mean_joint_distance(R, tr["left"].ref))
+        own = 0.5 * (
+            _mean_joint_distance(L, tr["left"].ref) + _mean_joint_distance(R, tr["right"].ref)
+        )
+        cross = 0.5 * (
+            _mean_joint_distance(L, tr["right"].ref) + _mean_joint_distance(R, tr["left"].ref)
+        )
         ratio = cross / own
         # the neighbours must agree with each other, as for a temporal jump (else a
         # neighbour is the swapped one and this frame only looks swapped against it)
         own_speed = own / MM_PER_M / np.maximum(tr["left"].dt_s, tr["right"].dt_s)
-        neighbour_speed = np.maximum(tr["left"].neighbour_speed_m_s, tr["right"].neighbour_speed_m_s)
+        neighbour_speed = np.maximum(
+            tr["left"].neighbour_speed_m_s, tr["right"].neighbour_speed_m_s
+        )
         agree = neighbour_speed < cfg.temporal.neighbour_agreement_ratio * own_speed
         flag = both & (own > c.swap_min_own_mm) & (ratio < c.swap_ratio) & agree
     measured = both & np.isfinite(ratio)
@@ -503,7 +607,12 @@ def check_cameras(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
                 uv, _ = project(arr.K[cam], centre)
                 size = arr.size_px[cam]
                 over = np.maximum.reduce(
-                    [-uv[:, 0] / size[:, 0], uv[:, 0] / size[:, 0] - 1, -uv[:, 1] / size[:, 1], uv[:, 1] / size[:, 1] - 1]
+                    [
+                        -uv[:, 0] / size[:, 0],
+                        uv[:, 0] / size[:, 0] - 1,
+                        -uv[:, 1] / size[:, 1],
+                        uv[:, 1] / size[:, 1] - 1,
+                    ]
                 )
             depth[:, k] = np.where(np.isfinite(z), z, -np.inf)
             outside[:, k] = np.where(z > c.min_depth_mm, np.clip(over, 0, None), np.inf)
@@ -513,9 +622,18 @@ def check_cameras(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
         out.append(_finding("behind_camera", hand, np.where(valid, best_depth, np.nan), behind))
         best_out = outside.min(axis=1)
         far_out = valid & ~behind & (best_out > c.max_outside_image)
-        out.append(_finding("outside_image", hand, np.where(valid & ~behind, best_out, np.nan), far_out))
+        out.append(
+            _finding("outside_image", hand, np.where(valid & ~behind, best_out, np.nan), far_out)
+        )
         near = dist.min(axis=1)
-        out.append(_finding("hand_far", hand, np.where(valid, near, np.nan), valid & (near > c.max_hand_distance_mm)))
+        out.append(
+            _finding(
+                "hand_far",
+                hand,
+                np.where(valid, near, np.nan),
+                valid & (near > c.max_hand_distance_mm),
+            )
+        )
     return out
 
 
@@ -526,7 +644,14 @@ def check_field_magnitude(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
         has = arr.has_target[hand]
         with np.errstate(invalid="ignore"):
             mag = np.linalg.norm(arr.field_mm[hand], axis=-1).max(axis=1)
-        out.append(_finding("field_magnitude", hand, np.where(has, mag, np.nan), has & (mag > cfg.labels.max_field_mm)))
+        out.append(
+            _finding(
+                "field_magnitude",
+                hand,
+                np.where(has, mag, np.nan),
+                has & (mag > cfg.labels.max_field_mm),
+            )
+        )
     return out
 
 
@@ -541,7 +666,14 @@ def check_label_rule(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
     any_target = arr.has_target["left"] | arr.has_target["right"]
     oc = np.where(arr.has_pose, arr.object_confidence, np.nan)
     out.append(_finding("label_rule_object", FRAME, oc, any_target & ~(oc > CONFIDENCE_THRESHOLD)))
-    out.append(_finding("label_rule_untracked", FRAME, arr.is_untracked.astype(float), any_target & arr.is_untracked))
+    out.append(
+        _finding(
+            "label_rule_untracked",
+            FRAME,
+            arr.is_untracked.astype(float),
+            any_target & arr.is_untracked,
+        )
+    )
     return out
 
 
@@ -555,7 +687,9 @@ def check_nearest_endpoint(arr: FrameArrays, cfg: CleanConfig, chunk: int = 4096
     out = []
     for hand in HANDS:
         x, f = arr.landmarks_mm[hand], arr.field_mm[hand]
-        ok = arr.has_target[hand] & np.isfinite(x).all(axis=(1, 2)) & np.isfinite(f).all(axis=(1, 2))
+        ok = (
+            arr.has_target[hand] & np.isfinite(x).all(axis=(1, 2)) & np.isfinite(f).all(axis=(1, 2))
+        )
         ends = x + f
         excess = _nan(arr.n)
         for s in range(0, arr.n, chunk):
@@ -581,7 +715,10 @@ def check_endpoint_extent(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
     radius = {h: _nan(arr.n) for h in HANDS}
     flags = {h: np.zeros(arr.n, dtype=bool) for h in HANDS}
     for code in range(len(arr.object_aliases)):
-        rows = {h: (arr.object_code == code) & arr.has_target[h] & np.isfinite(obj[h]).all(axis=(1, 2)) for h in HANDS}
+        rows = {
+            h: (arr.object_code == code) & arr.has_target[h] & np.isfinite(obj[h]).all(axis=(1, 2))
+            for h in HANDS
+        }
         n_hands = sum(int(r.sum()) for r in rows.values())
         if n_hands == 0:
             continue
@@ -591,7 +728,10 @@ def check_endpoint_extent(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
         if n_hands < c.min_hands_for_extent:
             continue
         all_r = np.concatenate([radius[h][rows[h]] for h in HANDS])
-        limit = np.quantile(all_r, 1 - c.extent_quantile) * (1 + c.extent_margin_fraction) + c.extent_margin_mm
+        limit = (
+            np.quantile(all_r, 1 - c.extent_quantile) * (1 + c.extent_margin_fraction)
+            + c.extent_margin_mm
+        )
         for h in HANDS:
             flags[h] |= rows[h] & (radius[h] > limit)
     return [_finding("endpoint_off_object", h, radius[h], flags[h]) for h in HANDS]
@@ -608,12 +748,19 @@ def make_vertex_check(meshes_dir: Path) -> Callable[[FrameArrays, CleanConfig], 
         obj = {h: object_frame(arr, arr.endpoints_mm(h)) for h in HANDS}
         dist = {h: _nan(arr.n) for h in HANDS}
         for code, alias in enumerate(arr.object_aliases):
-            rows = {h: (arr.object_code == code) & arr.has_target[h] & np.isfinite(obj[h]).all(axis=(1, 2)) for h in HANDS}
+            rows = {
+                h: (arr.object_code == code)
+                & arr.has_target[h]
+                & np.isfinite(obj[h]).all(axis=(1, 2))
+                for h in HANDS
+            }
             if not any(r.any() for r in rows.values()):
                 continue
             path = meshes_dir / f"{alias}.glb"
             if not path.is_file():
-                raise KitError(f"no mesh for object {alias!r} (expected {path.name})", path=meshes_dir)
+                raise KitError(
+                    f"no mesh for object {alias!r} (expected {path.name})", path=meshes_dir
+                )
             tree = cKDTree(read_glb(path).vertices_mm)
             for h in HANDS:
                 p = obj[h][rows[h]]

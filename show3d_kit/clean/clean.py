@@ -31,8 +31,8 @@ from show3d_kit.clean.checks import (
     FRAME,
     STATIC_CHECKS,
     TEMPORAL_CHECKS,
-    FrameArrays,
     Finding,
+    FrameArrays,
     frame_arrays,
     make_vertex_check,
     without_flagged,
@@ -55,12 +55,15 @@ def run_checks(
 ) -> list[Finding]:
     """Every finding of every check, shapes verified: the static checks first, then the
     temporal ones on the annotations the static ones left unflagged."""
+
     def run(checks: Sequence[Check], a: FrameArrays) -> list[Finding]:
         out: list[Finding] = []
         for check in checks:
             for f in check(a, config):
                 if f.values.shape != (arr.n,) or f.flags.shape != (arr.n,):
-                    raise AssertionError(f"check {check.__name__} returned a finding of the wrong shape")
+                    raise AssertionError(
+                        f"check {check.__name__} returned a finding of the wrong shape"
+                    )
                 out.append(f)
         return out
 
@@ -68,7 +71,9 @@ def run_checks(
     return first + run(temporal, without_flagged(arr, first))
 
 
-def decide(arr: FrameArrays, findings: list[Finding]) -> list[tuple[int, str, list[str], list[float]]]:
+def decide(
+    arr: FrameArrays, findings: list[Finding]
+) -> list[tuple[int, str, list[str], list[float]]]:
     """``(row, scope, reasons, values)`` for every rejected (frame, scope), in row order.
 
     Frame findings count on frames with at least one target, hand findings on
@@ -125,7 +130,9 @@ def clean_manifest(
             raise KitError("meshes folder not found", path=meshes_dir)
         static.append(make_vertex_check(meshes_dir))
     if progress:
-        print(f"clean: {len(static) + len(TEMPORAL_CHECKS)} checks on {arr.n} frames", file=sys.stderr)
+        print(
+            f"clean: {len(static) + len(TEMPORAL_CHECKS)} checks on {arr.n} frames", file=sys.stderr
+        )
     findings = run_checks(arr, config, static, TEMPORAL_CHECKS)
     decisions = decide(arr, findings)
 
@@ -151,10 +158,22 @@ def clean_manifest(
     rejected["reject_values"] = [v for _, _, _, v in decisions]
 
     cfg_dict = to_dict(config)
-    prov = provenance({"clean": cfg_dict, "meshes_dir": str(meshes_dir) if meshes_dir else None}, {"raw": raw_path})
+    prov = provenance(
+        {"clean": cfg_dict, "meshes_dir": str(meshes_dir) if meshes_dir else None},
+        {"raw": raw_path},
+    )
     mirror_root = df.attrs.get("mirror_root") or None
-    write_manifest(clean, out_clean, "clean", view_rule=view_rule, mirror_root=mirror_root, provenance=prov)
-    write_manifest(rejected, out_rejected, "rejected", view_rule=view_rule, mirror_root=mirror_root, provenance=prov)
+    write_manifest(
+        clean, out_clean, "clean", view_rule=view_rule, mirror_root=mirror_root, provenance=prov
+    )
+    write_manifest(
+        rejected,
+        out_rejected,
+        "rejected",
+        view_rule=view_rule,
+        mirror_root=mirror_root,
+        provenance=prov,
+    )
 
     summary = summarize(df, arr, decisions)
     summary.update(
@@ -172,7 +191,9 @@ def clean_manifest(
     return summary
 
 
-def summarize(df: pd.DataFrame, arr: FrameArrays, decisions: list[tuple[int, str, list[str], list[float]]]) -> dict[str, Any]:
+def summarize(
+    df: pd.DataFrame, arr: FrameArrays, decisions: list[tuple[int, str, list[str], list[float]]]
+) -> dict[str, Any]:
     """Counts per reason, per scope, per subject and per object; kept and rejected targets."""
     targets_per_row = sum(arr.has_target[h].astype(int) for h in HANDS)
     subjects = df["subject_id"].astype(str).to_numpy()

@@ -24,8 +24,8 @@ import pandas as pd
 
 from show3d_kit.clean.checks import FRAME, SCOPES
 from show3d_kit.constants import HANDS
-from show3d_kit.data.schema import label_column, read_manifest
 from show3d_kit.data.mirror import load_json
+from show3d_kit.data.schema import label_column, read_manifest
 from show3d_kit.errors import KitError
 
 TRUTH_KEYS = ("sample_id", "scope", "kind")
@@ -59,7 +59,9 @@ def read_truth(path: str | Path) -> list[dict[str, Any]]:
         if not isinstance(e, dict) or any(key not in e for key in TRUTH_KEYS):
             raise KitError(f"entry {k}: expected keys {', '.join(TRUTH_KEYS)}", path=path)
         if e["scope"] not in SCOPES:
-            raise KitError(f"entry {k}: scope {e['scope']!r} is not one of {', '.join(SCOPES)}", path=path)
+            raise KitError(
+                f"entry {k}: scope {e['scope']!r} is not one of {', '.join(SCOPES)}", path=path
+            )
     return entries
 
 
@@ -80,7 +82,9 @@ def score_rejected(
         in_raw = set(raw["sample_id"].astype(str))
         has_target: dict[str, dict[str, bool]] = {}
         for hand in HANDS:
-            has_target[hand] = dict(zip(raw["sample_id"].astype(str), raw[label_column(hand)].notna()))
+            has_target[hand] = dict(
+                zip(raw["sample_id"].astype(str), raw[label_column(hand)].notna())
+            )
         kept = []
         for e in truth:
             if e["sample_id"] not in in_raw:
@@ -109,12 +113,20 @@ def score_rejected(
     kinds = pd.Series([e["kind"] for e in truth], dtype=object)
     for kind in sorted(set(kinds)):
         m = (kinds == kind).to_numpy()
-        per_kind[kind] = {"entries": int(m.sum()), "found": int(found[m].sum()), "recall": float(found[m].mean())}
+        per_kind[kind] = {
+            "entries": int(m.sum()),
+            "found": int(found[m].sum()),
+            "recall": float(found[m].mean()),
+        }
     per_reason: dict[str, dict[str, float]] = {}
     reasons = [sorted({c.split(":", 1)[-1] for c in rs}) for rs in rejected["reject_reasons"]]
     for reason in sorted({r for rs in reasons for r in rs}):
         m = np.array([reason in rs for rs in reasons])
-        per_reason[reason] = {"rows": int(m.sum()), "matched": int(matched[m].sum()), "precision": float(matched[m].mean())}
+        per_reason[reason] = {
+            "rows": int(m.sum()),
+            "matched": int(matched[m].sum()),
+            "precision": float(matched[m].mean()),
+        }
     return CleanScore(
         precision=float(matched.mean()) if len(matched) else 1.0,
         recall=float(found.mean()) if len(found) else 1.0,

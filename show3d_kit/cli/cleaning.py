@@ -17,13 +17,34 @@ _EXISTING = click.Path(exists=False, path_type=Path)
 @click.command("clean")
 @click.argument("raw", type=_EXISTING)
 @click.option("--out-clean", type=_PATH, required=True, help="clean manifest to write (kind clean)")
-@click.option("--out-rejected", type=_PATH, required=True, help="rejected rows to write (kind rejected)")
-@click.option("--config", "config_path", type=_PATH, default=None, help="thresholds (default: pipelines/clean.toml values)")
-@click.option("--summary", "summary_path", type=_PATH, default=None, help="write the summary as JSON here")
-@click.option("--meshes", "meshes_dir", type=_PATH, default=None,
-              help="folder of <alias>.glb meshes: check exactly that every label endpoint is a mesh vertex")
-def clean_cmd(raw: Path, out_clean: Path, out_rejected: Path, config_path: Path | None, summary_path: Path | None,
-              meshes_dir: Path | None) -> None:
+@click.option(
+    "--out-rejected", type=_PATH, required=True, help="rejected rows to write (kind rejected)"
+)
+@click.option(
+    "--config",
+    "config_path",
+    type=_PATH,
+    default=None,
+    help="thresholds (default: pipelines/clean.toml values)",
+)
+@click.option(
+    "--summary", "summary_path", type=_PATH, default=None, help="write the summary as JSON here"
+)
+@click.option(
+    "--meshes",
+    "meshes_dir",
+    type=_PATH,
+    default=None,
+    help="folder of <alias>.glb meshes: check exactly that every label endpoint is a mesh vertex",
+)
+def clean_cmd(
+    raw: Path,
+    out_clean: Path,
+    out_rejected: Path,
+    config_path: Path | None,
+    summary_path: Path | None,
+    meshes_dir: Path | None,
+) -> None:
     """Drop geometrically inconsistent annotations from RAW (a raw manifest).
 
     Reads RAW (and --config, --meshes). Writes --out-clean (inconsistent hands'
@@ -33,17 +54,45 @@ def clean_cmd(raw: Path, out_clean: Path, out_rejected: Path, config_path: Path 
     """
     from show3d_kit.clean import clean_manifest, format_summary, load_clean_config
 
-    summary = clean_manifest(raw, out_clean, out_rejected, load_clean_config(config_path),
-                             meshes_dir=meshes_dir, summary_path=summary_path)
+    summary = clean_manifest(
+        raw,
+        out_clean,
+        out_rejected,
+        load_clean_config(config_path),
+        meshes_dir=meshes_dir,
+        summary_path=summary_path,
+    )
     click.echo(format_summary(summary))
 
 
 @click.command("clean-score")
-@click.option("--rejected", "rejected_path", type=_EXISTING, required=True, help="rejected manifest (from clean)")
-@click.option("--truth", "truth_path", type=_EXISTING, required=True, help="synth_truth.json of a synthetic mirror")
-@click.option("--raw", "raw_path", type=_EXISTING, default=None, help="raw manifest: count only truth frames it holds")
-@click.option("--json", "json_path", type=_PATH, default=None, help="also write the scores as JSON here")
-def clean_score_cmd(rejected_path: Path, truth_path: Path, raw_path: Path | None, json_path: Path | None) -> None:
+@click.option(
+    "--rejected",
+    "rejected_path",
+    type=_EXISTING,
+    required=True,
+    help="rejected manifest (from clean)",
+)
+@click.option(
+    "--truth",
+    "truth_path",
+    type=_EXISTING,
+    required=True,
+    help="synth_truth.json of a synthetic mirror",
+)
+@click.option(
+    "--raw",
+    "raw_path",
+    type=_EXISTING,
+    default=None,
+    help="raw manifest: count only truth frames it holds",
+)
+@click.option(
+    "--json", "json_path", type=_PATH, default=None, help="also write the scores as JSON here"
+)
+def clean_score_cmd(
+    rejected_path: Path, truth_path: Path, raw_path: Path | None, json_path: Path | None
+) -> None:
     """Score a rejected set against a synthetic mirror's planted inconsistencies.
 
     Reads --rejected, --truth (and --raw). Prints precision (rejected rows that
@@ -61,13 +110,41 @@ def clean_score_cmd(rejected_path: Path, truth_path: Path, raw_path: Path | None
 
 @click.command("split")
 @click.argument("clean", type=_EXISTING)
-@click.option("--out-dir", type=_PATH, required=True, help="folder for train.parquet, eval.parquet, split_report.json")
-@click.option("--config", "config_path", type=_PATH, default=None, help="split settings (default: pipelines/split.toml values)")
-@click.option("--by", type=click.Choice(["clip", "subject", "object"]), default=None, help="what is held out (config: by)")
-@click.option("--holdout", default=None, help="comma-separated subjects (--by subject) or objects (--by object) to hold out")
-@click.option("--seed", type=int, default=None, help="seed of the clip / subject / object hash (config: seed)")
-def split_cmd(clean: Path, out_dir: Path, config_path: Path | None, by: str | None, holdout: str | None,
-              seed: int | None) -> None:
+@click.option(
+    "--out-dir",
+    type=_PATH,
+    required=True,
+    help="folder for train.parquet, eval.parquet, split_report.json",
+)
+@click.option(
+    "--config",
+    "config_path",
+    type=_PATH,
+    default=None,
+    help="split settings (default: pipelines/split.toml values)",
+)
+@click.option(
+    "--by",
+    type=click.Choice(["clip", "subject", "object"]),
+    default=None,
+    help="what is held out (config: by)",
+)
+@click.option(
+    "--holdout",
+    default=None,
+    help="comma-separated subjects (--by subject) or objects (--by object) to hold out",
+)
+@click.option(
+    "--seed", type=int, default=None, help="seed of the clip / subject / object hash (config: seed)"
+)
+def split_cmd(
+    clean: Path,
+    out_dir: Path,
+    config_path: Path | None,
+    by: str | None,
+    holdout: str | None,
+    seed: int | None,
+) -> None:
     """Split CLEAN (a clean manifest, from `show3d-kit clean`) into training and evaluation sets.
 
     Reads CLEAN (and --config). Writes OUT_DIR/train.parquet and
@@ -91,8 +168,12 @@ def split_cmd(clean: Path, out_dir: Path, config_path: Path | None, by: str | No
 @click.command("split-check")
 @click.argument("train", type=_EXISTING)
 @click.argument("eval_", metavar="EVAL", type=_EXISTING)
-@click.option("--stride", type=int, default=None,
-              help="temporal window stride in 60 fps frames (default: the one recorded by split)")
+@click.option(
+    "--stride",
+    type=int,
+    default=None,
+    help="temporal window stride in 60 fps frames (default: the one recorded by split)",
+)
 def split_check_cmd(train: Path, eval_: Path, stride: int | None) -> None:
     """Prove that TRAIN and EVAL do not overlap.
 

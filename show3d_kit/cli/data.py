@@ -10,14 +10,47 @@ from show3d_kit.constants import DEFAULT_VIEW_RULE, TEMPORAL_WINDOW, VIEW_RULES
 
 
 @click.command("ingest")
-@click.option("--root", required=True, type=click.Path(path_type=Path), help="The SHOW3D mirror (reads scenes/, object_pose/v1/, hand_pose/v2/).")
-@click.option("--manifest", required=True, type=click.Path(path_type=Path), help="Official train manifest (recordings) or test manifest (frames), .jsonl.")
-@click.option("--fps", default=10.0, show_default=True, help="Sampling rate for a recordings manifest: every (60/fps)-th frame.")
-@click.option("--out", required=True, type=click.Path(path_type=Path), help="raw.parquet to write (atomically).")
-@click.option("--meshes", "meshes_dir", type=click.Path(path_type=Path), default=None, help="Folder of <alias>.glb object meshes [default: MIRROR/objects].")
-@click.option("--view-rule", type=click.Choice(VIEW_RULES), default=DEFAULT_VIEW_RULE, show_default=True,
-              help="Which views' is_synthesized flags remove a frame's targets (headset0: the starter kit's labels.jsonl rule).")
-def ingest_cmd(root: Path, manifest: Path, fps: float, out: Path, meshes_dir: Path | None, view_rule: str) -> None:
+@click.option(
+    "--root",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="The SHOW3D mirror (reads scenes/, object_pose/v1/, hand_pose/v2/).",
+)
+@click.option(
+    "--manifest",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Official train manifest (recordings) or test manifest (frames), .jsonl.",
+)
+@click.option(
+    "--fps",
+    default=10.0,
+    show_default=True,
+    help="Sampling rate for a recordings manifest: every (60/fps)-th frame.",
+)
+@click.option(
+    "--out",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="raw.parquet to write (atomically).",
+)
+@click.option(
+    "--meshes",
+    "meshes_dir",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Folder of <alias>.glb object meshes [default: MIRROR/objects].",
+)
+@click.option(
+    "--view-rule",
+    type=click.Choice(VIEW_RULES),
+    default=DEFAULT_VIEW_RULE,
+    show_default=True,
+    help="Which views' is_synthesized flags remove a frame's targets (headset0: the starter kit's labels.jsonl rule).",
+)
+def ingest_cmd(
+    root: Path, manifest: Path, fps: float, out: Path, meshes_dir: Path | None, view_rule: str
+) -> None:
     """Read a mirror and a manifest; write raw.parquet: one row per sampled frame with
     calibration, annotations and labels by the official rule (nearest posed mesh vertex)."""
     from show3d_kit.data.ingest import ingest
@@ -29,23 +62,78 @@ def ingest_cmd(root: Path, manifest: Path, fps: float, out: Path, meshes_dir: Pa
 
 
 @click.command("extract")
-@click.option("--manifest", required=True, type=click.Path(path_type=Path), help="A kit manifest (raw, clean, train or eval parquet).")
-@click.option("--out", "store", required=True, type=click.Path(path_type=Path), help="The frame store folder to write (STORE/store.json, STORE/<subject>/<scene>/*.npy).")
-@click.option("--root", type=click.Path(path_type=Path), default=None, help="The mirror [default: the one the manifest was ingested from].")
-@click.option("--window", default=TEMPORAL_WINDOW, show_default=True, help="Frames per temporal window (target in the middle).")
-@click.option("--stride", default=6, show_default=True, help="Frames of the 60 fps video between window frames.")
-@click.option("--max-side", default=256, show_default=True, help="Longest side of stored frames in px (0: native size).")
+@click.option(
+    "--manifest",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="A kit manifest (raw, clean, train or eval parquet).",
+)
+@click.option(
+    "--out",
+    "store",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="The frame store folder to write (STORE/store.json, STORE/<subject>/<scene>/*.npy).",
+)
+@click.option(
+    "--root",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="The mirror [default: the one the manifest was ingested from].",
+)
+@click.option(
+    "--window",
+    default=TEMPORAL_WINDOW,
+    show_default=True,
+    help="Frames per temporal window (target in the middle).",
+)
+@click.option(
+    "--stride",
+    default=6,
+    show_default=True,
+    help="Frames of the 60 fps video between window frames.",
+)
+@click.option(
+    "--max-side",
+    default=256,
+    show_default=True,
+    help="Longest side of stored frames in px (0: native size).",
+)
 @click.option("--workers", default=1, show_default=True, help="Recordings decoded in parallel.")
-@click.option("--shard", default="0/1", show_default=True, help="i/n: extract every n-th recording starting at i.")
-def extract_cmd(manifest: Path, store: Path, root: Path | None, window: int, stride: int, max_side: int, workers: int, shard: str) -> None:
+@click.option(
+    "--shard",
+    default="0/1",
+    show_default=True,
+    help="i/n: extract every n-th recording starting at i.",
+)
+def extract_cmd(
+    manifest: Path,
+    store: Path,
+    root: Path | None,
+    window: int,
+    stride: int,
+    max_side: int,
+    workers: int,
+    shard: str,
+) -> None:
     """Decode each video once, sequentially, into a random-access frame store holding
     every row's target frame and temporal neighbours in both views. Resumable."""
     from show3d_kit.data.extract import extract, parse_shard
 
-    counts = extract(manifest, store, root=root, window=window, stride=stride, max_side=max_side or None,
-                     workers=workers, shard=parse_shard(shard))
-    click.echo(f"store {store}: {counts['extracted']} recordings extracted, {counts['skipped']} already there, "
-               f"{counts['frames_per_view']} frames per view")
+    counts = extract(
+        manifest,
+        store,
+        root=root,
+        window=window,
+        stride=stride,
+        max_side=max_side or None,
+        workers=workers,
+        shard=parse_shard(shard),
+    )
+    click.echo(
+        f"store {store}: {counts['extracted']} recordings extracted, {counts['skipped']} already there, "
+        f"{counts['frames_per_view']} frames per view"
+    )
 
 
 COMMANDS: list[click.Command] = [ingest_cmd, extract_cmd]

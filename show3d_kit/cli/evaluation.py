@@ -18,20 +18,44 @@ def _parse_by(text: str) -> tuple[str, ...]:
     parts = tuple(p.strip() for p in text.split(",") if p.strip())
     for p in parts:
         if p not in BREAKDOWNS:
-            raise KitError(f"--by: unknown breakdown {p!r}; expected some of {', '.join(BREAKDOWNS)} or none")
+            raise KitError(
+                f"--by: unknown breakdown {p!r}; expected some of {', '.join(BREAKDOWNS)} or none"
+            )
     return parts
 
 
 @click.command("evaluate")
 @click.argument("pred", type=click.Path(path_type=Path))
-@click.option("--labels", "labels", required=True, type=click.Path(path_type=Path),
-              help="Reference labels: a labelled parquet manifest (raw, clean, train, eval) or a labels.jsonl.")
-@click.option("--manifest", type=click.Path(path_type=Path), default=None,
-              help="Optional test manifest (.jsonl or parquet): frames known without a target (labels.jsonl lists only frames with one).")
-@click.option("--json", "json_out", type=click.Path(path_type=Path), default=None, help="Write the metrics JSON here (atomically).")
-@click.option("--by", "by", default="object,subject,joint", show_default=True,
-              help="Breakdowns to compute and print: some of object,subject,joint, or none.")
-def evaluate_cmd(pred: Path, labels: Path, manifest: Path | None, json_out: Path | None, by: str) -> None:
+@click.option(
+    "--labels",
+    "labels",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Reference labels: a labelled parquet manifest (raw, clean, train, eval) or a labels.jsonl.",
+)
+@click.option(
+    "--manifest",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Optional test manifest (.jsonl or parquet): frames known without a target (labels.jsonl lists only frames with one).",
+)
+@click.option(
+    "--json",
+    "json_out",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Write the metrics JSON here (atomically).",
+)
+@click.option(
+    "--by",
+    "by",
+    default="object,subject,joint",
+    show_default=True,
+    help="Breakdowns to compute and print: some of object,subject,joint, or none.",
+)
+def evaluate_cmd(
+    pred: Path, labels: Path, manifest: Path | None, json_out: Path | None, by: str
+) -> None:
     """Score PRED (prediction .npz, predictions.jsonl or submission .zip) against the labels
     with the official metrics (ADE, acc@10/50/100mm, recall per field; the paper's columns;
     temporal ACC; breakdowns). Prints a table; --json writes the metrics."""
@@ -41,27 +65,57 @@ def evaluate_cmd(pred: Path, labels: Path, manifest: Path | None, json_out: Path
     result = evaluate(pred, labels, by=_parse_by(by), manifest=manifest)
     click.echo(format_table(result), nl=False)
     if json_out is not None:
-        write_text_atomic(json_out, json.dumps(result, indent=2, sort_keys=False, default=str) + "\n")
+        write_text_atomic(
+            json_out, json.dumps(result, indent=2, sort_keys=False, default=str) + "\n"
+        )
         click.echo(f"wrote {json_out}")
 
 
 @click.command("labels")
 @click.argument("manifest", type=click.Path(path_type=Path))
-@click.option("--out", required=True, type=click.Path(path_type=Path), help="labels.jsonl to write (atomically).")
+@click.option(
+    "--out",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="labels.jsonl to write (atomically).",
+)
 def labels_cmd(manifest: Path, out: Path) -> None:
     """Read a labelled parquet MANIFEST; write the official reference labels (labels.jsonl):
     one line per frame with a target, null for a hand without one, numbers that round-trip."""
     from show3d_kit.evaluation.labels import write_labels
 
     counts = write_labels(manifest, out)
-    click.echo(f"wrote {out}: {counts['frames']} frames, {counts['left_targets']} left and {counts['right_targets']} right targets")
+    click.echo(
+        f"wrote {out}: {counts['frames']} frames, {counts['left_targets']} left and {counts['right_targets']} right targets"
+    )
 
 
 @click.command("baseline")
-@click.option("--kind", type=click.Choice(["zeros", "train-mean"]), required=True, help="zeros, or the per-hand per-joint mean training field.")
-@click.option("--train", "train", type=click.Path(path_type=Path), default=None, help="Training manifest (parquet with labels); needed by train-mean.")
-@click.option("--manifest", required=True, type=click.Path(path_type=Path), help="Frames to predict: test manifest .jsonl or any parquet manifest.")
-@click.option("--out", required=True, type=click.Path(path_type=Path), help="Prediction .npz to write (atomically).")
+@click.option(
+    "--kind",
+    type=click.Choice(["zeros", "train-mean"]),
+    required=True,
+    help="zeros, or the per-hand per-joint mean training field.",
+)
+@click.option(
+    "--train",
+    "train",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Training manifest (parquet with labels); needed by train-mean.",
+)
+@click.option(
+    "--manifest",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Frames to predict: test manifest .jsonl or any parquet manifest.",
+)
+@click.option(
+    "--out",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Prediction .npz to write (atomically).",
+)
 def baseline_cmd(kind: str, train: Path | None, manifest: Path, out: Path) -> None:
     """Write a reference predictor's predictions (both hands, every frame of MANIFEST) to a .npz."""
     from show3d_kit.evaluation.baselines import write_baseline

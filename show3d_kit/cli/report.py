@@ -12,20 +12,60 @@ from show3d_kit.report.report import DEFAULT_FRAMES, DEFAULT_SEED, make_report
 
 
 @click.command("report")
-@click.option("--results", "results_dir", required=True, type=click.Path(path_type=Path),
-              help="RESULTS_DIR of `train-all`: ablation.csv, ablation.md and the variants' prediction .npz files.")
-@click.option("--eval", "eval_manifest", required=True, type=click.Path(path_type=Path),
-              help="The evaluation manifest (split/eval.parquet): labels, landmarks, calibration.")
-@click.option("--store", required=True, type=click.Path(path_type=Path), help="The frame store (`extract`).")
-@click.option("--out", "out_dir", required=True, type=click.Path(path_type=Path),
-              help="REPORT_DIR to write (replaced whole, atomically).")
-@click.option("--pred", "preds", multiple=True, metavar="NAME=PATH",
-              help="Add a prediction file, or replace the discovered one named NAME (repeatable).")
-@click.option("--frames", default=DEFAULT_FRAMES, show_default=True, type=int,
-              help="Evaluation frames (both hands labelled) to draw overlays of, per variant.")
-@click.option("--seed", default=DEFAULT_SEED, show_default=True, type=int, help="Seed of the overlay frame choice.")
-def report_cmd(results_dir: Path, eval_manifest: Path, store: Path, out_dir: Path, preds: tuple[str, ...],
-               frames: int, seed: int) -> None:
+@click.option(
+    "--results",
+    "results_dir",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="RESULTS_DIR of `train-all`: ablation.csv, ablation.md and the variants' prediction .npz files.",
+)
+@click.option(
+    "--eval",
+    "eval_manifest",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="The evaluation manifest (split/eval.parquet): labels, landmarks, calibration.",
+)
+@click.option(
+    "--store", required=True, type=click.Path(path_type=Path), help="The frame store (`extract`)."
+)
+@click.option(
+    "--out",
+    "out_dir",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="REPORT_DIR to write (replaced whole, atomically).",
+)
+@click.option(
+    "--pred",
+    "preds",
+    multiple=True,
+    metavar="NAME=PATH",
+    help="Add a prediction file, or replace the discovered one named NAME (repeatable).",
+)
+@click.option(
+    "--frames",
+    default=DEFAULT_FRAMES,
+    show_default=True,
+    type=int,
+    help="Evaluation frames (both hands labelled) to draw overlays of, per variant.",
+)
+@click.option(
+    "--seed",
+    default=DEFAULT_SEED,
+    show_default=True,
+    type=int,
+    help="Seed of the overlay frame choice.",
+)
+def report_cmd(
+    results_dir: Path,
+    eval_manifest: Path,
+    store: Path,
+    out_dir: Path,
+    preds: tuple[str, ...],
+    frames: int,
+    seed: int,
+) -> None:
     """Write an HTML report of the ablation: tables, error plots and overlays.
 
     Reads RESULTS_DIR/ablation.csv (and .md), every show3d-kit prediction .npz
@@ -41,7 +81,9 @@ def report_cmd(results_dir: Path, eval_manifest: Path, store: Path, out_dir: Pat
         if name in explicit:
             raise KitError(f"--pred names {name!r} twice ({explicit[name]} and {path})")
         explicit[name] = path
-    index = make_report(results_dir, eval_manifest, store, out_dir, explicit, frames=frames, seed=seed)
+    index = make_report(
+        results_dir, eval_manifest, store, out_dir, explicit, frames=frames, seed=seed
+    )
     click.echo(str(index))
 
 

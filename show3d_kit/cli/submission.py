@@ -11,8 +11,15 @@ import click
 
 @click.command("ensemble")
 @click.argument("inputs", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("--weights", default=None, help="Comma-separated weights, one per input [default: equal].")
-@click.option("--out", required=True, type=click.Path(path_type=Path), help="Prediction .npz to write (atomically).")
+@click.option(
+    "--weights", default=None, help="Comma-separated weights, one per input [default: equal]."
+)
+@click.option(
+    "--out",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Prediction .npz to write (atomically).",
+)
 def ensemble_cmd(inputs: tuple[Path, ...], weights: str | None, out: Path) -> None:
     """Average INPUTS (.npz, predictions.jsonl or .zip) per sample and hand with weights;
     aligned by sample_id; writes a .npz recording the inputs (paths, sha256, weights)."""
@@ -23,16 +30,42 @@ def ensemble_cmd(inputs: tuple[Path, ...], weights: str | None, out: Path) -> No
 
 
 @click.command("package")
-@click.option("--predictions", "predictions", required=True, type=click.Path(path_type=Path),
-              help="Predictions: .npz, predictions.jsonl or .zip.")
-@click.option("--manifest", required=True, type=click.Path(path_type=Path),
-              help="The test manifest (official .jsonl, or a parquet manifest).")
-@click.option("--out", required=True, type=click.Path(path_type=Path), help="submissions/NAME.zip to write; NAME.json is written beside it.")
-@click.option("--view-mode", type=click.Choice(["multi-view", "single-view"]), default="multi-view", show_default=True,
-              help="Declared view mode (single-view: headset0 only).")
-@click.option("--external-data/--no-external-data", default=False, show_default=True, help="Declare external training data.")
+@click.option(
+    "--predictions",
+    "predictions",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Predictions: .npz, predictions.jsonl or .zip.",
+)
+@click.option(
+    "--manifest",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="The test manifest (official .jsonl, or a parquet manifest).",
+)
+@click.option(
+    "--out",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="submissions/NAME.zip to write; NAME.json is written beside it.",
+)
+@click.option(
+    "--view-mode",
+    type=click.Choice(["multi-view", "single-view"]),
+    default="multi-view",
+    show_default=True,
+    help="Declared view mode (single-view: headset0 only).",
+)
+@click.option(
+    "--external-data/--no-external-data",
+    default=False,
+    show_default=True,
+    help="Declare external training data.",
+)
 @click.option("--force", is_flag=True, help="Replace an existing NAME.zip / NAME.json.")
-def package_cmd(predictions: Path, manifest: Path, out: Path, view_mode: str, external_data: bool, force: bool) -> None:
+def package_cmd(
+    predictions: Path, manifest: Path, out: Path, view_mode: str, external_data: bool, force: bool
+) -> None:
     """Check the predictions against the manifest (every frame, both hands, finite, nothing
     extra; all problems listed at once) and write the official submission zip
     (predictions.jsonl at its root) plus a report NAME.json."""
@@ -40,22 +73,54 @@ def package_cmd(predictions: Path, manifest: Path, out: Path, view_mode: str, ex
     from show3d_kit.submission.problems import ProblemsError
 
     try:
-        report = package(predictions, manifest, out, view_mode=view_mode, external_data=external_data, force=force)
+        report = package(
+            predictions,
+            manifest,
+            out,
+            view_mode=view_mode,
+            external_data=external_data,
+            force=force,
+        )
     except ProblemsError as err:
         for line in err.problems.lines():
             click.echo(f"problem: {line}", err=True)
-        click.echo(f"error: {predictions}: refusing to package: {err.problems.count()} problem(s); nothing written", err=True)
+        click.echo(
+            f"error: {predictions}: refusing to package: {err.problems.count()} problem(s); nothing written",
+            err=True,
+        )
         sys.exit(2)
     click.echo(format_report(report), nl=False)
 
 
 @click.command("validate")
 @click.argument("submission", type=click.Path(path_type=Path))
-@click.option("--manifest", required=True, type=click.Path(path_type=Path), help="The test manifest (official .jsonl, or parquet).")
-@click.option("--allow-incomplete", is_flag=True, help="A missing frame or null hand is a warning, not a problem.")
-@click.option("--all", "show_all", is_flag=True, help="Print every problem on its own line (default: one line per kind).")
-@click.option("--json", "json_out", type=click.Path(path_type=Path), default=None, help="Write the full check report here.")
-def validate_cmd(submission: Path, manifest: Path, allow_incomplete: bool, show_all: bool, json_out: Path | None) -> None:
+@click.option(
+    "--manifest",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="The test manifest (official .jsonl, or parquet).",
+)
+@click.option(
+    "--allow-incomplete",
+    is_flag=True,
+    help="A missing frame or null hand is a warning, not a problem.",
+)
+@click.option(
+    "--all",
+    "show_all",
+    is_flag=True,
+    help="Print every problem on its own line (default: one line per kind).",
+)
+@click.option(
+    "--json",
+    "json_out",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Write the full check report here.",
+)
+def validate_cmd(
+    submission: Path, manifest: Path, allow_incomplete: bool, show_all: bool, json_out: Path | None
+) -> None:
     """Check a submission .zip or predictions.jsonl against the manifest and list every
     problem at once. Exit 0 only when it is valid."""
     from show3d_kit.atomic import write_text_atomic
@@ -69,14 +134,21 @@ def validate_cmd(submission: Path, manifest: Path, allow_incomplete: bool, show_
     if show_all:
         for kind, examples in report["problems_all"].items():
             for ex in examples:
-                click.echo(f"problem: {kind}: {ex}" if kind != "bad line" and kind != "unreadable" else f"problem: {ex}", err=True)
+                click.echo(
+                    f"problem: {kind}: {ex}"
+                    if kind != "bad line" and kind != "unreadable"
+                    else f"problem: {ex}",
+                    err=True,
+                )
     else:
         for line in report["problems"]:
             click.echo(f"problem: {line}", err=True)
     if not report["valid"]:
         click.echo(f"error: {submission}: INVALID, {report['problem_count']} problem(s)", err=True)
         sys.exit(2)
-    click.echo(f"{submission}: valid ({report['rows']} rows for {report['frames']} manifest frames)")
+    click.echo(
+        f"{submission}: valid ({report['rows']} rows for {report['frames']} manifest frames)"
+    )
 
 
 COMMANDS: list[click.Command] = [ensemble_cmd, package_cmd, validate_cmd]

@@ -13,15 +13,46 @@ _PATH = click.Path(path_type=Path)
 
 
 @click.command("synth")
-@click.option("--out", "out_dir", type=_PATH, required=True, help="mirror folder to write (official layout)")
-@click.option("--seed", type=int, default=0, show_default=True, help="seed: the same seed gives the same mirror")
-@click.option("--config", "config_path", type=_PATH, default=None, help="settings (default: pipelines/synth.toml)")
-@click.option("--meshes", "meshes_dir", type=_PATH, default=None,
-              help="folder of official <alias>.glb meshes to use instead of the procedural ones")
+@click.option(
+    "--out", "out_dir", type=_PATH, required=True, help="mirror folder to write (official layout)"
+)
+@click.option(
+    "--seed",
+    type=int,
+    default=0,
+    show_default=True,
+    help="seed: the same seed gives the same mirror",
+)
+@click.option(
+    "--config",
+    "config_path",
+    type=_PATH,
+    default=None,
+    help="settings (default: pipelines/synth.toml)",
+)
+@click.option(
+    "--meshes",
+    "meshes_dir",
+    type=_PATH,
+    default=None,
+    help="folder of official <alias>.glb meshes to use instead of the procedural ones",
+)
 @click.option("--force", is_flag=True, help="replace --out if it exists and is not empty")
-@click.option("--workers", type=int, default=2, show_default=True, help="processes rendering recordings in parallel")
-def synth_cmd(out_dir: Path, seed: int, config_path: Path | None, meshes_dir: Path | None, force: bool,
-              workers: int) -> None:
+@click.option(
+    "--workers",
+    type=int,
+    default=2,
+    show_default=True,
+    help="processes rendering recordings in parallel",
+)
+def synth_cmd(
+    out_dir: Path,
+    seed: int,
+    config_path: Path | None,
+    meshes_dir: Path | None,
+    force: bool,
+    workers: int,
+) -> None:
     """Render a synthetic SHOW3D mirror into --out.
 
     Reads --config (and --meshes). Writes, atomically, the official layout
@@ -32,8 +63,14 @@ def synth_cmd(out_dir: Path, seed: int, config_path: Path | None, meshes_dir: Pa
     """
     from show3d_kit.data.synth import generate_mirror, load_synth_config
 
-    summary = generate_mirror(out_dir, load_synth_config(config_path), seed, meshes_dir,
-                              force=force, workers=max(1, workers))
+    summary = generate_mirror(
+        out_dir,
+        load_synth_config(config_path),
+        seed,
+        meshes_dir,
+        force=force,
+        workers=max(1, workers),
+    )
     click.echo(json.dumps(summary, indent=1))
 
 

@@ -14,24 +14,65 @@ _PATH = click.Path(path_type=Path)
 
 def _check_variant(variant: str) -> None:
     if variant not in ABLATION_VARIANTS:
-        raise KitError(f"unknown variant {variant!r}; expected one of {', '.join(ABLATION_VARIANTS)}")
+        raise KitError(
+            f"unknown variant {variant!r}; expected one of {', '.join(ABLATION_VARIANTS)}"
+        )
 
 
 @click.command("train")
 @click.option("--variant", required=True, help=f"One of {', '.join(ABLATION_VARIANTS)}.")
-@click.option("--config", "config_path", required=True, type=_PATH, help="Train config (pipelines/train/*.toml).")
-@click.option("--model-config", type=_PATH, default=None,
-              help="Model config; default pipelines/variants/<VARIANT>.smoke.toml.")
-@click.option("--train", "train_manifest", required=True, type=_PATH, help="train.parquet (or clean/raw) manifest.")
-@click.option("--store", required=True, type=_PATH, help="Frame store written by `show3d-kit extract`.")
-@click.option("--out", required=True, type=_PATH, help="RUN_DIR: checkpoint.pt, run.json, log.jsonl.")
+@click.option(
+    "--config",
+    "config_path",
+    required=True,
+    type=_PATH,
+    help="Train config (pipelines/train/*.toml).",
+)
+@click.option(
+    "--model-config",
+    type=_PATH,
+    default=None,
+    help="Model config; default pipelines/variants/<VARIANT>.smoke.toml.",
+)
+@click.option(
+    "--train",
+    "train_manifest",
+    required=True,
+    type=_PATH,
+    help="train.parquet (or clean/raw) manifest.",
+)
+@click.option(
+    "--store", required=True, type=_PATH, help="Frame store written by `show3d-kit extract`."
+)
+@click.option(
+    "--out", required=True, type=_PATH, help="RUN_DIR: checkpoint.pt, run.json, log.jsonl."
+)
 @click.option("--resume", is_flag=True, help="Continue RUN_DIR/checkpoint.pt at its step.")
-@click.option("--weights", type=_PATH, default=None, help="Initialise from a checkpoint of the same variant.")
-@click.option("--workers", type=int, default=None, help="DataLoader workers (overrides the config).")
-@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
-              help="Override a config key (TOML value); model.KEY=VALUE for the model config.")
-def train_cmd(variant: str, config_path: Path, model_config: Path | None, train_manifest: Path, store: Path,
-              out: Path, resume: bool, weights: Path | None, workers: int | None, sets: tuple[str, ...]) -> None:
+@click.option(
+    "--weights", type=_PATH, default=None, help="Initialise from a checkpoint of the same variant."
+)
+@click.option(
+    "--workers", type=int, default=None, help="DataLoader workers (overrides the config)."
+)
+@click.option(
+    "--set",
+    "sets",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Override a config key (TOML value); model.KEY=VALUE for the model config.",
+)
+def train_cmd(
+    variant: str,
+    config_path: Path,
+    model_config: Path | None,
+    train_manifest: Path,
+    store: Path,
+    out: Path,
+    resume: bool,
+    weights: Path | None,
+    workers: int | None,
+    sets: tuple[str, ...],
+) -> None:
     """Train VARIANT on TRAIN with frames from STORE (the paper's protocol: AdamW, lr 1e-5/1e-4,
     global batch 16, 8 epochs, paired flipping, epoch 8 kept). Writes RUN_DIR/checkpoint.pt (every N
     steps and at the end, atomically), RUN_DIR/run.json and RUN_DIR/log.jsonl. Under torchrun it
@@ -41,47 +82,133 @@ def train_cmd(variant: str, config_path: Path, model_config: Path | None, train_
 
     _check_variant(variant)
     overrides, model_overrides = parse_overrides(sets)
-    path = train(variant, config_path, train_manifest, store, out, model_config_path=model_config, resume=resume,
-                 weights=weights, workers=workers, overrides=overrides, model_overrides=model_overrides)
+    path = train(
+        variant,
+        config_path,
+        train_manifest,
+        store,
+        out,
+        model_config_path=model_config,
+        resume=resume,
+        weights=weights,
+        workers=workers,
+        overrides=overrides,
+        model_overrides=model_overrides,
+    )
     click.echo(str(path))
 
 
 @click.command("predict")
 @click.option("--checkpoint", required=True, type=_PATH, help="A checkpoint.pt written by `train`.")
-@click.option("--manifest", required=True, type=_PATH, help="Manifest of the frames to predict (labels not needed).")
+@click.option(
+    "--manifest",
+    required=True,
+    type=_PATH,
+    help="Manifest of the frames to predict (labels not needed).",
+)
 @click.option("--store", required=True, type=_PATH, help="Frame store holding those frames.")
 @click.option("--out", required=True, type=_PATH, help="Prediction file to write (.npz).")
-@click.option("--experts", type=_PATH, default=None,
-              help="Folder of object experts: DIR/<alias>.pt or DIR/<alias>/checkpoint.pt.")
+@click.option(
+    "--experts",
+    type=_PATH,
+    default=None,
+    help="Folder of object experts: DIR/<alias>.pt or DIR/<alias>/checkpoint.pt.",
+)
 @click.option("--variant", default=None, help="Refuse a checkpoint of another variant.")
 @click.option("--batch-size", type=int, default=16, show_default=True)
 @click.option("--workers", type=int, default=0, show_default=True)
-@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
-def predict_cmd(checkpoint: Path, manifest: Path, store: Path, out: Path, experts: Path | None, variant: str | None,
-                batch_size: int, workers: int, device: str) -> None:
+@click.option(
+    "--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True
+)
+def predict_cmd(
+    checkpoint: Path,
+    manifest: Path,
+    store: Path,
+    out: Path,
+    experts: Path | None,
+    variant: str | None,
+    batch_size: int,
+    workers: int,
+    device: str,
+) -> None:
     """Predict both hands of every row of MANIFEST with CHECKPOINT; writes OUT (.npz, world mm,
     the kit's prediction format) with the variant, checkpoint sha256 and configs as metadata."""
     from show3d_kit.training.predict import predict
 
     if variant is not None:
         _check_variant(variant)
-    click.echo(str(predict(checkpoint, manifest, store, out, experts=experts, variant=variant,
-                           batch_size=batch_size, workers=workers, device=device)))
+    click.echo(
+        str(
+            predict(
+                checkpoint,
+                manifest,
+                store,
+                out,
+                experts=experts,
+                variant=variant,
+                batch_size=batch_size,
+                workers=workers,
+                device=device,
+            )
+        )
+    )
 
 
 @click.command("train-all")
-@click.option("--train", "train_manifest", required=True, type=_PATH, help="train.parquet of `show3d-kit split`.")
-@click.option("--eval", "eval_manifest", required=True, type=_PATH, help="eval.parquet of `show3d-kit split`.")
+@click.option(
+    "--train",
+    "train_manifest",
+    required=True,
+    type=_PATH,
+    help="train.parquet of `show3d-kit split`.",
+)
+@click.option(
+    "--eval", "eval_manifest", required=True, type=_PATH, help="eval.parquet of `show3d-kit split`."
+)
 @click.option("--store", required=True, type=_PATH, help="Frame store holding both sides' frames.")
-@click.option("--out", required=True, type=_PATH, help="RESULTS_DIR: runs/, predictions/, metrics/, ablation.md/.csv.")
-@click.option("--scale", type=click.Choice(["smoke", "full"]), default="smoke", show_default=True,
-              help="Model configs pipelines/variants/<V>.<scale>.toml and train config smoke.toml / full_1gpu.toml.")
-@click.option("--config", "config_path", type=_PATH, default=None, help="Another train config for every variant.")
-@click.option("--variant", "variants", multiple=True, help="Only these variants (repeatable); default all five.")
-@click.option("--workers", type=int, default=None, help="DataLoader workers (overrides the config).")
-@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a train config key.")
-def train_all_cmd(train_manifest: Path, eval_manifest: Path, store: Path, out: Path, scale: str,
-                  config_path: Path | None, variants: tuple[str, ...], workers: int | None, sets: tuple[str, ...]) -> None:
+@click.option(
+    "--out",
+    required=True,
+    type=_PATH,
+    help="RESULTS_DIR: runs/, predictions/, metrics/, ablation.md/.csv.",
+)
+@click.option(
+    "--scale",
+    type=click.Choice(["smoke", "full"]),
+    default="smoke",
+    show_default=True,
+    help="Model configs pipelines/variants/<V>.<scale>.toml and train config smoke.toml / full_1gpu.toml.",
+)
+@click.option(
+    "--config",
+    "config_path",
+    type=_PATH,
+    default=None,
+    help="Another train config for every variant.",
+)
+@click.option(
+    "--variant",
+    "variants",
+    multiple=True,
+    help="Only these variants (repeatable); default all five.",
+)
+@click.option(
+    "--workers", type=int, default=None, help="DataLoader workers (overrides the config)."
+)
+@click.option(
+    "--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a train config key."
+)
+def train_all_cmd(
+    train_manifest: Path,
+    eval_manifest: Path,
+    store: Path,
+    out: Path,
+    scale: str,
+    config_path: Path | None,
+    variants: tuple[str, ...],
+    workers: int | None,
+    sets: tuple[str, ...],
+) -> None:
     """Train the five variants of the paper's Table 1 on TRAIN, predict and score EVAL, and write the
     ablation table (Left, Right, Mean ADE in mm, Acc@10 in %; zeros and training-mean reference rows)
     to RESULTS_DIR/ablation.md and ablation.csv. Complete runs are skipped (resumable)."""
@@ -92,25 +219,85 @@ def train_all_cmd(train_manifest: Path, eval_manifest: Path, store: Path, out: P
         _check_variant(v)
     overrides, model_overrides = parse_overrides(sets)
     if model_overrides:
-        raise KitError("train-all takes no model.* overrides; edit pipelines/variants/<V>.<scale>.toml")
-    path = train_all(train_manifest, eval_manifest, store, out, scale=scale, variants=variants or ABLATION_VARIANTS,
-                     train_config=config_path, workers=workers, overrides=overrides)
+        raise KitError(
+            "train-all takes no model.* overrides; edit pipelines/variants/<V>.<scale>.toml"
+        )
+    path = train_all(
+        train_manifest,
+        eval_manifest,
+        store,
+        out,
+        scale=scale,
+        variants=variants or ABLATION_VARIANTS,
+        train_config=config_path,
+        workers=workers,
+        overrides=overrides,
+    )
     click.echo(path.read_text(encoding="utf-8"))
 
 
 @click.command("finetune")
-@click.option("--base", "base", required=True, type=click.Path(path_type=Path), help="Base checkpoint.pt (any variant) to continue.")
-@click.option("--object", "object_alias", default=None, help="Object alias to fine-tune on (one expert).")
-@click.option("--all-objects", is_flag=True, help="One expert per object with at least --min-targets targets.")
-@click.option("--min-targets", default=40, show_default=True, help="With --all-objects: fewest training targets for an expert.")
-@click.option("--train", "train_manifest", required=True, type=click.Path(path_type=Path), help="train.parquet of `show3d-kit split`.")
-@click.option("--store", required=True, type=click.Path(path_type=Path), help="Frame store written by `show3d-kit extract`.")
-@click.option("--out", required=True, type=click.Path(path_type=Path), help="Expert run folder (--object) or experts folder DIR/<alias>/ (--all-objects).")
-@click.option("--config", "config_path", type=click.Path(path_type=Path), default=None, help="Train config [default: pipelines/train/finetune_smoke.toml].")
-@click.option("--workers", type=int, default=None, help="DataLoader workers (overrides the config).")
+@click.option(
+    "--base",
+    "base",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Base checkpoint.pt (any variant) to continue.",
+)
+@click.option(
+    "--object", "object_alias", default=None, help="Object alias to fine-tune on (one expert)."
+)
+@click.option(
+    "--all-objects", is_flag=True, help="One expert per object with at least --min-targets targets."
+)
+@click.option(
+    "--min-targets",
+    default=40,
+    show_default=True,
+    help="With --all-objects: fewest training targets for an expert.",
+)
+@click.option(
+    "--train",
+    "train_manifest",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="train.parquet of `show3d-kit split`.",
+)
+@click.option(
+    "--store",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Frame store written by `show3d-kit extract`.",
+)
+@click.option(
+    "--out",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Expert run folder (--object) or experts folder DIR/<alias>/ (--all-objects).",
+)
+@click.option(
+    "--config",
+    "config_path",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Train config [default: pipelines/train/finetune_smoke.toml].",
+)
+@click.option(
+    "--workers", type=int, default=None, help="DataLoader workers (overrides the config)."
+)
 @click.option("--set", "sets", multiple=True, help="Override a train config key (KEY=VALUE).")
-def finetune_cmd(base: Path, object_alias: str | None, all_objects: bool, min_targets: int, train_manifest: Path,
-                 store: Path, out: Path, config_path: Path | None, workers: int | None, sets: tuple[str, ...]) -> None:
+def finetune_cmd(
+    base: Path,
+    object_alias: str | None,
+    all_objects: bool,
+    min_targets: int,
+    train_manifest: Path,
+    store: Path,
+    out: Path,
+    config_path: Path | None,
+    workers: int | None,
+    sets: tuple[str, ...],
+) -> None:
     """Object-specific fine-tuning: continue BASE on one object's training targets (or every
     object's, one expert each). Writes OUT/checkpoint.pt, run.json, log.jsonl (per expert);
     `predict --experts DIR` then routes each sample to its object's expert."""
@@ -123,12 +310,31 @@ def finetune_cmd(base: Path, object_alias: str | None, all_objects: bool, min_ta
     overrides, _ = parse_overrides(sets)
     cfg = config_path or DEFAULT_FINETUNE_CONFIG
     if object_alias is not None:
-        path = finetune(base, object_alias, train_manifest, store, out, config_path=cfg, overrides=overrides, workers=workers)
+        path = finetune(
+            base,
+            object_alias,
+            train_manifest,
+            store,
+            out,
+            config_path=cfg,
+            overrides=overrides,
+            workers=workers,
+        )
         click.echo(f"expert {object_alias}: {path}")
         return
-    experts = finetune_all(base, train_manifest, store, out, min_targets=min_targets, config_path=cfg,
-                           overrides=overrides, workers=workers)
-    click.echo(f"{len(experts)} experts in {out}: {', '.join(sorted(experts)) or 'none (no object has enough targets)'}")
+    experts = finetune_all(
+        base,
+        train_manifest,
+        store,
+        out,
+        min_targets=min_targets,
+        config_path=cfg,
+        overrides=overrides,
+        workers=workers,
+    )
+    click.echo(
+        f"{len(experts)} experts in {out}: {', '.join(sorted(experts)) or 'none (no object has enough targets)'}"
+    )
 
 
 COMMANDS: list[click.Command] = [train_cmd, predict_cmd, train_all_cmd, finetune_cmd]

@@ -52,11 +52,15 @@ def decode_frames(video: Path, wanted: list[int], size_px: tuple[int, int]) -> n
         for i, f in enumerate(wanted):
             while pos < f:
                 if not cap.grab():
-                    raise KitError(f"frame index {f} is past the end of the video ({pos} frames)", path=video)
+                    raise KitError(
+                        f"frame index {f} is past the end of the video ({pos} frames)", path=video
+                    )
                 pos += 1
             ok, frame = cap.read()
             if not ok:
-                raise KitError(f"frame index {f} is past the end of the video ({pos} frames)", path=video)
+                raise KitError(
+                    f"frame index {f} is past the end of the video ({pos} frames)", path=video
+                )
             pos += 1
             gray = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
             if gray.shape[1] != size_px[0] or gray.shape[0] != size_px[1]:
@@ -94,7 +98,9 @@ def _extract_recording(job: _Job) -> int:
     return len(wanted)
 
 
-def _needed_frames(df: pd.DataFrame, root: Path, window: int, stride: int) -> dict[tuple[str, str], tuple[int, ...]]:
+def _needed_frames(
+    df: pd.DataFrame, root: Path, window: int, stride: int
+) -> dict[tuple[str, str], tuple[int, ...]]:
     needed: dict[tuple[str, str], tuple[int, ...]] = {}
     for (subject, scene), group in df.groupby(["subject_id", "scene_id"], sort=True):
         calib = read_calibration(RecordingPaths(root, subject, scene).calibration(VIEWS[0]))
@@ -150,13 +156,18 @@ def extract(
     for cam in ("cam0", "cam1"):
         sizes = set(zip(df[f"{cam}_width_px"], df[f"{cam}_height_px"]))
         if len(sizes) != 1:
-            raise KitError(f"recordings of several image sizes {sorted(sizes)} cannot share one store", path=manifest)
+            raise KitError(
+                f"recordings of several image sizes {sorted(sizes)} cannot share one store",
+                path=manifest,
+            )
     size = store_size(*src, max_side)
     meta = StoreMeta(size[0], size[1], src[0], src[1], stride, window)
     if (store / STORE_META).is_file():
         existing = StoreMeta.read(store)
         if existing != meta:
-            raise KitError(f"store was made with {asdict(existing)}, not {asdict(meta)}", path=store)
+            raise KitError(
+                f"store was made with {asdict(existing)}, not {asdict(meta)}", path=store
+            )
     else:
         store.mkdir(parents=True, exist_ok=True)
         write_text_atomic(store / STORE_META, json.dumps(asdict(meta), indent=1))

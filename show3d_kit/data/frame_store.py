@@ -44,10 +44,12 @@ class StoreMeta:
     window: int
 
     @staticmethod
-    def read(store: Path) -> "StoreMeta":
+    def read(store: Path) -> StoreMeta:
         path = store / STORE_META
         if not path.is_file():
-            raise KitError("not a frame store (no store.json); run `show3d-kit extract` first", path=store)
+            raise KitError(
+                "not a frame store (no store.json); run `show3d-kit extract` first", path=store
+            )
         try:
             doc = json.loads(path.read_text())
             return StoreMeta(**{k: int(doc[k]) for k in StoreMeta.__dataclass_fields__})
@@ -110,7 +112,14 @@ class FrameStore:
             )
         return np.asarray(rec.views[view][row])
 
-    def window(self, subject_id: str, scene_id: str, frame_index: int, window: int, stride: int | None = None) -> np.ndarray:
+    def window(
+        self,
+        subject_id: str,
+        scene_id: str,
+        frame_index: int,
+        window: int,
+        stride: int | None = None,
+    ) -> np.ndarray:
         """``(T, 2, H, W)`` uint8: the window around ``frame_index`` in both views.
 
         The target frame itself must be stored; a neighbour that is not (past the

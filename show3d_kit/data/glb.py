@@ -25,7 +25,14 @@ from show3d_kit.errors import KitError
 _MAGIC = b"glTF"
 _CHUNK_JSON = 0x4E4F534A
 _CHUNK_BIN = 0x004E4942
-_COMPONENTS = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
+_COMPONENTS = {
+    5120: np.int8,
+    5121: np.uint8,
+    5122: np.int16,
+    5123: np.uint16,
+    5125: np.uint32,
+    5126: np.float32,
+}
 _TYPE_SIZE = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
 
 
@@ -66,7 +73,10 @@ def read_glb(path: str | Path) -> Mesh:
         raise KitError("corrupt GLB: no glTF header", path=path)
     _, version, length = struct.unpack_from("<4sII", data, 0)
     if version != 2 or length > len(data):
-        raise KitError(f"corrupt GLB: version {version}, declared length {length}, file {len(data)} bytes", path=path)
+        raise KitError(
+            f"corrupt GLB: version {version}, declared length {length}, file {len(data)} bytes",
+            path=path,
+        )
     doc: dict | None = None
     binary = b""
     offset = 12
@@ -79,7 +89,9 @@ def read_glb(path: str | Path) -> Mesh:
             try:
                 doc = json.loads(body.decode("utf-8"))
             except (UnicodeDecodeError, json.JSONDecodeError) as err:
-                raise KitError(f"corrupt GLB: JSON chunk does not parse ({err})", path=path) from None
+                raise KitError(
+                    f"corrupt GLB: JSON chunk does not parse ({err})", path=path
+                ) from None
         elif chunk_type == _CHUNK_BIN:
             binary = body
         offset += 8 + chunk_len
@@ -87,7 +99,9 @@ def read_glb(path: str | Path) -> Mesh:
         raise KitError("corrupt GLB: no mesh", path=path)
     for node in doc.get("nodes", []):
         if any(k in node for k in ("matrix", "translation", "rotation", "scale")):
-            raise KitError("unsupported GLB: node transforms are not applied by the label rule", path=path)
+            raise KitError(
+                "unsupported GLB: node transforms are not applied by the label rule", path=path
+            )
     verts: list[np.ndarray] = []
     faces: list[np.ndarray] = []
     base = 0
@@ -125,10 +139,22 @@ def write_glb(path: str | Path, vertices_mm: np.ndarray, faces: np.ndarray) -> N
         "nodes": [{"name": "world", "children": [1]}, {"name": "geometry_0", "mesh": 0}],
         "meshes": [{"primitives": [{"attributes": {"POSITION": 1}, "indices": 0, "mode": 4}]}],
         "accessors": [
-            {"bufferView": 0, "componentType": 5125, "count": int(f.size), "type": "SCALAR",
-             "max": [int(f.max())], "min": [int(f.min())]},
-            {"bufferView": 1, "componentType": 5126, "count": int(len(v)), "type": "VEC3",
-             "max": v.max(0).tolist(), "min": v.min(0).tolist()},
+            {
+                "bufferView": 0,
+                "componentType": 5125,
+                "count": int(f.size),
+                "type": "SCALAR",
+                "max": [int(f.max())],
+                "min": [int(f.min())],
+            },
+            {
+                "bufferView": 1,
+                "componentType": 5126,
+                "count": int(len(v)),
+                "type": "VEC3",
+                "max": v.max(0).tolist(),
+                "min": v.min(0).tolist(),
+            },
         ],
         "bufferViews": [
             {"buffer": 0, "byteOffset": 0, "byteLength": len(ib)},
@@ -143,8 +169,10 @@ def write_glb(path: str | Path, vertices_mm: np.ndarray, faces: np.ndarray) -> N
     total = 12 + 8 + len(js) + 8 + len(bin_)
     blob = (
         struct.pack("<4sII", _MAGIC, 2, total)
-        + struct.pack("<II", len(js), _CHUNK_JSON) + js
-        + struct.pack("<II", len(bin_), _CHUNK_BIN) + bin_
+        + struct.pack("<II", len(js), _CHUNK_JSON)
+        + js
+        + struct.pack("<II", len(bin_), _CHUNK_BIN)
+        + bin_
     )
     with atomic_path(path) as tmp:
         tmp.write_bytes(blob)

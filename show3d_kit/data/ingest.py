@@ -29,7 +29,13 @@ from tqdm import tqdm
 from show3d_kit.constants import HANDS, NUM_JOINTS, VIDEO_FPS, VIEW_RULES, VIEWS, make_sample_id
 from show3d_kit.data.glb import read_glb
 from show3d_kit.data.labels import MeshIndex, fields_indexed, hand_has_target, object_is_valid
-from show3d_kit.data.mirror import Calibration, RecordingPaths, read_calibration, read_hand_poses, read_object_poses
+from show3d_kit.data.mirror import (
+    Calibration,
+    RecordingPaths,
+    read_calibration,
+    read_hand_poses,
+    read_object_poses,
+)
 from show3d_kit.data.official_manifests import OfficialManifest, read_official_manifest
 from show3d_kit.data.schema import write_manifest
 from show3d_kit.errors import KitError
@@ -66,7 +72,10 @@ class MeshLibrary:
         if alias not in self._cache:
             path = self.meshes_dir / f"{alias}.glb"
             if not path.is_file():
-                raise KitError(f"no mesh for object {alias!r} (pass --meshes DIR with <alias>.glb files)", path=path)
+                raise KitError(
+                    f"no mesh for object {alias!r} (pass --meshes DIR with <alias>.glb files)",
+                    path=path,
+                )
             self._cache[alias] = MeshIndex(read_glb(path).vertices_mm)
         return self._cache[alias]
 
@@ -108,7 +117,9 @@ def _recording_rows(
         hand_poses = {}
 
     if frames is None:
-        frames = sorted(f for f in calib["headset0"].frames if f % step == 0 and f in calib["headset1"].frames)
+        frames = sorted(
+            f for f in calib["headset0"].frames if f % step == 0 and f in calib["headset1"].frames
+        )
     else:
         for f in frames:
             for v in VIEWS:
@@ -128,12 +139,18 @@ def _recording_rows(
         for cam, view in zip(("cam0", "cam1"), VIEWS):
             c = calib[view]
             fr = c.frames[f]
-            row.update({
-                f"{cam}_fx_px": c.fx_px, f"{cam}_fy_px": c.fy_px, f"{cam}_cx_px": c.cx_px, f"{cam}_cy_px": c.cy_px,
-                f"{cam}_width_px": c.width_px, f"{cam}_height_px": c.height_px,
-                f"{cam}_T_world_from_cam_mm": fr.T_world_from_cam_mm,
-                f"{cam}_is_synthesized": fr.is_synthesized,
-            })
+            row.update(
+                {
+                    f"{cam}_fx_px": c.fx_px,
+                    f"{cam}_fy_px": c.fy_px,
+                    f"{cam}_cx_px": c.cx_px,
+                    f"{cam}_cy_px": c.cy_px,
+                    f"{cam}_width_px": c.width_px,
+                    f"{cam}_height_px": c.height_px,
+                    f"{cam}_T_world_from_cam_mm": fr.T_world_from_cam_mm,
+                    f"{cam}_is_synthesized": fr.is_synthesized,
+                }
+            )
             synthesized[view] = fr.is_synthesized
         row["is_untracked"] = _is_untracked(view_rule, synthesized)
         pose = object_poses.get(f)
@@ -191,24 +208,44 @@ def ingest(
         frames_by_rec.setdefault((fr.subject_id, fr.scene_id), []).append(fr.frame_index)
 
     rows: list[dict[str, Any]] = []
-    for lineno, rec in enumerate(tqdm(man.recordings, desc="ingest", unit="rec", disable=not progress), 1):
+    for lineno, rec in enumerate(
+        tqdm(man.recordings, desc="ingest", unit="rec", disable=not progress), 1
+    ):
         paths = RecordingPaths(root, rec.subject_id, rec.scene_id)
         if not paths.scene_dir.is_dir():
             raise KitError(
                 f"scene {rec.subject_id}/{rec.scene_id} of the manifest is not in the mirror {root}",
-                path=man.path, where=f"recording {lineno}",
+                path=man.path,
+                where=f"recording {lineno}",
             )
-        frames = sorted(frames_by_rec[(rec.subject_id, rec.scene_id)]) if man.is_frame_manifest else None
+        frames = (
+            sorted(frames_by_rec[(rec.subject_id, rec.scene_id)]) if man.is_frame_manifest else None
+        )
         rows.extend(
-            _recording_rows(paths, rec.object_alias, frames, step, view_rule, meshes, not man.is_frame_manifest)
+            _recording_rows(
+                paths, rec.object_alias, frames, step, view_rule, meshes, not man.is_frame_manifest
+            )
         )
     if not rows:
-        raise KitError("no frames sampled: the manifest's recordings have no calibrated frames", path=man.path)
+        raise KitError(
+            "no frames sampled: the manifest's recordings have no calibrated frames", path=man.path
+        )
     df = pd.DataFrame(rows)
-    config = {"root": str(root), "manifest": str(manifest), "fps": fps, "view_rule": view_rule,
-              "meshes_dir": str(meshes.meshes_dir)}
-    write_manifest(df, out, "raw", view_rule=view_rule, mirror_root=root.resolve(),
-                   provenance=provenance(config, {"manifest": manifest}))
+    config = {
+        "root": str(root),
+        "manifest": str(manifest),
+        "fps": fps,
+        "view_rule": view_rule,
+        "meshes_dir": str(meshes.meshes_dir),
+    }
+    write_manifest(
+        df,
+        out,
+        "raw",
+        view_rule=view_rule,
+        mirror_root=root.resolve(),
+        provenance=provenance(config, {"manifest": manifest}),
+    )
     has = {h: int(df[f"{h}_to_object_mm"].notna().sum()) for h in HANDS}
     return IngestSummary(
         recordings=len(man.recordings),

@@ -47,7 +47,9 @@ def _squared_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
 
 
-def fields_brute_force(vertices_mm: np.ndarray, R: np.ndarray, t_mm: np.ndarray, joints_world_mm: np.ndarray) -> np.ndarray:
+def fields_brute_force(
+    vertices_mm: np.ndarray, R: np.ndarray, t_mm: np.ndarray, joints_world_mm: np.ndarray
+) -> np.ndarray:
     """The label rule as written: ``(J, 3)`` vectors from each joint to its nearest posed vertex."""
     posed = pose_vertices(vertices_mm, R, t_mm)  # (V, 3)
     d2 = _squared_distances(posed[None, :, :], joints_world_mm[:, None, :])  # (J, V)
@@ -67,7 +69,9 @@ class MeshIndex:
         self.tree = cKDTree(self.vertices_mm)
 
 
-def fields_indexed(index: MeshIndex, R: np.ndarray, t_mm: np.ndarray, joints_world_mm: np.ndarray) -> np.ndarray:
+def fields_indexed(
+    index: MeshIndex, R: np.ndarray, t_mm: np.ndarray, joints_world_mm: np.ndarray
+) -> np.ndarray:
     """The label rule through the spatial index, for many frames at once.
 
     ``R`` is ``(N, 3, 3)``, ``t_mm`` ``(N, 3)``, ``joints_world_mm`` ``(N, J, 3)``;
@@ -116,7 +120,11 @@ def fields_indexed(index: MeshIndex, R: np.ndarray, t_mm: np.ndarray, joints_wor
 
 def hand_has_target(confidence: float | None, landmarks: np.ndarray | None) -> bool:
     """A hand is valid with confidence strictly above 0.5 and landmarks (FORMAT.md)."""
-    return confidence is not None and landmarks is not None and float(confidence) > CONFIDENCE_THRESHOLD
+    return (
+        confidence is not None
+        and landmarks is not None
+        and float(confidence) > CONFIDENCE_THRESHOLD
+    )
 
 
 def object_is_valid(confidence: float | None) -> bool:

@@ -49,11 +49,27 @@ class RecordingPaths:
 
     @property
     def object_pose(self) -> Path:
-        return self.root / "object_pose" / "v1" / "scenes" / self.subject_id / self.scene_id / "object_pose.json"
+        return (
+            self.root
+            / "object_pose"
+            / "v1"
+            / "scenes"
+            / self.subject_id
+            / self.scene_id
+            / "object_pose.json"
+        )
 
     @property
     def hand_pose(self) -> Path:
-        return self.root / "hand_pose" / "v2" / "scenes" / self.subject_id / self.scene_id / "hand_pose.json"
+        return (
+            self.root
+            / "hand_pose"
+            / "v2"
+            / "scenes"
+            / self.subject_id
+            / self.scene_id
+            / "hand_pose.json"
+        )
 
 
 @dataclass(frozen=True)
@@ -111,7 +127,10 @@ def load_json(path: Path, what: str) -> Any:
     except (OSError, UnicodeDecodeError) as err:
         raise KitError(f"{what} is unreadable ({err})", path=path) from None
     except json.JSONDecodeError as err:
-        raise KitError(f"{what} is not valid JSON (line {err.lineno}, column {err.colno}: {err.msg})", path=path) from None
+        raise KitError(
+            f"{what} is not valid JSON (line {err.lineno}, column {err.colno}: {err.msg})",
+            path=path,
+        ) from None
 
 
 def load_json_object(path: Path, what: str) -> dict[str, Any]:
@@ -133,7 +152,9 @@ def _matrix(value: Any, shape: tuple[int, ...], path: Path, where: str) -> np.nd
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise KitError(f"expected a numeric array of shape {shape}", path=path, where=where) from None
+        raise KitError(
+            f"expected a numeric array of shape {shape}", path=path, where=where
+        ) from None
     if arr.size != int(np.prod(shape)):
         raise KitError(f"expected shape {shape}, got {arr.shape}", path=path, where=where)
     return arr.reshape(shape)
@@ -144,7 +165,9 @@ def read_calibration(path: Path) -> Calibration:
     doc = load_json_object(path, "camera calibration")
     model = doc.get("DistortionModel")
     if model != "PinholePlane":
-        raise KitError(f"DistortionModel is {model!r}, expected 'PinholePlane' (undistorted videos)", path=path)
+        raise KitError(
+            f"DistortionModel is {model!r}, expected 'PinholePlane' (undistorted videos)", path=path
+        )
     try:
         intr = {k: float(doc[k]) for k in ("fx", "fy", "cx", "cy")}
         width, height = int(doc["ImageSizeX"]), int(doc["ImageSizeY"])
@@ -152,7 +175,9 @@ def read_calibration(path: Path) -> Calibration:
     except KeyError as err:
         raise KitError(f"camera calibration lacks key {err.args[0]!r}", path=path) from None
     except (TypeError, ValueError) as err:
-        raise KitError(f"camera calibration has a non-numeric intrinsic ({err})", path=path) from None
+        raise KitError(
+            f"camera calibration has a non-numeric intrinsic ({err})", path=path
+        ) from None
     if not isinstance(by_index, dict):
         raise KitError("T_WorldFromCamera_by_index is not an object", path=path)
     frames: dict[int, CameraFrame] = {}
@@ -162,7 +187,9 @@ def read_calibration(path: Path) -> Calibration:
         if not isinstance(entry, dict) or "T_WorldFromCamera" not in entry:
             raise KitError("entry lacks T_WorldFromCamera", path=path, where=where)
         T = _matrix(entry["T_WorldFromCamera"], (4, 4), path, where)
-        frames[idx] = CameraFrame(T_world_from_cam_mm=T, is_synthesized=bool(entry.get("is_synthesized", False)))
+        frames[idx] = CameraFrame(
+            T_world_from_cam_mm=T, is_synthesized=bool(entry.get("is_synthesized", False))
+        )
     return Calibration(intr["fx"], intr["fy"], intr["cx"], intr["cy"], width, height, frames)
 
 
@@ -180,9 +207,13 @@ def read_object_poses(path: Path) -> dict[int, ObjectPose]:
             R = _matrix(entry["R"], (3, 3), path, where)
             t = _matrix(entry["t"], (3,), path, where)
         except KeyError as err:
-            raise KitError(f"object pose lacks key {err.args[0]!r}", path=path, where=where) from None
+            raise KitError(
+                f"object pose lacks key {err.args[0]!r}", path=path, where=where
+            ) from None
         except (TypeError, ValueError):
-            raise KitError("object pose confidence is not a number", path=path, where=where) from None
+            raise KitError(
+                "object pose confidence is not a number", path=path, where=where
+            ) from None
         out[idx] = ObjectPose(conf, R, t)
     return out
 
@@ -230,7 +261,9 @@ class Recording:
     hand_poses: dict[int, HandFrame]
 
 
-def read_recording(root: str | Path, subject_id: str, scene_id: str, *, check_videos: bool = True) -> Recording:
+def read_recording(
+    root: str | Path, subject_id: str, scene_id: str, *, check_videos: bool = True
+) -> Recording:
     """Read one recording's calibration and annotations, checking that its files exist."""
     paths = RecordingPaths(Path(root), subject_id, scene_id)
     if not paths.scene_dir.is_dir():
@@ -240,4 +273,6 @@ def read_recording(root: str | Path, subject_id: str, scene_id: str, *, check_vi
             if not paths.video(view).is_file():
                 raise KitError("video not found", path=paths.video(view))
     calib = {view: read_calibration(paths.calibration(view)) for view in VIEWS}
-    return Recording(paths, calib, read_object_poses(paths.object_pose), read_hand_poses(paths.hand_pose))
+    return Recording(
+        paths, calib, read_object_poses(paths.object_pose), read_hand_poses(paths.hand_pose)
+    )

@@ -80,27 +80,43 @@ def read_official_manifest(path: str | Path) -> OfficialManifest:
             if keys != expected:
                 missing, extra = sorted(expected - keys), sorted(keys - expected)
                 raise KitError(
-                    f"expected keys {sorted(expected)}; missing {missing}, unexpected {extra}", path=path, where=where
+                    f"expected keys {sorted(expected)}; missing {missing}, unexpected {extra}",
+                    path=path,
+                    where=where,
                 )
             if kind is None:
                 kind = line_kind
             elif kind != line_kind:
-                raise KitError(f"mixes a {line_kind} line into a {kind} manifest", path=path, where=where)
-            subject, scene, alias = str(row["subject_id"]), str(row["scene_id"]), str(row["object_alias"])
+                raise KitError(
+                    f"mixes a {line_kind} line into a {kind} manifest", path=path, where=where
+                )
+            subject, scene, alias = (
+                str(row["subject_id"]),
+                str(row["scene_id"]),
+                str(row["object_alias"]),
+            )
             if object_alias_of_scene(scene) != alias:
-                raise KitError(f"object_alias {alias!r} does not match scene {scene!r}", path=path, where=where)
+                raise KitError(
+                    f"object_alias {alias!r} does not match scene {scene!r}", path=path, where=where
+                )
             recordings.setdefault((subject, scene), RecordingRef(subject, scene, alias))
             if line_kind == "frames":
                 fi = row["frame_index"]
                 if not isinstance(fi, int) or isinstance(fi, bool) or fi < 0:
-                    raise KitError(f"frame_index {fi!r} is not a non-negative integer", path=path, where=where)
+                    raise KitError(
+                        f"frame_index {fi!r} is not a non-negative integer", path=path, where=where
+                    )
                 sid = make_sample_id(subject, scene, fi)
                 if row["sample_id"] != sid:
-                    raise KitError(f"sample_id {row['sample_id']!r}, expected {sid!r}", path=path, where=where)
+                    raise KitError(
+                        f"sample_id {row['sample_id']!r}, expected {sid!r}", path=path, where=where
+                    )
                 if sid in seen:
                     raise KitError(f"duplicate sample_id {sid!r}", path=path, where=where)
                 seen.add(sid)
                 frames.append(FrameRef(sid, subject, scene, fi, alias))
     if kind is None:
         raise KitError("manifest is empty", path=path)
-    return OfficialManifest(path, tuple(recordings.values()), tuple(frames) if kind == "frames" else None)
+    return OfficialManifest(
+        path, tuple(recordings.values()), tuple(frames) if kind == "frames" else None
+    )

@@ -161,7 +161,8 @@ def check_schema(schema: pa.Schema, kind: str, path: str | Path) -> None:
         got = schema.field(idx).type
         if not got.equals(field.type):
             raise KitError(
-                f"column {field.name!r} has type {got}, expected {field.type} ({kind} manifest)", path=path
+                f"column {field.name!r} has type {got}, expected {field.type} ({kind} manifest)",
+                path=path,
             )
 
 
@@ -214,12 +215,17 @@ def write_manifest(
         raise KitError(f"unknown view rule {view_rule!r}; expected one of {', '.join(VIEW_RULES)}")
     missing = [f.name for f in schema if f.name not in df.columns]
     if missing:
-        raise KitError(f"cannot write {kind} manifest: columns missing: {', '.join(missing)}", path=path)
+        raise KitError(
+            f"cannot write {kind} manifest: columns missing: {', '.join(missing)}", path=path
+        )
     arrays = []
     for field in schema:
         col = df[field.name]
         if pa.types.is_fixed_size_list(field.type):
-            values = [None if v is None else np.asarray(v, dtype=np.float64).reshape(-1).tolist() for v in col]
+            values = [
+                None if v is None else np.asarray(v, dtype=np.float64).reshape(-1).tolist()
+                for v in col
+            ]
             arrays.append(pa.array(values, type=field.type))
         else:
             arrays.append(pa.array(col.tolist(), type=field.type))
@@ -234,7 +240,9 @@ def write_manifest(
         pq.write_table(table, tmp)
 
 
-def stack_column(df: pd.DataFrame, column: str, shape: tuple[int, ...] = (NUM_JOINTS, 3)) -> tuple[np.ndarray, np.ndarray]:
+def stack_column(
+    df: pd.DataFrame, column: str, shape: tuple[int, ...] = (NUM_JOINTS, 3)
+) -> tuple[np.ndarray, np.ndarray]:
     """``(values, present)``: a column of flat arrays as ``(N, *shape)`` float64, NaN where null."""
     n = len(df)
     out = np.full((n, *shape), np.nan, dtype=np.float64)

@@ -35,14 +35,19 @@ def train_mean_fields_mm(train_path: str | Path) -> dict[str, np.ndarray]:
     return out
 
 
-def write_baseline(kind: str, manifest_path: str | Path, out_path: str | Path, train_path: str | Path | None = None) -> Predictions:
+def write_baseline(
+    kind: str, manifest_path: str | Path, out_path: str | Path, train_path: str | Path | None = None
+) -> Predictions:
     """Write the ``kind`` baseline's predictions for the frames of ``manifest_path`` to ``out_path`` (.npz)."""
     if kind not in BASELINE_KINDS:
         raise KitError(f"unknown baseline {kind!r}; expected one of {', '.join(BASELINE_KINDS)}")
     frames = read_frame_list(manifest_path)
     n = len(frames)
-    meta: dict = {"made_by": f"baseline:{kind}", "variant": f"baseline_{kind.replace('-', '_')}",
-                  "manifest": {"path": str(manifest_path), "sha256": file_sha256(manifest_path)}}
+    meta: dict = {
+        "made_by": f"baseline:{kind}",
+        "variant": f"baseline_{kind.replace('-', '_')}",
+        "manifest": {"path": str(manifest_path), "sha256": file_sha256(manifest_path)},
+    }
     if kind == "zeros":
         per_hand = {h: np.zeros((NUM_JOINTS, 3)) for h in HANDS}
     else:

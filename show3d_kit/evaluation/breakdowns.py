@@ -37,7 +37,9 @@ def by_group(
     """
     names, codes = np.unique(np.asarray(group_names).astype(str), return_inverse=True)
     sums = {
-        hand: field_sums(errors_mm[hand], codes[predicted_target[hand]], codes[has_target[hand]], len(names))
+        hand: field_sums(
+            errors_mm[hand], codes[predicted_target[hand]], codes[has_target[hand]], len(names)
+        )
         for hand in HANDS
     }
     out: dict[str, dict[str, Any]] = {}
@@ -48,7 +50,9 @@ def by_group(
     return out
 
 
-def by_joint(has_target: dict[str, np.ndarray], errors_mm: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
+def by_joint(
+    has_target: dict[str, np.ndarray], errors_mm: dict[str, np.ndarray]
+) -> dict[str, dict[str, Any]]:
     """Metrics per joint (:data:`show3d_kit.constants.JOINT_NAMES`), pooled over that joint's errors only."""
     out: dict[str, dict[str, Any]] = {}
     for j, name in enumerate(JOINT_NAMES):

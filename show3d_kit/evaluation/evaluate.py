@@ -93,10 +93,16 @@ def score(
 
     subj, scene, frame = split_sample_ids(preds.sample_ids, pred_name)
     acc = temporal_acc_m_s2(
-        _recording(subj, scene), frame, {h: preds.field(h) for h in HANDS}, {h: preds.predicted(h) for h in HANDS}
+        _recording(subj, scene),
+        frame,
+        {h: preds.field(h) for h in HANDS},
+        {h: preds.predicted(h) for h in HANDS},
     )
     acc_labels = temporal_acc_m_s2(
-        _recording(labels.subject_ids, labels.scene_ids), labels.frame_index, labels.fields_mm, labels.has_target
+        _recording(labels.subject_ids, labels.scene_ids),
+        labels.frame_index,
+        labels.fields_mm,
+        labels.has_target,
     )
     out: dict[str, Any] = {
         "predictions": pred_name,
@@ -189,7 +195,10 @@ def format_table(result: dict[str, Any]) -> str:
         table = result.get(f"by_{b}")
         if not table:
             continue
-        lines += ["", f"{'by ' + b:<22}{'mean ADE':>9}{'left':>9}{'right':>9}{'acc@10':>8}{'recall':>8}{'targets':>9}"]
+        lines += [
+            "",
+            f"{'by ' + b:<22}{'mean ADE':>9}{'left':>9}{'right':>9}{'acc@10':>8}{'recall':>8}{'targets':>9}",
+        ]
         for name, e in table.items():
             lt, rt = e[FIELD_KEYS["left"]], e[FIELD_KEYS["right"]]
             acc10 = _mean([lt["acc@10mm"], rt["acc@10mm"]])

@@ -19,6 +19,7 @@ from show3d_kit.data.schema import LABELLED_KINDS, labels_of, read_manifest
 from show3d_kit.errors import KitError
 from show3d_kit.submission.jsonl import parse_rows, write_rows
 
+
 @dataclasses.dataclass(frozen=True)
 class LabelSet:
     """Frames with their reference fields; ``has_target[hand]`` False where a hand has no target."""
@@ -37,7 +38,9 @@ class LabelSet:
         return int(self.sample_ids.shape[0])
 
 
-def split_sample_ids(ids: np.ndarray, path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def split_sample_ids(
+    ids: np.ndarray, path: str | Path
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(subject, scene, frame_index)`` of official sample ids (vectorised); a malformed one raises."""
     ids = np.asarray(ids).astype(str)
     slash = np.strings.find(ids, "/")
@@ -105,9 +108,16 @@ def write_labels(manifest_path: str | Path, out_path: str | Path) -> dict[str, i
     for hand in HANDS:
         keep |= labels[hand][1]
     if not keep.any():
-        raise KitError("no frame of the manifest has a target; no labels to write", path=manifest_path)
+        raise KitError(
+            "no frame of the manifest has a target; no labels to write", path=manifest_path
+        )
     ids = df["sample_id"].to_numpy().astype(str)[keep]
-    write_rows(out_path, ids, {h: labels[h][0][keep] for h in HANDS}, {h: labels[h][1][keep] for h in HANDS})
+    write_rows(
+        out_path,
+        ids,
+        {h: labels[h][0][keep] for h in HANDS},
+        {h: labels[h][1][keep] for h in HANDS},
+    )
     counts = {"frames": int(keep.sum())}
     counts.update({f"{h}_targets": int(labels[h][1].sum()) for h in HANDS})
     return counts

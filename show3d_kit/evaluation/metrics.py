@@ -71,13 +71,24 @@ def field_sums(
     """
     errors_mm = np.asarray(errors_mm, dtype=np.float64)
     m, j = errors_mm.shape
-    gp = np.zeros(m, dtype=np.int64) if group_of_predicted is None else np.asarray(group_of_predicted, dtype=np.int64)
-    gt = np.zeros(0, dtype=np.int64) if group_of_targets is None else np.asarray(group_of_targets, dtype=np.int64)
+    gp = (
+        np.zeros(m, dtype=np.int64)
+        if group_of_predicted is None
+        else np.asarray(group_of_predicted, dtype=np.int64)
+    )
+    gt = (
+        np.zeros(0, dtype=np.int64)
+        if group_of_targets is None
+        else np.asarray(group_of_targets, dtype=np.int64)
+    )
     g = num_groups
     return FieldSums(
         error_sum_mm=np.bincount(gp, weights=errors_mm.sum(axis=1), minlength=g),
         num_joints=np.bincount(gp, minlength=g) * j,
-        within={t: np.bincount(gp, weights=(errors_mm <= t).sum(axis=1), minlength=g) for t in ACC_THRESHOLDS_MM},
+        within={
+            t: np.bincount(gp, weights=(errors_mm <= t).sum(axis=1), minlength=g)
+            for t in ACC_THRESHOLDS_MM
+        },
         num_predicted=np.bincount(gp, minlength=g),
         num_targets=np.bincount(gt, minlength=g),
     )
@@ -142,7 +153,11 @@ def paper_columns(fields: dict[str, dict[str, Any]]) -> dict[str, Any]:
 
 
 def temporal_acc_sums(
-    recording: np.ndarray, frame_index: np.ndarray, field_mm: np.ndarray, mask: np.ndarray, fps: float = VIDEO_FPS
+    recording: np.ndarray,
+    frame_index: np.ndarray,
+    field_mm: np.ndarray,
+    mask: np.ndarray,
+    fps: float = VIDEO_FPS,
 ) -> tuple[float, int]:
     """``(sum of |a| in m/s^2, count)`` of the temporal ACC of one hand's field (FORMAT.md "Metrics").
 
@@ -172,8 +187,13 @@ def temporal_acc_sums(
     return float(mag.sum()), int(mag.size)
 
 
-def temporal_acc_m_s2(recording: np.ndarray, frame_index: np.ndarray, fields_mm: dict[str, np.ndarray],
-                      masks: dict[str, np.ndarray], fps: float = VIDEO_FPS) -> dict[str, float | None]:
+def temporal_acc_m_s2(
+    recording: np.ndarray,
+    frame_index: np.ndarray,
+    fields_mm: dict[str, np.ndarray],
+    masks: dict[str, np.ndarray],
+    fps: float = VIDEO_FPS,
+) -> dict[str, float | None]:
     """Temporal ACC (m/s^2) per hand and pooled over both hands (``"both"``)."""
     out: dict[str, float | None] = {}
     total, count = 0.0, 0

@@ -134,7 +134,7 @@ class PinholeCamera:
         K = self.K.reshape((1,) * (pts_cam.ndim - 1) + (3, 3))
         return project(K, pts_cam)
 
-    def resized(self, width_px: int, height_px: int) -> "PinholeCamera":
+    def resized(self, width_px: int, height_px: int) -> PinholeCamera:
         """The same camera for an image resized to ``width_px x height_px``.
 
         Pixel centres at integers (as :func:`in_image`): ``u`` maps to ``(u + 0.5) s - 0.5``,

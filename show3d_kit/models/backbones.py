@@ -26,7 +26,15 @@ from show3d_kit.errors import KitError
 log = logging.getLogger(__name__)
 
 #: Prefixes stripped (repeatedly) from checkpoint keys.
-STRIP_PREFIXES: tuple[str, ...] = ("module.", "model.", "backbone.", "encoder.", "trunk.", "student.", "teacher.")
+STRIP_PREFIXES: tuple[str, ...] = (
+    "module.",
+    "model.",
+    "backbone.",
+    "encoder.",
+    "trunk.",
+    "student.",
+    "teacher.",
+)
 
 
 @dataclass(frozen=True)
@@ -66,7 +74,9 @@ class Backbone(nn.Module):
     ``num_heads`` for tiny CPU-sized DINOv3 architectures).
     """
 
-    def __init__(self, name: str, input_size_px: tuple[int, int], overrides: dict[str, Any] | None = None):
+    def __init__(
+        self, name: str, input_size_px: tuple[int, int], overrides: dict[str, Any] | None = None
+    ):
         super().__init__()
         self.name = name
         self.vit = is_vit(name)
@@ -75,10 +85,17 @@ class Backbone(nn.Module):
         try:
             if self.vit:
                 self.net = timm.create_model(
-                    name, pretrained=False, num_classes=0, dynamic_img_size=True, img_size=(height_px, width_px), **kwargs
+                    name,
+                    pretrained=False,
+                    num_classes=0,
+                    dynamic_img_size=True,
+                    img_size=(height_px, width_px),
+                    **kwargs,
                 )
             else:
-                self.net = timm.create_model(name, pretrained=False, num_classes=0, global_pool="", **kwargs)
+                self.net = timm.create_model(
+                    name, pretrained=False, num_classes=0, global_pool="", **kwargs
+                )
         except (RuntimeError, TypeError, ValueError) as err:
             raise KitError(f"cannot build backbone {name!r} with {kwargs}: {err}") from None
         self.out_channels: int = int(self.net.num_features)
@@ -98,7 +115,9 @@ class Backbone(nn.Module):
             gray = gray[:, None]
         N, _, H, W = gray.shape
         if self.vit and (H % self.stride_px or W % self.stride_px):
-            raise KitError(f"image size {W}x{H} is not a multiple of the patch size {self.stride_px} of {self.name}")
+            raise KitError(
+                f"image size {W}x{H} is not a multiple of the patch size {self.stride_px} of {self.name}"
+            )
         x = (gray.expand(N, 3, H, W) - self.mean) / self.std
         if self.vit:
             tokens = self.net.forward_features(x)
@@ -165,11 +184,14 @@ def load_backbone_weights(backbone: Backbone, path: str | Path) -> LoadReport:
             try:
                 sd = filt(sd, backbone.net)
             except Exception as err:  # noqa: BLE001
-                raise KitError(f"cannot convert backbone weights for {backbone.name}: {err}", path=path) from None
+                raise KitError(
+                    f"cannot convert backbone weights for {backbone.name}: {err}", path=path
+                ) from None
     for k, v in sd.items():
         if k in target and tuple(target[k].shape) != tuple(v.shape):
             raise KitError(
-                f"weight {k!r} has shape {tuple(v.shape)}, {backbone.name} expects {tuple(target[k].shape)}", path=path
+                f"weight {k!r} has shape {tuple(v.shape)}, {backbone.name} expects {tuple(target[k].shape)}",
+                path=path,
             )
     result = backbone.net.load_state_dict(sd, strict=False)
     report = LoadReport(
@@ -178,5 +200,7 @@ def load_backbone_weights(backbone: Backbone, path: str | Path) -> LoadReport:
         missing=tuple(sorted(result.missing_keys)),
         unexpected=tuple(sorted(result.unexpected_keys)),
     )
-    (log.warning if report.missing or report.unexpected else log.info)("backbone weights %s", report.line())
+    (log.warning if report.missing or report.unexpected else log.info)(
+        "backbone weights %s", report.line()
+    )
     return report

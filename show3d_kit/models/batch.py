@@ -21,11 +21,19 @@ def check_inputs(batch: dict[str, torch.Tensor], window: int, variant: str) -> t
     images = batch["images"]
     if images.ndim != 5 or images.shape[2] != 2 or images.shape[1] != window:
         raise KitError(
-            f"images must be (B, {window}, 2, H, W), got {tuple(images.shape)}", where=f"model {variant}"
+            f"images must be (B, {window}, 2, H, W), got {tuple(images.shape)}",
+            where=f"model {variant}",
         )
     B, H, W = images.shape[0], images.shape[3], images.shape[4]
-    if tuple(batch["K_px"].shape) != (B, 2, 3, 3) or tuple(batch["T_cam0_from_cam_m"].shape) != (B, 2, 4, 4):
-        raise KitError("K_px must be (B, 2, 3, 3) and T_cam0_from_cam_m (B, 2, 4, 4)", where=f"model {variant}")
+    if tuple(batch["K_px"].shape) != (B, 2, 3, 3) or tuple(batch["T_cam0_from_cam_m"].shape) != (
+        B,
+        2,
+        4,
+        4,
+    ):
+        raise KitError(
+            "K_px must be (B, 2, 3, 3) and T_cam0_from_cam_m (B, 2, 4, 4)", where=f"model {variant}"
+        )
     return B, H, W
 
 
@@ -33,13 +41,21 @@ def check_targets(batch: dict[str, torch.Tensor], variant: str) -> None:
     B = batch["images"].shape[0]
     for key, flag in (("field_cam0_mm", "has_target"), ("joints_cam0_mm", "has_joints")):
         if key not in batch or flag not in batch:
-            raise KitError(f"batch has no {key!r} / {flag!r} for the loss", where=f"model {variant}")
+            raise KitError(
+                f"batch has no {key!r} / {flag!r} for the loss", where=f"model {variant}"
+            )
         if tuple(batch[key].shape) != (B, 2, NUM_JOINTS, 3) or tuple(batch[flag].shape) != (B, 2):
-            raise KitError(f"{key} must be (B, 2, 21, 3) and {flag} (B, 2)", where=f"model {variant}")
+            raise KitError(
+                f"{key} must be (B, 2, 21, 3) and {flag} (B, 2)", where=f"model {variant}"
+            )
 
 
 def synthetic_batch(
-    batch_size: int, window: int, input_size_px: tuple[int, int], seed: int = 0, with_aux: bool = False
+    batch_size: int,
+    window: int,
+    input_size_px: tuple[int, int],
+    seed: int = 0,
+    with_aux: bool = False,
 ) -> dict[str, torch.Tensor]:
     """A random batch following the contract (for tests, smoke runs and benchmarks).
 
@@ -53,7 +69,9 @@ def synthetic_batch(
     K = torch.tensor([[f, 0.0, (W - 1) / 2], [0.0, f, (H - 1) / 2], [0.0, 0.0, 1.0]])
     K_px = K.expand(B, 2, 3, 3).clone()
     a = torch.deg2rad(torch.tensor(-10.0))
-    R = torch.tensor([[torch.cos(a), 0.0, torch.sin(a)], [0.0, 1.0, 0.0], [-torch.sin(a), 0.0, torch.cos(a)]])
+    R = torch.tensor(
+        [[torch.cos(a), 0.0, torch.sin(a)], [0.0, 1.0, 0.0], [-torch.sin(a), 0.0, torch.cos(a)]]
+    )
     T1 = torch.eye(4)
     T1[:3, :3] = R
     T1[:3, 3] = torch.tensor([0.08, 0.0, 0.0])
@@ -80,5 +98,7 @@ def synthetic_batch(
     if with_aux:
         from show3d_kit.constants import SUPPORT_CANDIDATES
 
-        batch["candidate_logits_aux"] = torch.randn(B, 2, NUM_JOINTS, SUPPORT_CANDIDATES, generator=g)
+        batch["candidate_logits_aux"] = torch.randn(
+            B, 2, NUM_JOINTS, SUPPORT_CANDIDATES, generator=g
+        )
     return batch

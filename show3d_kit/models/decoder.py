@@ -32,7 +32,9 @@ class JointQueryDecoder(nn.Module):
         """``(42, dim)``: left hand's 21 joints, then the right hand's."""
         return (self.hand_embed[:, None] + self.joint_embed[None]).reshape(2 * NUM_JOINTS, -1)
 
-    def forward(self, memory: torch.Tensor, memory_mask: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, memory: torch.Tensor, memory_mask: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """``memory (B, L, dim)`` to the joint representations ``(B, 2, 21, dim)``.
 
         ``memory_mask`` ``(42, L)`` bool, True where a query may NOT attend."""

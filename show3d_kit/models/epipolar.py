@@ -50,7 +50,9 @@ def depth_multipliers(k: int, log_half_range: float) -> torch.Tensor:
     return torch.exp(torch.linspace(-log_half_range, log_half_range, k))
 
 
-def ray_candidates(uv0_px: torch.Tensor, depth0_m: torch.Tensor, K0_px: torch.Tensor, multipliers: torch.Tensor) -> torch.Tensor:
+def ray_candidates(
+    uv0_px: torch.Tensor, depth0_m: torch.Tensor, K0_px: torch.Tensor, multipliers: torch.Tensor
+) -> torch.Tensor:
     """Candidates ``(B, H, J, K, 3)`` (camera 0, m) on the rays through ``uv0_px (B, H, J, 2)``.
 
     Depths ``depth0_m (B, H, J) * multipliers (K,)``; ``K0_px (B, 3, 3)``."""
@@ -83,7 +85,9 @@ def epipolar_search(
     B, H, J, d = q.shape
     cands = ray_candidates(uv0_px, depth0_m, K_px[:, 0], multipliers)  # (B, H, J, K, 3)
     Kc = cands.shape[3]
-    feats, _, valid_v = sample_views(current_maps, cands.reshape(B, -1, 3), K_px, T_cam0_from_cam_m, image_size_px)
+    feats, _, valid_v = sample_views(
+        current_maps, cands.reshape(B, -1, 3), K_px, T_cam0_from_cam_m, image_size_px
+    )
     V = feats.shape[1]
     feats = feats.reshape(B, V, H, J, Kc, d).permute(0, 2, 3, 1, 4, 5)  # (B, H, J, V, K, d)
     valid = valid_v.all(dim=1).reshape(B, H, J, Kc)
@@ -97,7 +101,9 @@ def epipolar_search(
 class EpipolarStage(nn.Module):
     """Joint queries, the search, and the convex direct-epipolar parent."""
 
-    def __init__(self, dim: int, hidden: int, log_half_range: float, k: int = EPIPOLAR_CANDIDATES_K):
+    def __init__(
+        self, dim: int, hidden: int, log_half_range: float, k: int = EPIPOLAR_CANDIDATES_K
+    ):
         super().__init__()
         self.query = nn.Linear(dim, dim)
         self.parent_weight = mlp(dim, hidden, 1)
@@ -118,7 +124,14 @@ class EpipolarStage(nn.Module):
         coarse = coarse_cam0_m.detach()
         uv0, z0 = project(K_px[:, 0, None, None], coarse)
         ray = epipolar_search(
-            self.query(rep), uv0, z0, current_maps, K_px, T_cam0_from_cam_m, image_size_px, self.multipliers
+            self.query(rep),
+            uv0,
+            z0,
+            current_maps,
+            K_px,
+            T_cam0_from_cam_m,
+            image_size_px,
+            self.multipliers,
         )
         field_ray = MM_PER_M * ray.endpoint_cam0_m - joints_cam0_mm
         w = torch.sigmoid(self.parent_weight(rep)[..., 0])

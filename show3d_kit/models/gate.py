@@ -25,7 +25,12 @@ class ResidualGate(nn.Module):
         nn.init.zeros_(last.bias)
 
     def forward(
-        self, rep: torch.Tensor, pooled: torch.Tensor, entropy: torch.Tensor, expected_score: torch.Tensor, any_valid: torch.Tensor
+        self,
+        rep: torch.Tensor,
+        pooled: torch.Tensor,
+        entropy: torch.Tensor,
+        expected_score: torch.Tensor,
+        any_valid: torch.Tensor,
     ) -> torch.Tensor:
         """``γ (B, H, J)`` in (-1, 1); exactly 0 where ``any_valid`` is False."""
         x = torch.cat([rep, pooled, entropy[..., None], expected_score[..., None]], dim=-1)
@@ -33,6 +38,8 @@ class ResidualGate(nn.Module):
         return torch.where(any_valid, gamma, torch.zeros_like(gamma))
 
 
-def gated_field(field_par_mm: torch.Tensor, field_surf_mm: torch.Tensor, gamma: torch.Tensor) -> torch.Tensor:
+def gated_field(
+    field_par_mm: torch.Tensor, field_surf_mm: torch.Tensor, gamma: torch.Tensor
+) -> torch.Tensor:
     """``eq:gate``: ``f̂par + γ (f̂surf - f̂par)`` (mm)."""
     return field_par_mm + gamma[..., None] * (field_surf_mm - field_par_mm)

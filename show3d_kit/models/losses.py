@@ -60,9 +60,16 @@ def soft_target(
     with torch.no_grad():
         B, H, N, _ = candidates_cam0_m.shape
         J = joints_pred_cam0_mm.shape[2]
-        cand_mm = torch.where(valid[..., None], MM_PER_M * candidates_cam0_m, torch.zeros_like(candidates_cam0_m))
+        cand_mm = torch.where(
+            valid[..., None], MM_PER_M * candidates_cam0_m, torch.zeros_like(candidates_cam0_m)
+        )
         goal_mm = joints_pred_cam0_mm + field_gt_cam0_mm  # f^(k) - f^gt = 1000 c_k - (p̂ + f^gt)
-        d2 = torch.cdist(goal_mm.reshape(B * H, J, 3).double(), cand_mm.reshape(B * H, N, 3).double()) ** 2
+        d2 = (
+            torch.cdist(
+                goal_mm.reshape(B * H, J, 3).double(), cand_mm.reshape(B * H, N, 3).double()
+            )
+            ** 2
+        )
         logits = (-d2 / (2.0 * sigma_mm**2)).reshape(B, H, J, N).to(candidates_cam0_m.dtype)
         return masked_softmax(logits, valid[:, :, None, :])
 
@@ -77,7 +84,10 @@ def kl_to_selection(pi: torch.Tensor, logits: torch.Tensor, valid: torch.Tensor)
 
 
 def gate_target(
-    field_gt_mm: torch.Tensor, field_par_mm: torch.Tensor, field_surf_mm: torch.Tensor, eps: float = GATE_TARGET_EPS
+    field_gt_mm: torch.Tensor,
+    field_par_mm: torch.Tensor,
+    field_surf_mm: torch.Tensor,
+    eps: float = GATE_TARGET_EPS,
 ) -> torch.Tensor:
     """``eq:gate-target``: ``α = clip_[0,1]((f^gt - f̂par)ᵀ d / (||d||² + ε))``, ``d = f̂surf - f̂par``; detached."""
     with torch.no_grad():
@@ -108,5 +118,9 @@ def surface_loss(
     ade = masked_mean_l2(field_surf_mm, field_gt_cam0_mm, mask)
     alpha = gate_target(field_gt_cam0_mm, field_par_mm, field_surf_mm)
     gate = _masked_mean(F.smooth_l1_loss(gamma, alpha, reduction="none").mean(-1), mask)
-    total = SURF_LOSS_KL_WEIGHT * kl + SURF_LOSS_ADE_WEIGHT * ade / SURF_LOSS_ADE_SCALE_MM + SURF_LOSS_GATE_WEIGHT * gate
+    total = (
+        SURF_LOSS_KL_WEIGHT * kl
+        + SURF_LOSS_ADE_WEIGHT * ade / SURF_LOSS_ADE_SCALE_MM
+        + SURF_LOSS_GATE_WEIGHT * gate
+    )
     return {"surf": total, "surf_kl": kl, "surf_ade_mm": ade, "surf_gate": gate}

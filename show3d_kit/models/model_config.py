@@ -65,9 +65,13 @@ class ModelConfig:
         if len(self.input_size_px) != 2 or min(self.input_size_px) <= 0:
             raise ValueError(f"input_size_px must be (width, height) > 0, got {self.input_size_px}")
         if self.variant and self.variant not in ABLATION_VARIANTS:
-            raise ValueError(f"unknown variant {self.variant!r}; expected one of {', '.join(ABLATION_VARIANTS)}")
+            raise ValueError(
+                f"unknown variant {self.variant!r}; expected one of {', '.join(ABLATION_VARIANTS)}"
+            )
         if self.embed_dim % 4 or self.embed_dim % self.decoder_heads:
-            raise ValueError(f"embed_dim {self.embed_dim} must be a multiple of 4 and of decoder_heads {self.decoder_heads}")
+            raise ValueError(
+                f"embed_dim {self.embed_dim} must be a multiple of 4 and of decoder_heads {self.decoder_heads}"
+            )
 
     def backbone_overrides(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
@@ -91,4 +95,6 @@ def load_model_config(path: str | Path, overrides: dict[str, Any] | None = None)
 
 def require_variant(variant: str) -> None:
     if variant not in ABLATION_VARIANTS:
-        raise KitError(f"unknown model variant {variant!r}; expected one of {', '.join(ABLATION_VARIANTS)}")
+        raise KitError(
+            f"unknown model variant {variant!r}; expected one of {', '.join(ABLATION_VARIANTS)}"
+        )

@@ -68,21 +68,35 @@ class StereoJointNet(nn.Module):
         self.input_size_px = tuple(config.input_size_px)
         D, hidden = config.embed_dim, config.mlp_hidden
         self.backbone = Backbone(config.backbone, self.input_size_px, config.backbone_overrides())
-        self.weights_report = load_backbone_weights(self.backbone, config.weights) if config.weights else None
+        self.weights_report = (
+            load_backbone_weights(self.backbone, config.weights) if config.weights else None
+        )
         self.layout = TokenLayout(self.backbone.out_channels, D, self.window)
         self.temporal = (
-            HandTemporalAggregator(D, config.temporal_queries_per_hand, config.decoder_heads, config.temporal_layers, config.dropout)
+            HandTemporalAggregator(
+                D,
+                config.temporal_queries_per_hand,
+                config.decoder_heads,
+                config.temporal_layers,
+                config.dropout,
+            )
             if self.window > 1
             else None
         )
-        self.decoder = JointQueryDecoder(D, config.decoder_heads, config.decoder_layers, config.dropout)
+        self.decoder = JointQueryDecoder(
+            D, config.decoder_heads, config.decoder_layers, config.dropout
+        )
         self.heads = JointFieldHeads(D, hidden, config.depth_prior_m)
         self.twoview = TwoViewEndpoints(D, hidden, config.depth_prior_m) if use_twoview else None
         #: Per-joint convex weight of the direct and coarse fields (two-view row only).
         self.coarse_weight = mlp(D, hidden, 1) if use_twoview and not use_geometry else None
         if use_geometry:
-            self.epipolar: EpipolarStage | None = EpipolarStage(D, hidden, config.epipolar_log_depth_half_range)
-            self.surface: SurfaceSelector | None = SurfaceSelector(D, hidden, config.use_aux_candidate_logits)
+            self.epipolar: EpipolarStage | None = EpipolarStage(
+                D, hidden, config.epipolar_log_depth_half_range
+            )
+            self.surface: SurfaceSelector | None = SurfaceSelector(
+                D, hidden, config.use_aux_candidate_logits
+            )
             self.gate: ResidualGate | None = ResidualGate(D, hidden)
         else:
             self.epipolar = self.surface = self.gate = None
@@ -122,7 +136,9 @@ class StereoJointNet(nn.Module):
             memory = torch.cat([memory, summaries], dim=1)
         rep = self.decoder(memory, mask)  # (B, 2, 21, D)
         with float32_region(dev):
-            return self._geometric_stage(batch, rep.float(), current.float(), K_px, T_cam0, image_size)
+            return self._geometric_stage(
+                batch, rep.float(), current.float(), K_px, T_cam0, image_size
+            )
 
     def _geometric_stage(
         self,
@@ -165,7 +181,9 @@ class StereoJointNet(nn.Module):
         parent_m = (joints + field_par) / MM_PER_M
         support = build_support(parent_m)
         aux = batch.get("candidate_logits_aux")
-        surf = self.surface(rep, support, current, K_px, T_cam0, image_size, None if aux is None else aux.float())
+        surf = self.surface(
+            rep, support, current, K_px, T_cam0, image_size, None if aux is None else aux.float()
+        )
         field_surf = MM_PER_M * surf.endpoint_cam0_m - joints
         gamma = self.gate(rep, surf.pooled, surf.entropy, surf.expected_score, surf.any_valid)
         out["support_cam0_m"] = support.candidates_cam0_m
@@ -178,13 +196,17 @@ class StereoJointNet(nn.Module):
         return out
 
     # -- loss -----------------------------------------------------------------
-    def loss(self, batch: dict[str, torch.Tensor], outputs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def loss(
+        self, batch: dict[str, torch.Tensor], outputs: dict[str, torch.Tensor]
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Masked field loss of the output + joints + the variant's extra terms (all returned)."""
         check_targets(batch, self.variant)
         with float32_region(outputs["field_cam0_mm"].device):
             return self._loss(batch, outputs)
 
-    def _loss(self, batch: dict[str, torch.Tensor], outputs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def _loss(
+        self, batch: dict[str, torch.Tensor], outputs: dict[str, torch.Tensor]
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         cfg = self.config
         f_gt, has_t = batch["field_cam0_mm"].float(), batch["has_target"].bool()
         p_gt, has_j = batch["joints_cam0_mm"].float(), batch["has_joints"].bool()
@@ -196,8 +218,12 @@ class StereoJointNet(nn.Module):
             parts["field_dir_mm"] = masked_mean_l2(outputs["field_dir_cam0_mm"], f_gt, has_t)
             both = has_t & has_j
             e_gt_m = (p_gt + f_gt) / MM_PER_M  # camera 0
-            parts["endpoint_mm"] = masked_mean_l2(MM_PER_M * outputs["endpoint_coarse_cam0_m"], MM_PER_M * e_gt_m, both)
-            parts["view_endpoint"] = self._view_endpoint_loss(batch, outputs["endpoint_uv_px"], e_gt_m, both)
+            parts["endpoint_mm"] = masked_mean_l2(
+                MM_PER_M * outputs["endpoint_coarse_cam0_m"], MM_PER_M * e_gt_m, both
+            )
+            parts["view_endpoint"] = self._view_endpoint_loss(
+                batch, outputs["endpoint_uv_px"], e_gt_m, both
+            )
             total = (
                 total
                 + cfg.aux_field_loss_weight * parts["field_dir_mm"]
@@ -229,14 +255,19 @@ class StereoJointNet(nn.Module):
 
     @staticmethod
     def _view_endpoint_loss(
-        batch: dict[str, torch.Tensor], uv_px: torch.Tensor, e_gt_cam0_m: torch.Tensor, mask: torch.Tensor
+        batch: dict[str, torch.Tensor],
+        uv_px: torch.Tensor,
+        e_gt_cam0_m: torch.Tensor,
+        mask: torch.Tensor,
     ) -> torch.Tensor:
         """Mean distance of each view's soft 2D endpoint to the projected true endpoint,
         in normalised image coordinates x :data:`VIEW_ENDPOINT_SCALE`; hands in ``mask``,
         views where the true endpoint is in front of the camera."""
         K_px = batch["K_px"].float()
         T_cam_from_cam0 = inverse_transform(batch["T_cam0_from_cam_m"].float())  # (B, V, 4, 4)
-        pts = transform_points(T_cam_from_cam0[:, None, None], e_gt_cam0_m[..., None, :])  # (B, H, J, V, 3)
+        pts = transform_points(
+            T_cam_from_cam0[:, None, None], e_gt_cam0_m[..., None, :]
+        )  # (B, H, J, V, 3)
         px, z = project(K_px[:, None, None], pts)
         ok = (z > 1e-3) & mask[..., None, None]
         err = normalised_coords(uv_px, K_px[:, None, None]) - normalised_coords(

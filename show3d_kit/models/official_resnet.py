@@ -32,11 +32,17 @@ class OfficialResNet(nn.Module):
         self.config = config
         self.input_size_px = tuple(config.input_size_px)
         self.backbone = Backbone(config.backbone, self.input_size_px, config.backbone_overrides())
-        self.weights_report = load_backbone_weights(self.backbone, config.weights) if config.weights else None
+        self.weights_report = (
+            load_backbone_weights(self.backbone, config.weights) if config.weights else None
+        )
         layers: list[nn.Module] = []
         d = self.backbone.out_channels
         for width in config.official_mlp:
-            layers += [nn.Linear(d, width), nn.ReLU(inplace=True), nn.Dropout(config.official_dropout)]
+            layers += [
+                nn.Linear(d, width),
+                nn.ReLU(inplace=True),
+                nn.Dropout(config.official_dropout),
+            ]
             d = width
         layers.append(nn.Linear(d, 2 * NUM_JOINTS * 3))
         self.mlp = nn.Sequential(*layers)
@@ -56,8 +62,14 @@ class OfficialResNet(nn.Module):
             field = self.mlp(pooled.float()).reshape(B, 2, NUM_JOINTS, 3) * OUTPUT_SCALE_MM
         return {"field_cam0_mm": field}
 
-    def loss(self, batch: dict[str, torch.Tensor], outputs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def loss(
+        self, batch: dict[str, torch.Tensor], outputs: dict[str, torch.Tensor]
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         check_targets(batch, self.variant)
         with float32_region(outputs["field_cam0_mm"].device):
-            field = masked_mean_l2(outputs["field_cam0_mm"].float(), batch["field_cam0_mm"].float(), batch["has_target"].bool())
+            field = masked_mean_l2(
+                outputs["field_cam0_mm"].float(),
+                batch["field_cam0_mm"].float(),
+                batch["has_target"].bool(),
+            )
         return field, {"field_mm": field, "total": field}

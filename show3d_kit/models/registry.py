@@ -66,13 +66,17 @@ def count_parameters(model: nn.Module) -> dict[str, int]:
     return {"backbone": backbone, "head": head, "total": backbone + head}
 
 
-def describe_variants(scale: str, root: str | Path | None = None, weights: str | None = None) -> list[str]:
+def describe_variants(
+    scale: str, root: str | Path | None = None, weights: str | None = None
+) -> list[str]:
     """One line per variant: name, Table 1 row, backbone, input size, window and parameter counts."""
     from dataclasses import replace
 
     from show3d_kit.constants import ABLATION_ROW_NAMES
 
-    lines = [f"{'variant':<19} {'row':<22} {'backbone':<26} {'input':>9} {'T':>2} {'encoder':>12} {'rest':>11} {'total':>12}"]
+    lines = [
+        f"{'variant':<19} {'row':<22} {'backbone':<26} {'input':>9} {'T':>2} {'encoder':>12} {'rest':>11} {'total':>12}"
+    ]
     for variant in VARIANTS:
         cfg = load_variant_config(variant, scale, root)
         if weights is not None:

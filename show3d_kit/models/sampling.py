@@ -43,12 +43,17 @@ def sample_at_pixels(
     width_px, height_px = image_size_px
     safe = torch.where(torch.isfinite(pixels_px), pixels_px, torch.zeros_like(pixels_px))
     grid = pixels_to_grid(safe, width_px, height_px).clamp(-2.0, 2.0)
-    out = F.grid_sample(feature_map, grid[:, None], mode="bilinear", padding_mode="zeros", align_corners=False)
+    out = F.grid_sample(
+        feature_map, grid[:, None], mode="bilinear", padding_mode="zeros", align_corners=False
+    )
     return out[:, :, 0].transpose(1, 2)
 
 
 def project_to_views(
-    points_cam0_m: torch.Tensor, K_px: torch.Tensor, T_cam0_from_cam_m: torch.Tensor, image_size_px: tuple[int, int]
+    points_cam0_m: torch.Tensor,
+    K_px: torch.Tensor,
+    T_cam0_from_cam_m: torch.Tensor,
+    image_size_px: tuple[int, int],
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Pixels ``(B, V, P, 2)``, depths ``(B, V, P)`` (m) and validity ``(B, V, P)`` of points.
 
@@ -79,7 +84,9 @@ def sample_views(
     B, V, C, h, w = feature_maps.shape
     pixels, _, valid = project_to_views(points_cam0_m, K_px, T_cam0_from_cam_m, image_size_px)
     P = points_cam0_m.shape[1]
-    feats = sample_at_pixels(feature_maps.reshape(B * V, C, h, w), pixels.reshape(B * V, P, 2), image_size_px)
+    feats = sample_at_pixels(
+        feature_maps.reshape(B * V, C, h, w), pixels.reshape(B * V, P, 2), image_size_px
+    )
     feats = feats.reshape(B, V, P, C) * valid[..., None].to(feats.dtype)
     return feats, pixels, valid
 

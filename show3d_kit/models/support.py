@@ -49,7 +49,9 @@ class SupportSet:
     valid: torch.Tensor  # (B, H, 945): finite and in front of camera 0
     z_base_m: torch.Tensor  # (B, H) median parent-endpoint depth
     radius: torch.Tensor  # (B, H) offset radius, normalised image coordinates
-    source_joint: torch.Tensor  # (945,) the joint each candidate was built from (for tests and plots)
+    source_joint: (
+        torch.Tensor
+    )  # (945,) the joint each candidate was built from (for tests and plots)
 
 
 def support_radius(norm_xy: torch.Tensor, ok: torch.Tensor) -> torch.Tensor:
@@ -75,21 +77,35 @@ def build_support(parent_cam0_m: torch.Tensor) -> SupportSet:
     offsets = torch.tensor(SUPPORT_OFFSETS, dtype=e.dtype, device=e.device)  # (5, 2)
     mult = torch.exp(
         torch.linspace(
-            -SUPPORT_LOG_DEPTH_HALF_RANGE, SUPPORT_LOG_DEPTH_HALF_RANGE, SUPPORT_DEPTH_MULTIPLIERS, dtype=e.dtype, device=e.device
+            -SUPPORT_LOG_DEPTH_HALF_RANGE,
+            SUPPORT_LOG_DEPTH_HALF_RANGE,
+            SUPPORT_DEPTH_MULTIPLIERS,
+            dtype=e.dtype,
+            device=e.device,
         )
     )  # (9,)
     n = norm_xy[:, :, :, None, :] + rho[:, :, None, None, None] * offsets  # (B, H, J, 5, 2)
     depth = z[:, :, :, None, None] * mult  # (B, H, J, 1, 9)
     P, L = offsets.shape[0], mult.shape[0]
     xyz = torch.stack(
-        [n[..., 0:1].expand(B, H, J, P, L) * depth, n[..., 1:2].expand(B, H, J, P, L) * depth, depth.expand(B, H, J, P, L)],
+        [
+            n[..., 0:1].expand(B, H, J, P, L) * depth,
+            n[..., 1:2].expand(B, H, J, P, L) * depth,
+            depth.expand(B, H, J, P, L),
+        ],
         dim=-1,
     )
     cands = xyz.reshape(B, H, J * P * L, 3)
-    valid = torch.isfinite(cands).all(-1) & (cands[..., 2] > 0) & ok[..., None, None].expand(B, H, J, P, L).reshape(B, H, -1)
+    valid = (
+        torch.isfinite(cands).all(-1)
+        & (cands[..., 2] > 0)
+        & ok[..., None, None].expand(B, H, J, P, L).reshape(B, H, -1)
+    )
     safe_z = torch.where(ok, z, torch.full_like(z, float("nan")))
     z_base = torch.nanmedian(safe_z, dim=-1).values
-    z_base = torch.where(torch.isfinite(z_base), z_base, torch.ones_like(z_base)).clamp(min=MIN_BASE_DEPTH_M)
+    z_base = torch.where(torch.isfinite(z_base), z_base, torch.ones_like(z_base)).clamp(
+        min=MIN_BASE_DEPTH_M
+    )
     source = torch.arange(J, device=e.device).repeat_interleave(P * L)
     assert cands.shape[2] == NUM_JOINTS * P * L or J != NUM_JOINTS
     return SupportSet(cands, valid, z_base, rho, source)

@@ -49,7 +49,9 @@ def normalised_coords(pixels_px: torch.Tensor, K_px: torch.Tensor) -> torch.Tens
     return (pixels_px - c) / f
 
 
-def select_from_support(logits: torch.Tensor, valid: torch.Tensor, candidates_cam0_m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def select_from_support(
+    logits: torch.Tensor, valid: torch.Tensor, candidates_cam0_m: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """``eq:surface-endpoint``: ``P (B, H, J, N)`` and ``ê_surf (B, H, J, 3)``.
 
     ``logits (B, H, J, N)``, ``valid (B, H, N)``, ``candidates_cam0_m (B, H, N, 3)``:
@@ -79,7 +81,9 @@ class SurfaceSelector(nn.Module):
     ) -> SurfaceResult:
         cands = support.candidates_cam0_m  # (B, H, N, 3)
         B, H, N, _ = cands.shape
-        feats, pixels, valid_v = sample_views(current_maps, cands.reshape(B, H * N, 3), K_px, T_cam0_from_cam_m, image_size_px)
+        feats, pixels, valid_v = sample_views(
+            current_maps, cands.reshape(B, H * N, 3), K_px, T_cam0_from_cam_m, image_size_px
+        )
         V = feats.shape[1]
         valid = valid_v.all(dim=1).reshape(B, H, N) & support.valid
         xL = feats[:, 0].reshape(B, H, N, -1)
@@ -87,10 +91,22 @@ class SurfaceSelector(nn.Module):
         u = normalised_coords(pixels, K_px[:, :, None])  # (B, V, HN, 2)
         u = torch.where(valid_v[..., None], u, torch.zeros_like(u)).reshape(B, V, H, N, 2)
         safe_z = torch.where(support.valid, cands[..., 2], support.z_base_m[..., None])
-        g = torch.cat([u[:, 0], u[:, 1] - u[:, 0], torch.log(safe_z / support.z_base_m[..., None])[..., None]], dim=-1)
-        z = self.phi(torch.cat([0.5 * (xL + xR), (xL - xR).abs(), xL * xR, g], dim=-1))  # (B, H, N, 48)
+        g = torch.cat(
+            [
+                u[:, 0],
+                u[:, 1] - u[:, 0],
+                torch.log(safe_z / support.z_base_m[..., None])[..., None],
+            ],
+            dim=-1,
+        )
+        z = self.phi(
+            torch.cat([0.5 * (xL + xR), (xL - xR).abs(), xL * xR, g], dim=-1)
+        )  # (B, H, N, 48)
         q = self.query(rep)  # (B, H, J, 48)
-        logits = q @ z.transpose(-1, -2) / math.sqrt(PAIR_FEATURE_DIM) + self.quality(z)[..., 0][:, :, None, :]
+        logits = (
+            q @ z.transpose(-1, -2) / math.sqrt(PAIR_FEATURE_DIM)
+            + self.quality(z)[..., 0][:, :, None, :]
+        )
         if self.aux_scale is not None and aux_logits is not None:
             logits = logits + self.aux_scale * aux_logits
         prob, endpoint = select_from_support(logits, valid, cands)

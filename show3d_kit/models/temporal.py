@@ -21,7 +21,9 @@ from show3d_kit.constants import NUM_JOINTS
 
 
 class HandTemporalAggregator(nn.Module):
-    def __init__(self, dim: int, queries_per_hand: int, heads: int, layers: int, dropout: float = 0.0):
+    def __init__(
+        self, dim: int, queries_per_hand: int, heads: int, layers: int, dropout: float = 0.0
+    ):
         super().__init__()
         self.queries_per_hand = queries_per_hand
         self.summary_queries = nn.Parameter(torch.randn(2, queries_per_hand, dim) * 0.02)
@@ -36,7 +38,9 @@ class HandTemporalAggregator(nn.Module):
         B = neighbour_tokens.shape[0]
         q = (self.summary_queries + self.hand_embed).reshape(1, -1, self.summary_queries.shape[-1])
         out = self.layers(q.expand(B, -1, -1), neighbour_tokens)
-        return out + self.hand_embed.expand(-1, self.queries_per_hand, -1).reshape(1, -1, out.shape[-1])
+        return out + self.hand_embed.expand(-1, self.queries_per_hand, -1).reshape(
+            1, -1, out.shape[-1]
+        )
 
     def memory_mask(self, current_tokens: int, device: torch.device) -> torch.Tensor:
         """``(42, current_tokens + 2 M)`` bool: True where a joint query may not attend.

@@ -15,7 +15,9 @@ import torch
 from torch import nn
 
 
-def patch_centres_px(h: int, w: int, image_size_px: tuple[int, int], device: torch.device) -> torch.Tensor:
+def patch_centres_px(
+    h: int, w: int, image_size_px: tuple[int, int], device: torch.device
+) -> torch.Tensor:
     """Pixel coordinates ``(h * w, 2)`` (u, v) of the feature-cell centres, row-major.
 
     A feature map of ``h x w`` cells covering a ``W x H`` image (pixel centres at
@@ -31,7 +33,10 @@ def patch_centres_px(h: int, w: int, image_size_px: tuple[int, int], device: tor
 def sine_position_code(h: int, w: int, dim: int, device: torch.device) -> torch.Tensor:
     """``(h * w, dim)`` sine-cosine code of the cell centres in [0, 1]^2 (dim % 4 == 0)."""
     quarter = dim // 4
-    freqs = torch.exp(torch.arange(quarter, device=device, dtype=torch.float32) * (-math.log(1000.0) / max(quarter, 1)))
+    freqs = torch.exp(
+        torch.arange(quarter, device=device, dtype=torch.float32)
+        * (-math.log(1000.0) / max(quarter, 1))
+    )
     ys = (torch.arange(h, device=device, dtype=torch.float32) + 0.5) / h
     xs = (torch.arange(w, device=device, dtype=torch.float32) + 0.5) / w
     yy, xx = torch.meshgrid(ys, xs, indexing="ij")
@@ -64,5 +69,10 @@ class TokenLayout(nn.Module):
         B, Tn, V, D, h, w = maps.shape
         pos = sine_position_code(h, w, D, maps.device)  # (hw, D)
         x = maps.flatten(4).permute(0, 1, 2, 4, 3)  # (B, T', V, hw, D)
-        x = x + pos + self.view_embed[None, None, :V, None] + self.time_embed[time_index][None, :, None, None]
+        x = (
+            x
+            + pos
+            + self.view_embed[None, None, :V, None]
+            + self.time_embed[time_index][None, :, None, None]
+        )
         return x.reshape(B, Tn * V * h * w, D)

@@ -35,7 +35,11 @@ class TwoViewResult:
 
 
 def fuse_views(
-    uv_px: torch.Tensor, depth_m: torch.Tensor, weight: torch.Tensor, K_px: torch.Tensor, T_cam0_from_cam_m: torch.Tensor
+    uv_px: torch.Tensor,
+    depth_m: torch.Tensor,
+    weight: torch.Tensor,
+    K_px: torch.Tensor,
+    T_cam0_from_cam_m: torch.Tensor,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Each view's estimate in camera 0 ``(B, V, P, 3)`` and their fusion ``(B, P, 3)``.
 
@@ -70,7 +74,9 @@ class TwoViewEndpoints(nn.Module):
         """``rep (B, 2, 21, D)``; ``current_maps (B, V, D, h, w)``, the target frame."""
         B, V, D, h, w = current_maps.shape
         H, J = rep.shape[1], rep.shape[2]
-        tokens = current_maps.flatten(3).transpose(2, 3) + sine_position_code(h, w, D, rep.device)  # (B, V, hw, D)
+        tokens = current_maps.flatten(3).transpose(2, 3) + sine_position_code(
+            h, w, D, rep.device
+        )  # (B, V, hw, D)
         keys, values = self.k(tokens), self.v(tokens)
         q = self.q(rep).reshape(B, 1, H * J, D) + self.view_query[None, :V, None]  # (B, V, HJ, D)
         attn = torch.softmax(q @ keys.transpose(-1, -2) / math.sqrt(D), dim=-1)  # (B, V, HJ, hw)

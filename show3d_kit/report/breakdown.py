@@ -41,7 +41,9 @@ def variant_errors(ev: EvalSet, ps: PredictionSet) -> VariantErrors:
         has = ev.has_target[hand]
         r = np.flatnonzero(has & ps.predicted[hand])
         rows[hand] = r
-        errors[hand] = joint_errors_mm(ps.fields_mm[hand][r], ev.gt_mm[hand][r]).reshape(-1, NUM_JOINTS)
+        errors[hand] = joint_errors_mm(ps.fields_mm[hand][r], ev.gt_mm[hand][r]).reshape(
+            -1, NUM_JOINTS
+        )
         targets[hand] = int(has.sum())
     return VariantErrors(name=ps.name, rows=rows, errors_mm=errors, num_targets=targets)
 
@@ -109,8 +111,11 @@ def error_cdf(ve: VariantErrors, grid_mm: np.ndarray) -> dict[str, Any]:
         "num_joints": n,
         "grid_mm": [float(x) for x in grid_mm],
         "fraction": [float(x) for x in frac] if frac is not None else [None] * len(grid_mm),
-        "within_mm": {f"{t:g}": (float(np.mean(err <= t)) if n else None) for t in ACC_THRESHOLDS_MM},
+        "within_mm": {
+            f"{t:g}": (float(np.mean(err <= t)) if n else None) for t in ACC_THRESHOLDS_MM
+        },
         "quantiles_mm": {
-            f"p{q}": (float(np.quantile(err, q / 100.0)) if n else None) for q in (25, 50, 75, 90, 95)
+            f"p{q}": (float(np.quantile(err, q / 100.0)) if n else None)
+            for q in (25, 50, 75, 90, 95)
         },
     }

@@ -58,7 +58,10 @@ def table_html(df: pd.DataFrame, floatfmt: str = "{:.3f}") -> str:
         return _esc(v)
 
     head = "".join(f"<th>{_esc(c)}</th>" for c in df.columns)
-    body = "\n".join("<tr>" + "".join(f"<td>{cell(v)}</td>" for v in row) + "</tr>" for row in df.itertuples(index=False))
+    body = "\n".join(
+        "<tr>" + "".join(f"<td>{cell(v)}</td>" for v in row) + "</tr>"
+        for row in df.itertuples(index=False)
+    )
     return f"<table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n{body}\n</tbody>\n</table>"
 
 
@@ -90,7 +93,9 @@ def render_index(
         '<html lang="en"><head><meta charset="utf-8">',
         f"<title>{_esc(title)}</title><style>{_CSS}</style></head><body>",
         f"<h1>{_esc(title)}</h1>",
-        "<ul>" + "".join(f"<li>{_esc(k)}: <code>{_esc(v)}</code></li>" for k, v in inputs.items()) + "</ul>",
+        "<ul>"
+        + "".join(f"<li>{_esc(k)}: <code>{_esc(v)}</code></li>" for k, v in inputs.items())
+        + "</ul>",
     ]
     for heading, caption, df in tables:
         parts += [f"<h2>{_esc(heading)}</h2>", f"<p>{_esc(caption)}</p>", table_html(df)]

@@ -35,8 +35,11 @@ ABLATION_MD = "ablation.md"
 ABLATION_COLUMNS: tuple[str, ...] = ("Method", "Left", "Right", "Mean ADE (mm)", "Acc@10 (%)")
 #: ``ablation.csv``'s columns (training.ablation.CSV_COLUMNS) behind the report's display names.
 CSV_TO_DISPLAY: dict[str, str] = {
-    "method": "Method", "left_ade_mm": "Left", "right_ade_mm": "Right",
-    "mean_ade_mm": "Mean ADE (mm)", "acc10_percent": "Acc@10 (%)",
+    "method": "Method",
+    "left_ade_mm": "Left",
+    "right_ade_mm": "Right",
+    "mean_ade_mm": "Mean ADE (mm)",
+    "acc10_percent": "Acc@10 (%)",
 }
 
 
@@ -83,7 +86,9 @@ def read_eval(path: str | Path) -> EvalSet:
     labels = labels_of(df)
     lm = {h: stack_column(df, landmarks_column(h)) for h in HANDS}
     if not any(labels[h][1].any() for h in HANDS):
-        raise KitError("the evaluation manifest has no targets (no labelled hand on any frame)", path=path)
+        raise KitError(
+            "the evaluation manifest has no targets (no labelled hand on any frame)", path=path
+        )
     return EvalSet(
         df=df,
         path=path,
@@ -163,7 +168,9 @@ def align(preds: Predictions, name: str, path: Path, ev: EvalSet) -> PredictionS
         f[rows] = preds.field(hand)
         m[rows] = preds.predicted(hand)
         fields[hand], masks[hand] = f, m
-    return PredictionSet(name=name, path=path, fields_mm=fields, predicted=masks, metadata=dict(preds.metadata))
+    return PredictionSet(
+        name=name, path=path, fields_mm=fields, predicted=masks, metadata=dict(preds.metadata)
+    )
 
 
 def variant_order(names: list[str]) -> list[str]:

@@ -57,7 +57,9 @@ def camera_of(row: pd.Series, cam: str) -> PinholeCamera:
         cy_px=float(row[f"{cam}_cy_px"]),
         width_px=int(row[f"{cam}_width_px"]),
         height_px=int(row[f"{cam}_height_px"]),
-        T_world_from_cam=np.asarray(row[f"{cam}_T_world_from_cam_mm"], dtype=np.float64).reshape(4, 4),
+        T_world_from_cam=np.asarray(row[f"{cam}_T_world_from_cam_mm"], dtype=np.float64).reshape(
+            4, 4
+        ),
     )
 
 
@@ -75,7 +77,9 @@ def _dot(img: np.ndarray, pt: np.ndarray, radius: int, color: tuple[int, int, in
     cv2.circle(img, _fixed(pt), radius << _SHIFT, color, -1, cv2.LINE_AA, _SHIFT)
 
 
-def _line(img: np.ndarray, a: np.ndarray, b: np.ndarray, color: tuple[int, int, int], thickness: int) -> None:
+def _line(
+    img: np.ndarray, a: np.ndarray, b: np.ndarray, color: tuple[int, int, int], thickness: int
+) -> None:
     cv2.line(img, _fixed(a), _fixed(b), color, thickness, cv2.LINE_AA, _SHIFT)
 
 
@@ -115,7 +119,7 @@ def draw_hands(img: np.ndarray, cam: PinholeCamera, hands: Sequence[HandDrawing]
             for j in range(NUM_JOINTS):
                 if end_ok[j]:
                     _dot(img, end_uv[j], 2 * s, color)
-    for hd, (uv, ok) in zip(hands, joints):
+    for uv, ok in joints:
         for j in range(NUM_JOINTS):
             if ok[j]:
                 _dot(img, uv[j], 3 * s + 1, (0, 0, 0))
@@ -123,7 +127,10 @@ def draw_hands(img: np.ndarray, cam: PinholeCamera, hands: Sequence[HandDrawing]
     for hd, (uv, ok) in zip(hands, joints):
         if ok[WRIST]:
             x, y = uv[WRIST]
-            org = (int(np.clip(x + 8 * s, 0, img.shape[1] - 20)), int(np.clip(y + 20 * s, 20, img.shape[0] - 4)))
+            org = (
+                int(np.clip(x + 8 * s, 0, img.shape[1] - 20)),
+                int(np.clip(y + 20 * s, 20, img.shape[0] - 4)),
+            )
             cv2.putText(img, hd.label, org, _FONT, 0.6 * s, (0, 0, 0), 3 * s, cv2.LINE_AA)
             cv2.putText(img, hd.label, org, _FONT, 0.6 * s, TEXT_BGR, s, cv2.LINE_AA)
 
@@ -156,13 +163,20 @@ def draw_overlay(
     panels, cams = [], []
     for img, cam_native, view in zip(images, cameras_native, view_names):
         h, w = img.shape[:2]
-        big = cv2.resize(np.asarray(img, dtype=np.uint8), (w * scale, h * scale), interpolation=cv2.INTER_LINEAR)
+        big = cv2.resize(
+            np.asarray(img, dtype=np.uint8), (w * scale, h * scale), interpolation=cv2.INTER_LINEAR
+        )
         big = cv2.cvtColor((big.astype(np.float32) * 0.8).astype(np.uint8), cv2.COLOR_GRAY2BGR)
         cam = cam_native.resized(w * scale, h * scale)
-        draw_hands(big, cam, [
-            HandDrawing(hand[0].upper(), joints_mm[hand], gt_mm.get(hand), pred_mm.get(hand))
-            for hand in HANDS if joints_mm.get(hand) is not None
-        ])
+        draw_hands(
+            big,
+            cam,
+            [
+                HandDrawing(hand[0].upper(), joints_mm[hand], gt_mm.get(hand), pred_mm.get(hand))
+                for hand in HANDS
+                if joints_mm.get(hand) is not None
+            ],
+        )
         _caption(big, view)
         panels.append(big)
         cams.append(cam)
@@ -178,5 +192,7 @@ def draw_overlay(
         origins.append((x, top))
         x += p.shape[1] + GAP_PX
     for i, line in enumerate(header):
-        cv2.putText(canvas, line, (8, 4 + _LINE_PX * (i + 1) - 6), _FONT, 0.6, TEXT_BGR, 1, cv2.LINE_AA)
+        cv2.putText(
+            canvas, line, (8, 4 + _LINE_PX * (i + 1) - 6), _FONT, 0.6, TEXT_BGR, 1, cv2.LINE_AA
+        )
     return Overlay(image_bgr=canvas, origins_px=tuple(origins), cameras=tuple(cams), scale=scale)

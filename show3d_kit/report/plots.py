@@ -34,10 +34,14 @@ def _colors(n: int) -> list:
 def _write(fig: plt.Figure, png: Path, data: dict[str, Any]) -> None:
     fig.savefig(png, dpi=DPI, bbox_inches="tight")
     plt.close(fig)
-    png.with_suffix(".json").write_text(json.dumps(data, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+    png.with_suffix(".json").write_text(
+        json.dumps(data, indent=1, allow_nan=False) + "\n", encoding="utf-8"
+    )
 
 
-def _grouped_bars(ax: plt.Axes, categories: list[str], series: dict[str, list[float | None]]) -> None:
+def _grouped_bars(
+    ax: plt.Axes, categories: list[str], series: dict[str, list[float | None]]
+) -> None:
     k = max(len(series), 1)
     width = 0.8 / k
     x = np.arange(len(categories))
@@ -56,11 +60,24 @@ def plot_error_cdf(cdfs: dict[str, dict[str, Any]], png: Path) -> None:
     for (name, c), color in zip(cdfs.items(), _colors(len(cdfs))):
         if not c["num_joints"]:
             continue
-        ax.plot(c["grid_mm"], c["fraction"], color=color, lw=1.8,
-                label=f"{label_of(name)} (median {c['quantiles_mm']['p50']:.1f} mm)")
+        ax.plot(
+            c["grid_mm"],
+            c["fraction"],
+            color=color,
+            lw=1.8,
+            label=f"{label_of(name)} (median {c['quantiles_mm']['p50']:.1f} mm)",
+        )
     for t in ACC_THRESHOLDS_MM:
         ax.axvline(t, color="0.5", ls="--", lw=0.8)
-        ax.text(t, 1.01, f"{t:g} mm", color="0.35", fontsize=8, ha="center", transform=ax.get_xaxis_transform())
+        ax.text(
+            t,
+            1.01,
+            f"{t:g} mm",
+            color="0.35",
+            fontsize=8,
+            ha="center",
+            transform=ax.get_xaxis_transform(),
+        )
     ax.set_xlabel("per-joint L2 error (mm)")
     ax.set_ylabel("fraction of predicted joints")
     ax.set_ylim(0, 1.0)
@@ -84,7 +101,9 @@ def plot_ade_per_joint(per_joint: dict[str, dict[str, Any]], png: Path) -> None:
 def plot_ade_per_object(per_object: dict[str, dict[str, Any]], png: Path) -> None:
     """ADE of each object (``object_alias``), both hands pooled, bars per variant."""
     objects = next(iter(per_object.values()))["objects"]
-    fig, ax = plt.subplots(figsize=(min(20.0, 3.0 + 0.3 * len(objects) * max(2, len(per_object))), 4.8))
+    fig, ax = plt.subplots(
+        figsize=(min(20.0, 3.0 + 0.3 * len(objects) * max(2, len(per_object))), 4.8)
+    )
     _grouped_bars(ax, objects, {n: d["ade_mm"] for n, d in per_object.items()})
     ax.set_ylabel("ADE (mm)")
     ax.set_title("ADE per object (both hands, predicted targets)")

@@ -33,6 +33,7 @@ from tqdm import tqdm
 from show3d_kit.atomic import atomic_dir
 from show3d_kit.constants import ACC_THRESHOLDS_MM, HANDS, VIEWS
 from show3d_kit.data.frame_store import FrameStore
+from show3d_kit.data.schema import CAMS
 from show3d_kit.errors import KitError
 from show3d_kit.provenance import provenance
 from show3d_kit.report.breakdown import (
@@ -54,8 +55,12 @@ from show3d_kit.report.inputs import (
     read_eval,
 )
 from show3d_kit.report.overlays import camera_of, draw_overlay
-from show3d_kit.report.plots import label_of, plot_ade_per_joint, plot_ade_per_object, plot_error_cdf
-from show3d_kit.data.schema import CAMS
+from show3d_kit.report.plots import (
+    label_of,
+    plot_ade_per_joint,
+    plot_ade_per_object,
+    plot_error_cdf,
+)
 
 #: The ``--frames`` default: overlay frames per variant.
 DEFAULT_FRAMES = 4
@@ -73,7 +78,10 @@ def _check_out_dir(out_dir: Path, protected: dict[str, Path]) -> None:
     for what, p in protected.items():
         q = p.resolve()
         if out == q or out in q.parents:
-            raise KitError(f"the report folder would replace the {what} ({p}); choose another --out", path=out_dir)
+            raise KitError(
+                f"the report folder would replace the {what} ({p}); choose another --out",
+                path=out_dir,
+            )
 
 
 def choose_frames(ev: EvalSet, store: FrameStore, n: int, seed: int = DEFAULT_SEED) -> list[int]:
@@ -123,10 +131,15 @@ def render_overlays(
     for k, row, ps in tqdm(jobs, desc="overlays", unit="image", disable=not jobs):
         r = ev.df.iloc[row]
         sid = str(r["sample_id"])
-        images = [store.get(str(r["subject_id"]), str(r["scene_id"]), view, int(r["frame_index"])) for view in VIEWS]
+        images = [
+            store.get(str(r["subject_id"]), str(r["scene_id"]), view, int(r["frame_index"]))
+            for view in VIEWS
+        ]
         cams = [camera_of(r, cam) for cam in CAMS]
         ade = {hand: _frame_ade(ev, ps, row, hand) for hand in HANDS}
-        ade_text = ", ".join(f"{h} {a:.1f} mm" if a is not None else f"{h} not predicted" for h, a in ade.items())
+        ade_text = ", ".join(
+            f"{h} {a:.1f} mm" if a is not None else f"{h} not predicted" for h, a in ade.items()
+        )
         overlay = draw_overlay(
             images,
             cams,
@@ -144,12 +157,20 @@ def render_overlays(
         if not cv2.imwrite(str(out_dir / name), overlay.image_bgr):
             raise KitError("could not write the overlay image", path=out_dir / name)
         entries.append(
-            {"file": name, "sample_id": sid, "variant": ps.name, "frame_ade_mm": ade, "scale": overlay.scale}
+            {
+                "file": name,
+                "sample_id": sid,
+                "variant": ps.name,
+                "frame_ade_mm": ade,
+                "scale": overlay.scale,
+            }
         )
     return entries
 
 
-def _recomputed_table(errors: list[VariantErrors], sets: list[PredictionSet]) -> tuple[pd.DataFrame, dict]:
+def _recomputed_table(
+    errors: list[VariantErrors], sets: list[PredictionSet]
+) -> tuple[pd.DataFrame, dict]:
     rows, metrics = [], {}
     for ve, ps in zip(errors, sets):
         h = headline(ve)
@@ -180,7 +201,9 @@ def _cross_check(ablation: pd.DataFrame, recomputed: pd.DataFrame) -> list[str]:
         except (TypeError, ValueError):
             continue
         if v is not None and v == v and math.isfinite(a) and abs(a - v) > 0.01:
-            notes.append(f"{m}: ablation.csv says Mean ADE {a:.3f} mm, its predictions on EVAL give {v:.3f} mm")
+            notes.append(
+                f"{m}: ablation.csv says Mean ADE {a:.3f} mm, its predictions on EVAL give {v:.3f} mm"
+            )
     return notes
 
 
@@ -205,12 +228,21 @@ def make_report(
     """Write the report folder (module docstring) atomically; returns ``out_dir/index.html``."""
     results_dir, out_dir = Path(results_dir), Path(out_dir)
     if not results_dir.is_dir():
-        raise KitError("results folder not found; run `show3d-kit train-all` first", path=results_dir)
+        raise KitError(
+            "results folder not found; run `show3d-kit train-all` first", path=results_dir
+        )
     if frames < 0:
         raise KitError(f"--frames must be >= 0, got {frames}")
     predictions = {n: Path(p) for n, p in (predictions or {}).items()}
-    _check_out_dir(out_dir, {"results folder": results_dir, "evaluation manifest": Path(eval_manifest),
-                             "frame store": Path(store), **{f"prediction {n}": p for n, p in predictions.items()}})
+    _check_out_dir(
+        out_dir,
+        {
+            "results folder": results_dir,
+            "evaluation manifest": Path(eval_manifest),
+            "frame store": Path(store),
+            **{f"prediction {n}": p for n, p in predictions.items()},
+        },
+    )
     ablation = read_ablation_table(results_dir)
     ev = read_eval(eval_manifest)
     fs = FrameStore(store)
@@ -220,7 +252,9 @@ def make_report(
     notes = [f"skipped {s.path}: {s.reason}" for s in skipped] + _cross_check(ablation, recomputed)
     rows = choose_frames(ev, fs, frames, seed)
     if frames and not rows:
-        notes.append("no evaluation frame with both hands' targets is in the frame store: no overlays")
+        notes.append(
+            "no evaluation frame with both hands' targets is in the frame store: no overlays"
+        )
 
     with atomic_dir(out_dir) as tmp:
         os.chmod(tmp, 0o755)  # mkdtemp makes it private; a report is meant to be read
@@ -231,7 +265,9 @@ def make_report(
         grid = _cdf_grid(errors)
         plot_error_cdf({ve.name: error_cdf(ve, grid) for ve in errors}, tmp / "error_cdf.png")
         plot_ade_per_joint({ve.name: ade_per_joint(ve) for ve in errors}, tmp / "ade_per_joint.png")
-        plot_ade_per_object({ve.name: ade_per_object(ev, ve) for ve in errors}, tmp / "ade_per_object.png")
+        plot_ade_per_object(
+            {ve.name: ade_per_object(ev, ve) for ve in errors}, tmp / "ade_per_object.png"
+        )
         overlays = render_overlays(ev, fs, sets, rows, tmp)
         (tmp / "overlays.json").write_text(json.dumps(overlays, indent=1) + "\n", encoding="utf-8")
         config = {"frames": frames, "seed": seed, "store": str(store), "results": str(results_dir)}
@@ -244,7 +280,9 @@ def make_report(
             "skipped": [{"path": str(s.path), "reason": s.reason} for s in skipped],
             "notes": notes,
         }
-        (tmp / "report.json").write_text(json.dumps(doc, indent=1, default=str) + "\n", encoding="utf-8")
+        (tmp / "report.json").write_text(
+            json.dumps(doc, indent=1, default=str) + "\n", encoding="utf-8"
+        )
         n_targets = {h: int(ev.has_target[h].sum()) for h in HANDS}
         html = render_index(
             tmp,
@@ -252,43 +290,78 @@ def make_report(
             inputs={
                 "results": str(results_dir),
                 "evaluation manifest": f"{eval_manifest} ({len(ev)} frames; targets: "
-                + ", ".join(f"{h} {n}" for h, n in n_targets.items()) + ")",
+                + ", ".join(f"{h} {n}" for h, n in n_targets.items())
+                + ")",
                 "frame store": str(store),
                 "prediction sets": ", ".join(f"{ps.name} = {ps.path}" for ps in sets),
             },
             tables=[
-                ("Ablation (train-all)",
-                 "RESULTS_DIR/ablation.csv as train-all wrote it: the paper's Table 1 columns "
-                 "(tab:block-ablation). ADE in mm, Acc@10 in %.", ablation),
-                ("Recomputed on the evaluation manifest",
-                 "The same columns computed here from each prediction file against the manifest's labels "
-                 "(official metrics, FORMAT.md 'Metrics'); recall = predicted targets / targets.",
-                 recomputed),
+                (
+                    "Ablation (train-all)",
+                    "RESULTS_DIR/ablation.csv as train-all wrote it: the paper's Table 1 columns "
+                    "(tab:block-ablation). ADE in mm, Acc@10 in %.",
+                    ablation,
+                ),
+                (
+                    "Recomputed on the evaluation manifest",
+                    "The same columns computed here from each prediction file against the manifest's labels "
+                    "(official metrics, FORMAT.md 'Metrics'); recall = predicted targets / targets.",
+                    recomputed,
+                ),
             ],
             sections=[
-                Section("Error distributions", "Both hands' predicted targets pooled; every joint counts once.", (
-                    Figure("error_cdf.png", "Cumulative distribution of the per-joint L2 error, one curve per "
-                           "variant. Dashed lines: the Acc thresholds (10, 50, 100 mm); where a curve crosses "
-                           "10 mm is its Acc@10.", "error_cdf.json"),
-                    Figure("ade_per_joint.png", "Mean per-joint error (ADE) of each of the 21 joints, in the "
-                           "official joint order (fingertips first, then wrist, finger joints, palm centre).",
-                           "ade_per_joint.json"),
-                    Figure("ade_per_object.png", "ADE of each object of the evaluation manifest (all joints of "
-                           "both hands of the frames of that object).", "ade_per_object.json"),
-                )),
-                Section("Overlays", f"{len(rows)} evaluation frames with both hands' targets (seed {seed}), "
-                        "each variant's prediction on the same frames. Both views side by side, upscaled. "
-                        "Green dots: the true joints; green lines and small dots: the true endpoints "
-                        "(joint + field, i.e. the nearest object point); magenta: the predicted endpoints.",
-                        tuple(Figure(e["file"], f"{e['sample_id']}, {label_of(e['variant'])}: frame ADE "
-                                     + ", ".join(f"{h} {a:.1f} mm" if a is not None else f"{h} not predicted"
-                                                 for h, a in e["frame_ade_mm"].items()))
-                              for e in overlays)),
+                Section(
+                    "Error distributions",
+                    "Both hands' predicted targets pooled; every joint counts once.",
+                    (
+                        Figure(
+                            "error_cdf.png",
+                            "Cumulative distribution of the per-joint L2 error, one curve per "
+                            "variant. Dashed lines: the Acc thresholds (10, 50, 100 mm); where a curve crosses "
+                            "10 mm is its Acc@10.",
+                            "error_cdf.json",
+                        ),
+                        Figure(
+                            "ade_per_joint.png",
+                            "Mean per-joint error (ADE) of each of the 21 joints, in the "
+                            "official joint order (fingertips first, then wrist, finger joints, palm centre).",
+                            "ade_per_joint.json",
+                        ),
+                        Figure(
+                            "ade_per_object.png",
+                            "ADE of each object of the evaluation manifest (all joints of "
+                            "both hands of the frames of that object).",
+                            "ade_per_object.json",
+                        ),
+                    ),
+                ),
+                Section(
+                    "Overlays",
+                    f"{len(rows)} evaluation frames with both hands' targets (seed {seed}), "
+                    "each variant's prediction on the same frames. Both views side by side, upscaled. "
+                    "Green dots: the true joints; green lines and small dots: the true endpoints "
+                    "(joint + field, i.e. the nearest object point); magenta: the predicted endpoints.",
+                    tuple(
+                        Figure(
+                            e["file"],
+                            f"{e['sample_id']}, {label_of(e['variant'])}: frame ADE "
+                            + ", ".join(
+                                f"{h} {a:.1f} mm" if a is not None else f"{h} not predicted"
+                                for h, a in e["frame_ade_mm"].items()
+                            ),
+                        )
+                        for e in overlays
+                    ),
+                ),
             ],
             notes=notes,
-            links=[(ABLATION_MD, "train-all's table (Markdown)"), (ABLATION_CSV, "train-all's table (CSV)"),
-                   ("recomputed.csv", "the recomputed table"), ("overlays.json", "what each overlay shows"),
-                   ("report.json", "provenance, inputs and metrics")],
+            links=[
+                (ABLATION_MD, "train-all's table (Markdown)"),
+                (ABLATION_CSV, "train-all's table (CSV)"),
+                ("recomputed.csv", "the recomputed table"),
+                ("overlays.json", "what each overlay shows"),
+                ("report.json", "provenance, inputs and metrics"),
+            ],
         )
         (tmp / "index.html").write_text(html, encoding="utf-8")
     return out_dir / "index.html"

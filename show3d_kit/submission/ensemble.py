@@ -72,7 +72,9 @@ def ensemble_predictions(preds: list[Predictions], weights: Any, names: list[str
         if missing.size or extra.size:
             parts = []
             if missing.size:
-                parts.append(f"lacks {missing.size} samples of {names[0]} (e.g. {str(missing[0])!r})")
+                parts.append(
+                    f"lacks {missing.size} samples of {names[0]} (e.g. {str(missing[0])!r})"
+                )
             if extra.size:
                 parts.append(f"has {extra.size} samples not in {names[0]} (e.g. {str(extra[0])!r})")
             raise KitError("different sample set: " + " and ".join(parts), path=name)
@@ -107,11 +109,17 @@ def ensemble_predictions(preds: list[Predictions], weights: Any, names: list[str
     return make_predictions(base.sample_ids, fields, masks, meta)
 
 
-def ensemble_files(paths: list[str | Path], out_path: str | Path, weights: Any = None) -> Predictions:
+def ensemble_files(
+    paths: list[str | Path], out_path: str | Path, weights: Any = None
+) -> Predictions:
     """Read ``paths``, average them (module docstring) and write ``out_path`` (.npz) atomically."""
     if len(paths) < 1:
         raise KitError("ensemble needs at least one prediction file")
-    w = np.full(len(paths), 1.0 / len(paths)) if weights is None else normalise_weights(weights, len(paths))
+    w = (
+        np.full(len(paths), 1.0 / len(paths))
+        if weights is None
+        else normalise_weights(weights, len(paths))
+    )
     preds = [read_any_predictions(p) for p in paths]
     result = ensemble_predictions(preds, w, [str(p) for p in paths])
     for entry, p in zip(result.metadata["ensemble"]["inputs"], paths):

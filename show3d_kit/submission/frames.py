@@ -46,15 +46,29 @@ def _read_test_jsonl(path: Path) -> FrameList:
             try:
                 obj = json.loads(raw)
             except ValueError as err:
-                raise KitError(f"is not valid JSON ({err})", path=path, where=f"line {lineno}") from None
+                raise KitError(
+                    f"is not valid JSON ({err})", path=path, where=f"line {lineno}"
+                ) from None
             if not isinstance(obj, dict) or any(k not in obj for k in TEST_MANIFEST_KEYS):
-                raise KitError(f"a test manifest row needs the keys {', '.join(TEST_MANIFEST_KEYS)}", path=path, where=f"line {lineno}")
+                raise KitError(
+                    f"a test manifest row needs the keys {', '.join(TEST_MANIFEST_KEYS)}",
+                    path=path,
+                    where=f"line {lineno}",
+                )
             sid = obj["sample_id"]
             expect = make_sample_id(obj["subject_id"], obj["scene_id"], obj["frame_index"])
             if sid != expect:
-                raise KitError(f"sample_id {sid!r} does not match its subject, scene and frame ({expect!r})", path=path, where=f"line {lineno}")
+                raise KitError(
+                    f"sample_id {sid!r} does not match its subject, scene and frame ({expect!r})",
+                    path=path,
+                    where=f"line {lineno}",
+                )
             if sid in seen:
-                raise KitError(f"duplicate sample_id {sid!r} (first on line {seen[sid]})", path=path, where=f"line {lineno}")
+                raise KitError(
+                    f"duplicate sample_id {sid!r} (first on line {seen[sid]})",
+                    path=path,
+                    where=f"line {lineno}",
+                )
             seen[sid] = lineno
             for k in TEST_MANIFEST_KEYS:
                 cols[k].append(obj[k])

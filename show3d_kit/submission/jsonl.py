@@ -56,7 +56,9 @@ class Rows:
     sample_ids: np.ndarray  # (N,) str
     fields_mm: dict[str, np.ndarray]  # hand -> (N, 21, 3) float64
     present: dict[str, np.ndarray]  # hand -> (N,) bool
-    line_numbers: np.ndarray | None  # (N,) int64, 1-based; None from the bulk reader (no problem to report)
+    line_numbers: (
+        np.ndarray | None
+    )  # (N,) int64, 1-based; None from the bulk reader (no problem to report)
 
     def __len__(self) -> int:
         return int(self.sample_ids.shape[0])
@@ -109,7 +111,9 @@ def _field_problem(value: Any) -> str | None:
     return None
 
 
-def scan_rows(data: bytes, path: str | Path, *, max_problems: int | None = None) -> tuple[Rows, list[str]]:
+def scan_rows(
+    data: bytes, path: str | Path, *, max_problems: int | None = None
+) -> tuple[Rows, list[str]]:
     """Read line by line; return the good rows and **every** problem found (one line each)."""
     problems: list[str] = []
     ids: list[str] = []
@@ -131,7 +135,9 @@ def scan_rows(data: bytes, path: str | Path, *, max_problems: int | None = None)
             problem(lineno, "is not UTF-8")
             continue
         try:
-            obj = json.loads(text, object_pairs_hook=_pairs_no_duplicates, parse_constant=_reject_constant)
+            obj = json.loads(
+                text, object_pairs_hook=_pairs_no_duplicates, parse_constant=_reject_constant
+            )
         except _Duplicate as err:
             problem(lineno, str(err))
             continue
@@ -231,7 +237,9 @@ def parse_rows(data: bytes, path: str | Path) -> Rows:
         table = pj.read_json(
             io.BytesIO(data),
             read_options=pj.ReadOptions(block_size=1 << 23),
-            parse_options=pj.ParseOptions(explicit_schema=_SCHEMA, unexpected_field_behavior="error"),
+            parse_options=pj.ParseOptions(
+                explicit_schema=_SCHEMA, unexpected_field_behavior="error"
+            ),
         )
     except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as err:
         if not data.strip():
@@ -249,7 +257,9 @@ def parse_rows(data: bytes, path: str | Path) -> Rows:
     for hand in HANDS:
         got = _column_field(table.column(FIELD_KEYS[hand]), n)
         if got is None:
-            raise _first_problem(data, path, f"a {FIELD_KEYS[hand]} value is not a (21, 3) array of finite numbers")
+            raise _first_problem(
+                data, path, f"a {FIELD_KEYS[hand]} value is not a (21, 3) array of finite numbers"
+            )
         fields[hand], present[hand] = got
     if (np.strings.str_len(ids) == 0).any() or len(set(ids.tolist())) != n:
         raise _first_problem(data, path, "empty or duplicate sample_id")
@@ -261,7 +271,9 @@ def parse_rows(data: bytes, path: str | Path) -> Rows:
 # --------------------------------------------------------------------------
 
 
-def format_rows(sample_ids: Any, fields_mm: dict[str, np.ndarray], present: dict[str, np.ndarray]) -> bytes:
+def format_rows(
+    sample_ids: Any, fields_mm: dict[str, np.ndarray], present: dict[str, np.ndarray]
+) -> bytes:
     """JSON-lines text of the rows (``null`` for an absent hand; numbers by ``repr``, round trip).
 
     Refuses a non-finite value where present: it is not valid JSON.
@@ -273,18 +285,26 @@ def format_rows(sample_ids: Any, fields_mm: dict[str, np.ndarray], present: dict
         mask = np.asarray(present[hand], dtype=bool)
         bad = mask & ~np.isfinite(field).all(axis=(1, 2))
         if bad.any():
-            raise KitError(f"sample {ids[int(np.argmax(bad))]!r}: {FIELD_KEYS[hand]} is not finite; refusing to write")
+            raise KitError(
+                f"sample {ids[int(np.argmax(bad))]!r}: {FIELD_KEYS[hand]} is not finite; refusing to write"
+            )
         nested = field.tolist()
         cols[hand] = [repr(nested[i]) if m else "null" for i, m in enumerate(mask.tolist())]
     left, right = cols[HANDS[0]], cols[HANDS[1]]
     kl, kr = FIELD_KEYS[HANDS[0]], FIELD_KEYS[HANDS[1]]
     out = [
-        f'{{"sample_id": {json.dumps(sid)}, "{kl}": {left[i]}, "{kr}": {right[i]}}}\n' for i, sid in enumerate(ids)
+        f'{{"sample_id": {json.dumps(sid)}, "{kl}": {left[i]}, "{kr}": {right[i]}}}\n'
+        for i, sid in enumerate(ids)
     ]
     return "".join(out).encode("utf-8")
 
 
-def write_rows(path: str | Path, sample_ids: Any, fields_mm: dict[str, np.ndarray], present: dict[str, np.ndarray]) -> None:
+def write_rows(
+    path: str | Path,
+    sample_ids: Any,
+    fields_mm: dict[str, np.ndarray],
+    present: dict[str, np.ndarray],
+) -> None:
     """Write rows to a ``.jsonl`` file atomically."""
     data = format_rows(sample_ids, fields_mm, present)
     with atomic_path(path) as tmp:

@@ -86,7 +86,9 @@ def package(
             f"none of its {len(preds)} samples is in the manifest {manifest} (predictions of another manifest?)",
             path=predictions,
         )
-    unknown, incomplete = check_rows_against_frames(preds.sample_ids, {h: preds.predicted(h) for h in HANDS}, frames)
+    unknown, incomplete = check_rows_against_frames(
+        preds.sample_ids, {h: preds.predicted(h) for h in HANDS}, frames
+    )
     for kind, examples in incomplete.by_kind.items():
         unknown.extend(kind, examples)
     if unknown:
@@ -94,7 +96,9 @@ def package(
     rows = pd.Index(preds.sample_ids).get_indexer(frames.sample_ids)
     ordered = preds.take(rows)
     payload = format_rows(
-        ordered.sample_ids, {h: ordered.field(h) for h in HANDS}, {h: ordered.predicted(h) for h in HANDS}
+        ordered.sample_ids,
+        {h: ordered.field(h) for h in HANDS},
+        {h: ordered.predicted(h) for h in HANDS},
     )
     write_zip(out_path, payload)
     n = len(frames)
@@ -111,10 +115,14 @@ def package(
         "view_mode": view_mode,
         "external_data": bool(external_data),
         "manifest": {"path": str(manifest), "sha256": file_sha256(manifest)},
-        "predictions": {"path": str(predictions), "sha256": file_sha256(predictions), "metadata": preds.metadata},
+        "predictions": {
+            "path": str(predictions),
+            "sha256": file_sha256(predictions),
+            "metadata": preds.metadata,
+        },
         "kit_version": __version__,
         "git_commit": git_commit(),
-        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
     write_text_atomic(report_path, json.dumps(report, indent=2, sort_keys=True, default=str) + "\n")
     return report
@@ -131,4 +139,3 @@ def format_report(report: dict[str, Any]) -> str:
         f"  made by: {report['predictions']['metadata'].get('made_by')}\n"
         f"  report: {report_path_of(report['zip'])}\n"
     )
-

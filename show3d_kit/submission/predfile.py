@@ -81,7 +81,7 @@ class Predictions:
         """``{sample_id: row}``."""
         return {s: i for i, s in enumerate(self.sample_ids.tolist())}
 
-    def take(self, rows: np.ndarray) -> "Predictions":
+    def take(self, rows: np.ndarray) -> Predictions:
         """The predictions of ``rows`` (indices), in that order."""
         rows = np.asarray(rows, dtype=np.int64)
         return Predictions(
@@ -128,18 +128,28 @@ def make_predictions(
         field = np.array(fields_mm[hand], dtype=np.float64, copy=True)
         mask = np.asarray(predicted[hand])
         if field.shape != (n, NUM_JOINTS, 3):
-            raise KitError(f"{hand} field has shape {field.shape}, expected ({n}, {NUM_JOINTS}, 3)", path=path)
+            raise KitError(
+                f"{hand} field has shape {field.shape}, expected ({n}, {NUM_JOINTS}, 3)", path=path
+            )
         if mask.shape != (n,) or mask.dtype != np.bool_:
-            raise KitError(f"{hand} mask must be a ({n},) bool array, got {mask.dtype} {mask.shape}", path=path)
+            raise KitError(
+                f"{hand} mask must be a ({n},) bool array, got {mask.dtype} {mask.shape}", path=path
+            )
         bad = mask & ~np.isfinite(field).all(axis=(1, 2))
         if bad.any():
-            raise KitError(f"{hand} field is not finite although predicted", path=path, where=f"sample {str(ids[bad][0])!r}")
+            raise KitError(
+                f"{hand} field is not finite although predicted",
+                path=path,
+                where=f"sample {str(ids[bad][0])!r}",
+            )
         field[~mask] = np.nan
         out[field_key(hand)] = field
         out[mask_key(hand)] = mask.copy()
     if len(set(ids.tolist())) != n:
         uniq, counts = np.unique(ids, return_counts=True)
-        raise KitError("duplicate sample_id", path=path, where=f"sample {str(uniq[counts > 1][0])!r}")
+        raise KitError(
+            "duplicate sample_id", path=path, where=f"sample {str(uniq[counts > 1][0])!r}"
+        )
     if n and (np.char.str_len(ids) == 0).any():
         raise KitError("empty sample_id", path=path)
     return Predictions(sample_ids=ids, metadata=meta, **out)
@@ -148,9 +158,15 @@ def make_predictions(
 def check_metadata(meta: dict[str, Any], path: str | Path | None) -> None:
     """Refuse metadata whose frame or units are not the kit's (world, mm)."""
     if meta.get("frame") != FRAME:
-        raise KitError(f"predictions must be in the world frame, metadata says frame={meta.get('frame')!r}", path=path)
+        raise KitError(
+            f"predictions must be in the world frame, metadata says frame={meta.get('frame')!r}",
+            path=path,
+        )
     if meta.get("units") != UNITS:
-        raise KitError(f"predictions must be in millimetres, metadata says units={meta.get('units')!r}", path=path)
+        raise KitError(
+            f"predictions must be in millimetres, metadata says units={meta.get('units')!r}",
+            path=path,
+        )
     if "made_by" not in meta:
         raise KitError("metadata has no 'made_by'", path=path)
 
@@ -193,18 +209,26 @@ def read_predictions(path: str | Path) -> Predictions:
             data = {k: npz[k] for k in npz.files}
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
         raise KitError(f"not a readable prediction .npz ({err})", path=path) from None
-    required = ["format", "sample_ids", "metadata"] + [k for h in HANDS for k in (field_key(h), mask_key(h))]
+    required = ["format", "sample_ids", "metadata"] + [
+        k for h in HANDS for k in (field_key(h), mask_key(h))
+    ]
     missing = [k for k in required if k not in data]
     if missing:
-        raise KitError(f"not a show3d-kit prediction file: arrays missing: {', '.join(missing)}", path=path)
+        raise KitError(
+            f"not a show3d-kit prediction file: arrays missing: {', '.join(missing)}", path=path
+        )
     if str(data["format"]) != FORMAT_NAME:
         raise KitError(f"format is {str(data['format'])!r}, expected {FORMAT_NAME!r}", path=path)
     version = int(data.get("format_version", np.asarray(FORMAT_VERSION)))
     if version != FORMAT_VERSION:
-        raise KitError(f"format_version {version} is not supported (expected {FORMAT_VERSION})", path=path)
+        raise KitError(
+            f"format_version {version} is not supported (expected {FORMAT_VERSION})", path=path
+        )
     ids = data["sample_ids"]
     if ids.dtype.kind != "U" or ids.ndim != 1:
-        raise KitError(f"sample_ids must be a 1-D str array, got {ids.dtype} {ids.shape}", path=path)
+        raise KitError(
+            f"sample_ids must be a 1-D str array, got {ids.dtype} {ids.shape}", path=path
+        )
     if ids.shape[0] == 0:
         raise KitError("holds no predictions (0 samples)", path=path)
     for hand in HANDS:

@@ -34,16 +34,27 @@ def check_rows_against_frames(
     unknown = Problems()
     incomplete = Problems()
     known = np.isin(sample_ids, frames.sample_ids)
-    unknown.extend(f"sample_id not in the manifest {frames.path}", [repr(s) for s in sample_ids[~known].tolist()])
+    unknown.extend(
+        f"sample_id not in the manifest {frames.path}",
+        [repr(s) for s in sample_ids[~known].tolist()],
+    )
     have = np.isin(frames.sample_ids, sample_ids)
-    incomplete.extend("frame of the manifest without a prediction", [repr(s) for s in frames.sample_ids[~have].tolist()])
+    incomplete.extend(
+        "frame of the manifest without a prediction",
+        [repr(s) for s in frames.sample_ids[~have].tolist()],
+    )
     for hand in HANDS:
         missing = known & ~present[hand]
-        incomplete.extend(f"{FIELD_KEYS[hand]} not predicted (null or missing)", [repr(s) for s in sample_ids[missing].tolist()])
+        incomplete.extend(
+            f"{FIELD_KEYS[hand]} not predicted (null or missing)",
+            [repr(s) for s in sample_ids[missing].tolist()],
+        )
     return unknown, incomplete
 
 
-def validate_submission(path: str | Path, manifest: str | Path, *, require_complete: bool = True) -> dict[str, Any]:
+def validate_submission(
+    path: str | Path, manifest: str | Path, *, require_complete: bool = True
+) -> dict[str, Any]:
     """Check ``path`` against ``manifest``; returns ``{"valid", "problems", "warnings", ...}``.
 
     ``problems`` and ``warnings`` are lists of one-line strings (all of them).
@@ -56,7 +67,9 @@ def validate_submission(path: str | Path, manifest: str | Path, *, require_compl
     try:
         kind = kind_of(path)
         if kind == "npz":
-            raise KitError("is a prediction .npz, not a submission; run `show3d-kit package` first", path=path)
+            raise KitError(
+                "is a prediction .npz, not a submission; run `show3d-kit package` first", path=path
+            )
         if kind == "zip":
             data = read_submission_member(path)
             name = f"{path}[{SUBMISSION_MEMBER}]"

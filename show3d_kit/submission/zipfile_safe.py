@@ -59,11 +59,18 @@ def read_submission_member(
         infos = zf.infolist()
         for info in infos:
             if unsafe_member_name(info.filename):
-                raise KitError(f"member {info.filename!r} would unpack outside its folder; refusing the zip", path=path)
+                raise KitError(
+                    f"member {info.filename!r} would unpack outside its folder; refusing the zip",
+                    path=path,
+                )
         matches = [i for i in infos if i.filename == member]
         if not matches:
             elsewhere = [i.filename for i in infos if PurePosixPath(i.filename).name == member]
-            hint = f" (found {elsewhere[0]!r}: it must be at the root, not in a folder)" if elsewhere else ""
+            hint = (
+                f" (found {elsewhere[0]!r}: it must be at the root, not in a folder)"
+                if elsewhere
+                else ""
+            )
             raise KitError(f"no {member} at the root of the zip{hint}", path=path)
         if len(matches) > 1:
             raise KitError(f"{member} appears {len(matches)} times in the zip", path=path)
@@ -72,13 +79,23 @@ def read_submission_member(
         if info.flag_bits & 0x1:
             raise KitError("member is encrypted", path=path, where=where)
         if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
-            raise KitError(f"compression method {info.compress_type} is not allowed (stored or deflate)", path=path, where=where)
+            raise KitError(
+                f"compression method {info.compress_type} is not allowed (stored or deflate)",
+                path=path,
+                where=where,
+            )
         if info.file_size > max_bytes:
-            raise KitError(f"declared size {info.file_size} bytes exceeds the limit of {max_bytes}", path=path, where=where)
+            raise KitError(
+                f"declared size {info.file_size} bytes exceeds the limit of {max_bytes}",
+                path=path,
+                where=where,
+            )
         ratio = info.file_size / max(info.compress_size, 1)
         if info.file_size > RATIO_EXEMPT_BYTES and ratio > max_ratio:
             raise KitError(
-                f"compression ratio {ratio:.0f}:1 exceeds {max_ratio:.0f}:1 (zip bomb?); refusing it", path=path, where=where
+                f"compression ratio {ratio:.0f}:1 exceeds {max_ratio:.0f}:1 (zip bomb?); refusing it",
+                path=path,
+                where=where,
             )
         limit = min(info.file_size, max_bytes)
         chunks: list[bytes] = []
@@ -92,7 +109,11 @@ def read_submission_member(
                     chunks.append(block)
                     total += len(block)
                     if total > limit:
-                        raise KitError("member is larger than its declared size; refusing it", path=path, where=where)
+                        raise KitError(
+                            "member is larger than its declared size; refusing it",
+                            path=path,
+                            where=where,
+                        )
         except (zipfile.BadZipFile, OSError, EOFError, ValueError) as err:  # CRC errors, truncation
             raise KitError(f"cannot read member ({err})", path=path, where=where) from None
         return b"".join(chunks)

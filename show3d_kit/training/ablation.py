@@ -29,22 +29,32 @@ from show3d_kit.constants import ABLATION_ROW_NAMES, ABLATION_VARIANTS
 from show3d_kit.errors import KitError
 from show3d_kit.provenance import file_sha256, git_commit
 from show3d_kit.training.checkpoint import CHECKPOINT_NAME
-from show3d_kit.training.factory import PIPELINES_DIR, default_model_config_path
 from show3d_kit.training.config import load_train_config
 from show3d_kit.training.distributed import setup, teardown
+from show3d_kit.training.factory import PIPELINES_DIR, default_model_config_path
 from show3d_kit.training.loop import read_run, run_complete, train
 
 SCALES = ("smoke", "full")
 #: The train config of each scale (the full scale names the one-GPU file; 8 GPUs: see docs/training.md).
-TRAIN_CONFIGS = {"smoke": PIPELINES_DIR / "train" / "smoke.toml", "full": PIPELINES_DIR / "train" / "full_1gpu.toml"}
+TRAIN_CONFIGS = {
+    "smoke": PIPELINES_DIR / "train" / "smoke.toml",
+    "full": PIPELINES_DIR / "train" / "full_1gpu.toml",
+}
 REFERENCE_ROWS = {"zeros": "Zeros (reference)", "train-mean": "Training mean (reference)"}
 COLUMNS = ("Method", "Left", "Right", "Mean ADE", "Acc@10")
 
 
 def _row(name: str, key: str, result: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
     paper = result["paper"]
-    return {"method": name, "key": key, "left_ade_mm": paper["left_ade_mm"], "right_ade_mm": paper["right_ade_mm"],
-            "mean_ade_mm": paper["mean_ade_mm"], "acc10_percent": paper["acc@10_percent"], **extra}
+    return {
+        "method": name,
+        "key": key,
+        "left_ade_mm": paper["left_ade_mm"],
+        "right_ade_mm": paper["right_ade_mm"],
+        "mean_ade_mm": paper["mean_ade_mm"],
+        "acc10_percent": paper["acc@10_percent"],
+        **extra,
+    }
 
 
 def _f(value: float | None, digits: int) -> str:
@@ -53,7 +63,12 @@ def _f(value: float | None, digits: int) -> str:
 
 def format_markdown(rows: list[dict[str, Any]], caption: str) -> str:
     """The table as Markdown (ADE in mm, 3 decimals; Acc@10 in %, 2 decimals, as in the paper)."""
-    lines = [caption, "", "| " + " | ".join(COLUMNS) + " | Train s |", "|" + "---|" * (len(COLUMNS) + 1)]
+    lines = [
+        caption,
+        "",
+        "| " + " | ".join(COLUMNS) + " | Train s |",
+        "|" + "---|" * (len(COLUMNS) + 1),
+    ]
     for r in rows:
         secs = r.get("train_seconds")
         lines.append(
@@ -64,8 +79,16 @@ def format_markdown(rows: list[dict[str, Any]], caption: str) -> str:
 
 
 #: The columns of ``ablation.csv`` (read back by the report).
-CSV_COLUMNS: tuple[str, ...] = ("method", "key", "left_ade_mm", "right_ade_mm", "mean_ade_mm", "acc10_percent",
-                                "train_seconds", "predict_seconds")
+CSV_COLUMNS: tuple[str, ...] = (
+    "method",
+    "key",
+    "left_ade_mm",
+    "right_ade_mm",
+    "mean_ade_mm",
+    "acc10_percent",
+    "train_seconds",
+    "predict_seconds",
+)
 
 
 def format_csv(rows: list[dict[str, Any]]) -> str:
@@ -73,8 +96,18 @@ def format_csv(rows: list[dict[str, Any]]) -> str:
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(list(CSV_COLUMNS))
     for r in rows:
-        writer.writerow([r["method"], r["key"], r["left_ade_mm"], r["right_ade_mm"], r["mean_ade_mm"],
-                         r["acc10_percent"], r.get("train_seconds", ""), r.get("predict_seconds", "")])
+        writer.writerow(
+            [
+                r["method"],
+                r["key"],
+                r["left_ade_mm"],
+                r["right_ade_mm"],
+                r["mean_ade_mm"],
+                r["acc10_percent"],
+                r.get("train_seconds", ""),
+                r.get("predict_seconds", ""),
+            ]
+        )
     return buf.getvalue()
 
 
@@ -104,23 +137,53 @@ def train_all(
         raise KitError(f"unknown scale {scale!r}; expected one of {', '.join(SCALES)}")
     unknown = [v for v in variants if v not in ABLATION_VARIANTS]
     if unknown:
-        raise KitError(f"unknown variant {unknown[0]!r}; expected some of {', '.join(ABLATION_VARIANTS)}")
-    train_manifest, eval_manifest, store, out = Path(train_manifest), Path(eval_manifest), Path(store), Path(out)
+        raise KitError(
+            f"unknown variant {unknown[0]!r}; expected some of {', '.join(ABLATION_VARIANTS)}"
+        )
+    train_manifest, eval_manifest, store, out = (
+        Path(train_manifest),
+        Path(eval_manifest),
+        Path(store),
+        Path(out),
+    )
     config_path = Path(train_config) if train_config else TRAIN_CONFIGS[scale]
     # Under torchrun every process trains; only rank 0 predicts, scores and writes the table.
     is_main = int(os.environ.get("RANK", "0")) == 0
-    world = setup(load_train_config(config_path, overrides).device)  # one process group for all five runs
+    world = setup(
+        load_train_config(config_path, overrides).device
+    )  # one process group for all five runs
     try:
-        return _train_all(train_manifest, eval_manifest, store, out, scale=scale, variants=variants,
-                          config_path=config_path, workers=workers, overrides=overrides, progress=progress,
-                          is_main=is_main)
+        return _train_all(
+            train_manifest,
+            eval_manifest,
+            store,
+            out,
+            scale=scale,
+            variants=variants,
+            config_path=config_path,
+            workers=workers,
+            overrides=overrides,
+            progress=progress,
+            is_main=is_main,
+        )
     finally:
         teardown(world)
 
 
-def _train_all(train_manifest: Path, eval_manifest: Path, store: Path, out: Path, *, scale: str,
-               variants: tuple[str, ...], config_path: Path, workers: int | None, overrides: dict[str, Any] | None,
-               progress: bool, is_main: bool) -> Path:
+def _train_all(
+    train_manifest: Path,
+    eval_manifest: Path,
+    store: Path,
+    out: Path,
+    *,
+    scale: str,
+    variants: tuple[str, ...],
+    config_path: Path,
+    workers: int | None,
+    overrides: dict[str, Any] | None,
+    progress: bool,
+    is_main: bool,
+) -> Path:
     from show3d_kit.evaluation.baselines import write_baseline
     from show3d_kit.training.predict import predict
 
@@ -130,15 +193,25 @@ def _train_all(train_manifest: Path, eval_manifest: Path, store: Path, out: Path
         key = kind.replace("-", "_")
         pred = out / "predictions" / f"{key}.npz"
         write_baseline(kind, eval_manifest, pred, train_path=train_manifest)
-        rows.append(_row(name, key, _evaluate(pred, eval_manifest, out / "metrics" / f"{key}.json"), {}))
+        rows.append(
+            _row(name, key, _evaluate(pred, eval_manifest, out / "metrics" / f"{key}.json"), {})
+        )
     for variant in variants:
         run_dir = out / "runs" / variant
         checkpoint = run_dir / CHECKPOINT_NAME
         started = time.perf_counter()
         if not run_complete(run_dir):
-            train(variant, config_path, train_manifest, store, run_dir,
-                  model_config_path=default_model_config_path(variant, scale), resume=True,
-                  workers=workers, overrides=overrides)
+            train(
+                variant,
+                config_path,
+                train_manifest,
+                store,
+                run_dir,
+                model_config_path=default_model_config_path(variant, scale),
+                resume=True,
+                workers=workers,
+                overrides=overrides,
+            )
         if not is_main:
             continue
         pred = out / "predictions" / f"{variant}.npz"
@@ -147,20 +220,46 @@ def _train_all(train_manifest: Path, eval_manifest: Path, store: Path, out: Path
             predict(checkpoint, eval_manifest, store, pred, workers=workers or 0, progress=progress)
         done = time.perf_counter()
         info = read_run(run_dir) or {}
-        timings[variant] = {"train_seconds": info.get("train_seconds"), "predict_seconds": done - t_pred,
-                            "wall_seconds_this_call": done - started}
+        timings[variant] = {
+            "train_seconds": info.get("train_seconds"),
+            "predict_seconds": done - t_pred,
+            "wall_seconds_this_call": done - started,
+        }
         result = _evaluate(pred, eval_manifest, out / "metrics" / f"{variant}.json")
-        rows.append(_row(ABLATION_ROW_NAMES[variant], variant, result,
-                         {"train_seconds": info.get("train_seconds"), "predict_seconds": done - t_pred}))
+        rows.append(
+            _row(
+                ABLATION_ROW_NAMES[variant],
+                variant,
+                result,
+                {"train_seconds": info.get("train_seconds"), "predict_seconds": done - t_pred},
+            )
+        )
     if not is_main:
         return out / "ablation.md"
-    caption = (f"Ablation (tab:block-ablation) on {eval_manifest.name}, scale {scale}, last epoch without "
-               f"selection. ADE in mm; Acc@10 in %. Train: {train_manifest.name}.")
+    caption = (
+        f"Ablation (tab:block-ablation) on {eval_manifest.name}, scale {scale}, last epoch without "
+        f"selection. ADE in mm; Acc@10 in %. Train: {train_manifest.name}."
+    )
     write_text_atomic(out / "ablation.md", format_markdown(rows, caption))
     write_text_atomic(out / "ablation.csv", format_csv(rows))
-    write_text_atomic(out / "ablation.json", json.dumps({
-        "rows": rows, "timings": timings, "scale": scale, "train_config": str(config_path), "git_commit": git_commit(),
-        "inputs": {"train": {"path": str(train_manifest), "sha256": file_sha256(train_manifest)},
-                   "eval": {"path": str(eval_manifest), "sha256": file_sha256(eval_manifest)}, "store": str(store)},
-    }, indent=2, default=str) + "\n")
+    write_text_atomic(
+        out / "ablation.json",
+        json.dumps(
+            {
+                "rows": rows,
+                "timings": timings,
+                "scale": scale,
+                "train_config": str(config_path),
+                "git_commit": git_commit(),
+                "inputs": {
+                    "train": {"path": str(train_manifest), "sha256": file_sha256(train_manifest)},
+                    "eval": {"path": str(eval_manifest), "sha256": file_sha256(eval_manifest)},
+                    "store": str(store),
+                },
+            },
+            indent=2,
+            default=str,
+        )
+        + "\n",
+    )
     return out / "ablation.md"

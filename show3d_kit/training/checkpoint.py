@@ -47,7 +47,9 @@ def set_rng_state(state: dict[str, Any]) -> None:
     """Restore what :func:`rng_state` captured."""
     random.setstate(state["python"])
     n = state["numpy"]
-    np.random.set_state((n["kind"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached"]))
+    np.random.set_state(
+        (n["kind"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached"])
+    )
     torch.set_rng_state(state["torch"])
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
@@ -67,7 +69,9 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     try:
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as err:  # noqa: BLE001 - any unpickling failure is bad input here
-        raise KitError(f"not a readable show3d-kit checkpoint ({type(err).__name__})", path=path) from None
+        raise KitError(
+            f"not a readable show3d-kit checkpoint ({type(err).__name__})", path=path
+        ) from None
     if not isinstance(payload, dict) or payload.get("format") != "show3d-kit-checkpoint":
         raise KitError("not a show3d-kit checkpoint (no format tag)", path=path)
     return payload
@@ -80,7 +84,9 @@ def check_variant(payload: dict[str, Any], variant: str, path: str | Path) -> No
         raise KitError(f"checkpoint is of variant {got!r}, not {variant!r}", path=path)
 
 
-def load_model_state(model: torch.nn.Module, state: dict[str, torch.Tensor], path: str | Path) -> None:
+def load_model_state(
+    model: torch.nn.Module, state: dict[str, torch.Tensor], path: str | Path
+) -> None:
     """``load_state_dict(strict=True)``, with a mismatch reported as one line."""
     own = model.state_dict()
     missing = sorted(set(own) - set(state))
@@ -93,7 +99,10 @@ def load_model_state(model: torch.nn.Module, state: dict[str, torch.Tensor], pat
         )
     for key, value in state.items():
         if own[key].shape != value.shape:
-            raise KitError(f"weights do not fit this model: {key!r} is {tuple(value.shape)}, expected {tuple(own[key].shape)}", path=path)
+            raise KitError(
+                f"weights do not fit this model: {key!r} is {tuple(value.shape)}, expected {tuple(own[key].shape)}",
+                path=path,
+            )
     model.load_state_dict(state, strict=True)
 
 

@@ -99,7 +99,7 @@ def parse_overrides(items: tuple[str, ...] | list[str]) -> tuple[dict[str, Any],
         except tomllib.TOMLDecodeError:
             value = raw.strip()
         if key.startswith("model."):
-            model[key[len("model."):]] = value
+            model[key[len("model.") :]] = value
         else:
             train[key] = value
     return train, model

@@ -29,7 +29,13 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 
 from show3d_kit.constants import HANDS, MM_PER_M, NUM_JOINTS
 from show3d_kit.data.frame_store import FrameStore
-from show3d_kit.data.schema import camera_matrices, label_column, landmarks_column, read_manifest, stack_column
+from show3d_kit.data.schema import (
+    camera_matrices,
+    label_column,
+    landmarks_column,
+    read_manifest,
+    stack_column,
+)
 from show3d_kit.errors import KitError
 from show3d_kit.geometry.camera import PinholeCamera, inverse_transform, rotation, world_to_camera
 
@@ -44,7 +50,9 @@ def load_manifest(path: str | Path) -> pd.DataFrame:
 
 def check_extracted(df: pd.DataFrame, store: FrameStore) -> None:
     """Every row's target frame must be in the store: one clear error naming the sample otherwise."""
-    for sample_id, subject, scene, frame in zip(df["sample_id"], df["subject_id"], df["scene_id"], df["frame_index"]):
+    for sample_id, subject, scene, frame in zip(
+        df["sample_id"], df["subject_id"], df["scene_id"], df["frame_index"]
+    ):
         if not store.has(str(subject), str(scene), int(frame)):
             raise KitError(
                 f"sample {sample_id}: frame {int(frame)} of {subject}/{scene} was never extracted into this store"

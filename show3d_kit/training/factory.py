@@ -34,7 +34,9 @@ class ModelFactory:
 
     def check_variant(self, variant: str) -> None:
         if variant not in self.variants:
-            raise KitError(f"unknown variant {variant!r}; expected one of {', '.join(self.variants)}")
+            raise KitError(
+                f"unknown variant {variant!r}; expected one of {', '.join(self.variants)}"
+            )
 
 
 def default_model_config_path(variant: str, scale: str = "smoke") -> Path:
@@ -58,4 +60,8 @@ def registry_factory() -> ModelFactory:
     def build(variant: str, config: dict[str, Any]) -> torch.nn.Module:
         return registry.build_model(variant, from_dict(registry.ModelConfig, dict(config)))
 
-    return ModelFactory(resolve=resolve, build=build, variants=tuple(getattr(registry, "VARIANTS", ABLATION_VARIANTS)))
+    return ModelFactory(
+        resolve=resolve,
+        build=build,
+        variants=tuple(getattr(registry, "VARIANTS", ABLATION_VARIANTS)),
+    )

@@ -54,22 +54,34 @@ def finetune(
     subset = df[df["object_alias"] == object_alias].reset_index(drop=True)
     if subset.empty:
         known = ", ".join(sorted(df["object_alias"].unique()))
-        raise KitError(f"no training rows of object {object_alias!r} (objects: {known})", path=train_manifest)
+        raise KitError(
+            f"no training rows of object {object_alias!r} (objects: {known})", path=train_manifest
+        )
     out = Path(out)
     if run_complete(out):
         return out / ckpt.CHECKPOINT_NAME
     resume = (out / ckpt.CHECKPOINT_NAME).is_file()
     manifest = out / OBJECT_MANIFEST
-    write_manifest(subset, manifest, df.attrs["kind"], view_rule=df.attrs["view_rule"],
-                   mirror_root=df.attrs.get("mirror_root"),
-                   provenance={"finetune_of": str(train_manifest), "object_alias": object_alias})
+    write_manifest(
+        subset,
+        manifest,
+        df.attrs["kind"],
+        view_rule=df.attrs["view_rule"],
+        mirror_root=df.attrs.get("mirror_root"),
+        provenance={"finetune_of": str(train_manifest), "object_alias": object_alias},
+    )
     return train(
-        variant, config_path, manifest, store, out,
+        variant,
+        config_path,
+        manifest,
+        store,
+        out,
         model_config_path=default_model_config_path(variant),
         model_overrides=dict(base["model_config"]),
         weights=None if resume else base_checkpoint,
         resume=resume,
-        workers=workers, overrides=overrides,
+        workers=workers,
+        overrides=overrides,
     )
 
 
@@ -89,6 +101,14 @@ def finetune_all(
     for alias, n in sorted(object_targets(train_manifest).items()):
         if n < min_targets:
             continue
-        experts[alias] = finetune(base_checkpoint, alias, train_manifest, store, Path(out) / alias,
-                                  config_path=config_path, overrides=overrides, workers=workers)
+        experts[alias] = finetune(
+            base_checkpoint,
+            alias,
+            train_manifest,
+            store,
+            Path(out) / alias,
+            config_path=config_path,
+            overrides=overrides,
+            workers=workers,
+        )
     return experts

@@ -41,7 +41,9 @@ def flip_batch(batch: dict[str, Any], flip: torch.Tensor) -> dict[str, Any]:
     Other keys are passed through unchanged.
     """
     if "candidate_logits_aux" in batch and bool(flip.any()):
-        raise KitError("paired flipping of precomputed candidate logits is not supported; set flip_probability = 0")
+        raise KitError(
+            "paired flipping of precomputed candidate logits is not supported; set flip_probability = 0"
+        )
     flip = flip.to(torch.bool)
     if not bool(flip.any()):
         return dict(batch)

@@ -42,7 +42,7 @@ from show3d_kit.training.config import RESUME_FREE_KEYS, TrainConfig, load_train
 from show3d_kit.training.dataset import FieldDataset, load_manifest, make_loader
 from show3d_kit.training.distributed import World, barrier, setup, teardown
 from show3d_kit.training.factory import ModelFactory, default_model_config_path, registry_factory
-from show3d_kit.training.flip import flip_decisions, flip_batch
+from show3d_kit.training.flip import flip_batch, flip_decisions
 
 RUN_JSON = "run.json"
 LOG_JSONL = "log.jsonl"
@@ -57,7 +57,14 @@ class StepBatchSampler(Sampler[list[int]]):
     """Micro-batches of this process for optimizer steps ``start_step .. end_step - 1``."""
 
     def __init__(
-        self, n: int, *, config: TrainConfig, rank: int, world_size: int, start_step: int, end_step: int
+        self,
+        n: int,
+        *,
+        config: TrainConfig,
+        rank: int,
+        world_size: int,
+        start_step: int,
+        end_step: int,
     ) -> None:
         self.n = n
         self.global_batch = config.global_batch
@@ -133,10 +140,14 @@ def _deterministic(device: torch.device) -> None:
 
 
 def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
-    return {k: (v.to(device, non_blocking=True) if torch.is_tensor(v) else v) for k, v in batch.items()}
+    return {
+        k: (v.to(device, non_blocking=True) if torch.is_tensor(v) else v) for k, v in batch.items()
+    }
 
 
-def _config_differences(old: dict[str, Any], new: dict[str, Any], free: frozenset[str] = frozenset()) -> list[str]:
+def _config_differences(
+    old: dict[str, Any], new: dict[str, Any], free: frozenset[str] = frozenset()
+) -> list[str]:
     keys = sorted(set(old) | set(new))
     return [k for k in keys if k not in free and _plain(old.get(k)) != _plain(new.get(k))]
 
@@ -169,7 +180,11 @@ def read_run(run_dir: str | Path) -> dict[str, Any] | None:
 def run_complete(run_dir: str | Path) -> bool:
     """Whether the run in ``run_dir`` finished all its steps (its checkpoint is the final one)."""
     info = read_run(run_dir)
-    return bool(info and info.get("status") == "complete" and (Path(run_dir) / ckpt.CHECKPOINT_NAME).is_file())
+    return bool(
+        info
+        and info.get("status") == "complete"
+        and (Path(run_dir) / ckpt.CHECKPOINT_NAME).is_file()
+    )
 
 
 def train(
@@ -194,7 +209,9 @@ def train(
         config = replace(config, workers=int(workers))
     factory = factory or registry_factory()
     factory.check_variant(variant)
-    model_config_path = Path(model_config_path) if model_config_path else default_model_config_path(variant)
+    model_config_path = (
+        Path(model_config_path) if model_config_path else default_model_config_path(variant)
+    )
     model_config = factory.resolve(model_config_path, dict(model_overrides or {}))
     train_manifest = Path(train_manifest)
     manifest_sha = file_sha256(train_manifest) if train_manifest.is_file() else None
@@ -202,9 +219,22 @@ def train(
 
     world = setup(config.device)
     try:
-        return _train(variant, config, model_config, df, train_manifest, manifest_sha, Path(store), out,
-                      resume=resume, weights=weights, factory=factory, world=world,
-                      config_path=Path(config_path), model_config_path=model_config_path)
+        return _train(
+            variant,
+            config,
+            model_config,
+            df,
+            train_manifest,
+            manifest_sha,
+            Path(store),
+            out,
+            resume=resume,
+            weights=weights,
+            factory=factory,
+            world=world,
+            config_path=Path(config_path),
+            model_config_path=model_config_path,
+        )
     finally:
         teardown(world)
 
@@ -230,15 +260,23 @@ def _train(
     payload: dict[str, Any] | None = None
     if checkpoint_path.is_file():
         if not resume:
-            raise KitError("already holds a checkpoint; pass --resume to continue it, or choose another --out", path=out)
+            raise KitError(
+                "already holds a checkpoint; pass --resume to continue it, or choose another --out",
+                path=out,
+            )
         payload = ckpt.load_checkpoint(checkpoint_path)
         ckpt.check_variant(payload, variant, checkpoint_path)
         if payload.get("inputs", {}).get("train_manifest_sha256") != manifest_sha:
-            raise KitError("checkpoint was trained on another train manifest (sha256 differs)", path=checkpoint_path)
+            raise KitError(
+                "checkpoint was trained on another train manifest (sha256 differs)",
+                path=checkpoint_path,
+            )
         diff = _config_differences(payload["train_config"], to_dict(config), RESUME_FREE_KEYS)
         diff += [f"model.{k}" for k in _config_differences(payload["model_config"], model_config)]
         if diff:
-            raise KitError(f"config differs from the checkpoint's in {', '.join(diff)}", path=checkpoint_path)
+            raise KitError(
+                f"config differs from the checkpoint's in {', '.join(diff)}", path=checkpoint_path
+            )
 
     _seed_everything(config.seed)
     _deterministic(world.device)
@@ -251,17 +289,24 @@ def _train(
         ckpt.load_model_state(model, init["model"], weights)
     model.to(world.device)
 
-    dataset = FieldDataset(df, store, window=int(model.window), input_size_px=tuple(model.input_size_px))
+    dataset = FieldDataset(
+        df, store, window=int(model.window), input_size_px=tuple(model.input_size_px)
+    )
     n = len(dataset)
     accumulation = config.accumulation(world.size)
     steps_per_epoch = n // config.global_batch
     if steps_per_epoch < 1:
-        raise KitError(f"only {n} target rows, fewer than one global batch of {config.global_batch}", path=train_manifest)
+        raise KitError(
+            f"only {n} target rows, fewer than one global batch of {config.global_batch}",
+            path=train_manifest,
+        )
     total_steps = steps_per_epoch * config.epochs
     end_step = min(total_steps, config.max_steps) if config.max_steps else total_steps
 
     optimizer = make_optimizer(model, config)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(s, total_steps, config))
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda s: lr_factor(s, total_steps, config)
+    )
     start_step = 0
     if payload is not None:
         ckpt.load_model_state(model, payload["model"], checkpoint_path)
@@ -278,13 +323,28 @@ def _train(
             find_unused_parameters=config.ddp_find_unused_parameters,
         )
 
-    sampler = StepBatchSampler(n, config=config, rank=world.rank, world_size=world.size,
-                               start_step=start_step, end_step=end_step)
-    loader = make_loader(dataset, batch_sampler=sampler, workers=config.workers,
-                         seed=config.seed * 1000 + start_step, pin_memory=world.device.type == "cuda")
+    sampler = StepBatchSampler(
+        n,
+        config=config,
+        rank=world.rank,
+        world_size=world.size,
+        start_step=start_step,
+        end_step=end_step,
+    )
+    loader = make_loader(
+        dataset,
+        batch_sampler=sampler,
+        workers=config.workers,
+        seed=config.seed * 1000 + start_step,
+        pin_memory=world.device.type == "cuda",
+    )
     use_bf16 = config.bf16 and world.device.type == "cuda"
 
-    inputs = {"train_manifest": str(train_manifest), "train_manifest_sha256": manifest_sha, "store": str(store)}
+    inputs = {
+        "train_manifest": str(train_manifest),
+        "train_manifest_sha256": manifest_sha,
+        "store": str(store),
+    }
     run_info: dict[str, Any] = {
         "variant": variant,
         "status": "running",
@@ -306,7 +366,9 @@ def _train(
     if world.is_main:
         out.mkdir(parents=True, exist_ok=True)
         previous = read_run(out) or {}
-        run_info["train_seconds"] = float(previous.get("train_seconds", 0.0)) if payload is not None else 0.0
+        run_info["train_seconds"] = (
+            float(previous.get("train_seconds", 0.0)) if payload is not None else 0.0
+        )
         write_text_atomic(out / RUN_JSON, json.dumps(run_info, indent=2, default=str) + "\n")
         if payload is not None:
             _truncate_log(log_path, start_step)
@@ -316,28 +378,41 @@ def _train(
 
     def save(step: int) -> None:
         if world.is_main:
-            ckpt.save_checkpoint(checkpoint_path, ckpt.make_payload(
-                variant=variant,
-                step=step,
-                epoch=step // steps_per_epoch,
-                total_steps=total_steps,
-                sampler={"seed": config.seed, "steps_per_epoch": steps_per_epoch, "next_step": step},
-                model=model.state_dict(),
-                optimizer=optimizer.state_dict(),
-                scheduler=scheduler.state_dict(),
-                rng=ckpt.rng_state(),
-                train_config=to_dict(config),
-                model_config=model_config,
-                git_commit=run_info["git_commit"],
-                inputs=inputs,
-            ))
+            ckpt.save_checkpoint(
+                checkpoint_path,
+                ckpt.make_payload(
+                    variant=variant,
+                    step=step,
+                    epoch=step // steps_per_epoch,
+                    total_steps=total_steps,
+                    sampler={
+                        "seed": config.seed,
+                        "steps_per_epoch": steps_per_epoch,
+                        "next_step": step,
+                    },
+                    model=model.state_dict(),
+                    optimizer=optimizer.state_dict(),
+                    scheduler=scheduler.state_dict(),
+                    rng=ckpt.rng_state(),
+                    train_config=to_dict(config),
+                    model_config=model_config,
+                    git_commit=run_info["git_commit"],
+                    inputs=inputs,
+                ),
+            )
         barrier(world)
 
     progress = None
     if world.is_main and config.progress:
         from tqdm import tqdm
 
-        progress = tqdm(total=end_step, initial=start_step, desc=f"train {variant}", unit="step", dynamic_ncols=True)
+        progress = tqdm(
+            total=end_step,
+            initial=start_step,
+            desc=f"train {variant}",
+            unit="step",
+            dynamic_ncols=True,
+        )
     started = time.perf_counter()
     net.train()
     batches = iter(loader)
@@ -363,11 +438,16 @@ def _train(
                     (loss.float() / accumulation).backward()
                 totals["loss"] = totals.get("loss", 0.0) + float(loss.detach()) / accumulation
                 for key, value in parts.items():
-                    totals[key] = totals.get(key, 0.0) + float(torch.as_tensor(value).detach().float()) / accumulation
+                    totals[key] = (
+                        totals.get(key, 0.0)
+                        + float(torch.as_tensor(value).detach().float()) / accumulation
+                    )
             if not all(math.isfinite(v) for v in totals.values()):
                 raise KitError(f"loss is not finite at step {step}: {totals}", path=out)
             if config.grad_clip_norm > 0:
-                grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip_norm))
+                grad_norm = float(
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip_norm)
+                )
             else:
                 grad_norm = float("nan")
             lrs = {f"lr_{g.get('name', i)}": g["lr"] for i, g in enumerate(optimizer.param_groups)}
@@ -376,11 +456,19 @@ def _train(
             done = step + 1
             if world.distributed:
                 keys = sorted(totals)
-                t = torch.tensor([totals[k] for k in keys], dtype=torch.float64, device=world.device)
+                t = torch.tensor(
+                    [totals[k] for k in keys], dtype=torch.float64, device=world.device
+                )
                 torch.distributed.all_reduce(t)
                 totals = {k: float(v) / world.size for k, v in zip(keys, t.tolist())}
             if log_file is not None:
-                record = {"step": done, "epoch": step // steps_per_epoch + 1, **totals, "grad_norm": grad_norm, **lrs}
+                record = {
+                    "step": done,
+                    "epoch": step // steps_per_epoch + 1,
+                    **totals,
+                    "grad_norm": grad_norm,
+                    **lrs,
+                }
                 log_file.write(json.dumps(record) + "\n")
                 log_file.flush()
             if progress is not None:

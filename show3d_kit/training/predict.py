@@ -33,13 +33,18 @@ def expert_checkpoint(default: Path, experts: Path | None, object_alias: str) ->
     """The checkpoint that predicts frames of ``object_alias``: its expert when one exists, else ``default``."""
     if experts is None:
         return default
-    for candidate in (experts / f"{object_alias}.pt", experts / object_alias / ckpt.CHECKPOINT_NAME):
+    for candidate in (
+        experts / f"{object_alias}.pt",
+        experts / object_alias / ckpt.CHECKPOINT_NAME,
+    ):
         if candidate.is_file():
             return candidate
     return default
 
 
-def load_predictor(path: Path, factory: ModelFactory, device: torch.device, variant: str | None = None) -> tuple[torch.nn.Module, dict[str, Any]]:
+def load_predictor(
+    path: Path, factory: ModelFactory, device: torch.device, variant: str | None = None
+) -> tuple[torch.nn.Module, dict[str, Any]]:
     """The model of a checkpoint, in eval mode on ``device``; refuses a checkpoint of another variant."""
     payload = ckpt.load_checkpoint(path)
     if variant is not None:
@@ -62,17 +67,27 @@ def predict_fields_world_mm(
     progress: bool = True,
 ) -> np.ndarray:
     """``(len(dataset), 2, 21, 3)`` float64: the model's fields rotated to the world (mm)."""
-    loader = make_loader(dataset, batch_size=batch_size, workers=workers, seed=0, pin_memory=device.type == "cuda")
+    loader = make_loader(
+        dataset, batch_size=batch_size, workers=workers, seed=0, pin_memory=device.type == "cuda"
+    )
     out = np.zeros((len(dataset), 2, NUM_JOINTS, 3))
     use_bf16 = device.type == "cuda"
     it = loader
     if progress:
         from tqdm import tqdm
 
-        it = tqdm(loader, desc=f"predict {getattr(model, 'variant', '')}", unit="batch", dynamic_ncols=True)
+        it = tqdm(
+            loader,
+            desc=f"predict {getattr(model, 'variant', '')}",
+            unit="batch",
+            dynamic_ncols=True,
+        )
     start = 0
     for batch in it:
-        batch = {k: (v.to(device, non_blocking=True) if torch.is_tensor(v) else v) for k, v in batch.items()}
+        batch = {
+            k: (v.to(device, non_blocking=True) if torch.is_tensor(v) else v)
+            for k, v in batch.items()
+        }
         with torch.autocast(device_type="cuda", dtype=torch.bfloat16, enabled=use_bf16):
             outputs = model(batch)
         field_cam0 = outputs["field_cam0_mm"].float().double()
@@ -109,7 +124,9 @@ def predict(
     factory = factory or registry_factory()
     df = load_manifest(manifest)
     dev = pick_device(device)
-    chosen = np.array([str(expert_checkpoint(checkpoint, experts, a)) for a in df["object_alias"].astype(str)])
+    chosen = np.array(
+        [str(expert_checkpoint(checkpoint, experts, a)) for a in df["object_alias"].astype(str)]
+    )
     fields = np.zeros((len(df), 2, NUM_JOINTS, 3))
     used: dict[str, Any] = {}
     main_payload: dict[str, Any] | None = None
@@ -119,12 +136,22 @@ def predict(
         model, payload = load_predictor(path, factory, dev, variant)
         if path == checkpoint:
             main_payload = payload
-        ds = FieldDataset(df.iloc[rows], store, window=int(model.window), input_size_px=tuple(model.input_size_px),
-                          targets_only=False)
-        fields[rows] = predict_fields_world_mm(model, ds, device=dev, batch_size=batch_size, workers=workers,
-                                               progress=progress)
-        used[path_str] = {"variant": payload["variant"], "sha256": file_sha256(path), "rows": int(len(rows)),
-                          "step": int(payload["step"])}
+        ds = FieldDataset(
+            df.iloc[rows],
+            store,
+            window=int(model.window),
+            input_size_px=tuple(model.input_size_px),
+            targets_only=False,
+        )
+        fields[rows] = predict_fields_world_mm(
+            model, ds, device=dev, batch_size=batch_size, workers=workers, progress=progress
+        )
+        used[path_str] = {
+            "variant": payload["variant"],
+            "sha256": file_sha256(path),
+            "rows": int(len(rows)),
+            "step": int(payload["step"]),
+        }
         del model
     if main_payload is None:  # every row went to an expert: still record the main checkpoint
         main_payload = ckpt.load_checkpoint(checkpoint)

@@ -23,8 +23,17 @@ DEFAULT_CONFIG = Path(__file__).resolve().parents[3] / "pipelines" / "synth.toml
 def load_synth_config(path: str | Path | None = None) -> SynthConfig:
     """``pipelines/synth.toml`` (or ``path``) as a :class:`SynthConfig`; built-in defaults if none exists."""
     if path is None:
-        return load_config(SynthConfig, DEFAULT_CONFIG) if DEFAULT_CONFIG.is_file() else SynthConfig()
+        return (
+            load_config(SynthConfig, DEFAULT_CONFIG) if DEFAULT_CONFIG.is_file() else SynthConfig()
+        )
     return load_config(SynthConfig, path)
 
 
-__all__ = ["DEFAULT_CONFIG", "KINDS", "SynthConfig", "TRUTH_FILE", "generate_mirror", "load_synth_config"]
+__all__ = [
+    "DEFAULT_CONFIG",
+    "KINDS",
+    "SynthConfig",
+    "TRUTH_FILE",
+    "generate_mirror",
+    "load_synth_config",
+]

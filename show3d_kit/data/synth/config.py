@@ -70,7 +70,9 @@ class SynthConfig:
         if self.width_px < 16 or self.height_px < 16:
             raise ValueError("synth: width_px and height_px must be at least 16")
         if self.width_px >= self.height_px:
-            raise ValueError("synth: frames are portrait (width_px < height_px), as the official videos")
+            raise ValueError(
+                "synth: frames are portrait (width_px < height_px), as the official videos"
+            )
         if self.frames_per_recording < 2 * self.test_stride:
             raise ValueError("synth: frames_per_recording must be at least 2 * test_stride")
         if self.train_subjects < 1 or self.train_recordings < 1:

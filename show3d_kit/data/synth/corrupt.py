@@ -52,7 +52,9 @@ class Annotations:
     messy: np.ndarray  # (T,) bool: any messy annotation on this frame
 
 
-def clean_annotations(truth: RecordingTruth, t_column: bool, rng: np.random.Generator) -> Annotations:
+def clean_annotations(
+    truth: RecordingTruth, t_column: bool, rng: np.random.Generator
+) -> Annotations:
     """The true poses with ordinary confidences (object 0.8-1, hands 0.6-1)."""
     n = truth.n_frames
     return Annotations(
@@ -93,7 +95,7 @@ def add_messy(ann: Annotations, config: SynthConfig, rng: np.random.Generator) -
     m = config.max_run_frames
     for a, b in _runs(rng, config.synthesized_runs, n, m):
         which = int(rng.integers(0, 3))  # 0: headset0, 1: headset1, 2: both
-        for view in ((0, 1) if which == 2 else (which,)):
+        for view in (0, 1) if which == 2 else (which,):
             ann.synthesized[view, a:b] = True
             ann.T_world_from_cam[view, a:b] = interpolate_poses(ann.T_world_from_cam[view], a, b)
         ann.messy[a:b] = True
@@ -118,11 +120,17 @@ def add_messy(ann: Annotations, config: SynthConfig, rng: np.random.Generator) -
 
 def has_target(ann: Annotations, frame: int) -> np.ndarray:
     """(2,) bool: which hands have a target at ``frame`` (FORMAT.md "The target", either view's flag)."""
-    if (ann.synthesized[:, frame].any() or not ann.object_present[frame]
-            or ann.object_confidence[frame] <= CONFIDENCE_THRESHOLD):
+    if (
+        ann.synthesized[:, frame].any()
+        or not ann.object_present[frame]
+        or ann.object_confidence[frame] <= CONFIDENCE_THRESHOLD
+    ):
         return np.zeros(2, bool)
-    return (ann.hand_present[:, frame] & ~ann.landmarks_null[:, frame]
-            & (ann.hand_confidence[:, frame] > CONFIDENCE_THRESHOLD))
+    return (
+        ann.hand_present[:, frame]
+        & ~ann.landmarks_null[:, frame]
+        & (ann.hand_confidence[:, frame] > CONFIDENCE_THRESHOLD)
+    )
 
 
 def eligible_frames(ann: Annotations, config: SynthConfig) -> list[int]:
@@ -137,8 +145,9 @@ def eligible_frames(ann: Annotations, config: SynthConfig) -> list[int]:
     return out
 
 
-def plan_inconsistencies(candidates: dict[int, list[int]], per_kind: int, config: SynthConfig,
-                         rng: np.random.Generator) -> list[tuple[int, int, str]]:
+def plan_inconsistencies(
+    candidates: dict[int, list[int]], per_kind: int, config: SynthConfig, rng: np.random.Generator
+) -> list[tuple[int, int, str]]:
     """Pick ``(recording, frame, kind)``: kinds in turn, each in the recording with the fewest so far.
 
     Frames of one recording are kept more than the margin apart (in sampled frames).

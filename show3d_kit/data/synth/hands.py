@@ -22,9 +22,13 @@ from show3d_kit.constants import BONES, FINGER_CHAINS, NUM_JOINTS, PALM_CENTER, 
 from show3d_kit.data.synth.texture import skin_albedo
 
 #: Base (MCP) joints of the four fingers in the canonical right hand, mm (hand frame).
-_FINGER_BASE_MM = np.array([[84.0, 22.0, 0.0], [88.0, 3.0, 0.0], [82.0, -15.0, -1.0], [73.0, -31.0, -3.0]])
+_FINGER_BASE_MM = np.array(
+    [[84.0, 22.0, 0.0], [88.0, 3.0, 0.0], [82.0, -15.0, -1.0], [73.0, -31.0, -3.0]]
+)
 #: Proximal, middle, distal phalanx of index, middle, ring, pinky, mm.
-_PHALANX_MM = np.array([[40.0, 24.0, 21.0], [45.0, 28.0, 23.0], [42.0, 27.0, 22.0], [33.0, 20.0, 19.0]])
+_PHALANX_MM = np.array(
+    [[40.0, 24.0, 21.0], [45.0, 28.0, 23.0], [42.0, 27.0, 22.0], [33.0, 20.0, 19.0]]
+)
 #: Finger spread (rotation about z), degrees, with fingers straight.
 _SPREAD_DEG = np.array([9.0, 0.0, -8.0, -17.0])
 _THUMB_BASE_MM = np.array([30.0, 36.0, -12.0])
@@ -79,7 +83,12 @@ def joints_local(model: HandModel, flex: np.ndarray, left: bool) -> np.ndarray:
         angles = np.deg2rad(np.stack([8.0 + 72.0 * f, 6.0 + 94.0 * f, 4.0 + 62.0 * f], -1))
         alpha = np.cumsum(angles, axis=-1)  # (T, 3)
         d = np.stack(
-            [np.cos(alpha) * np.cos(phi)[:, None], np.cos(alpha) * np.sin(phi)[:, None], -np.sin(alpha)], -1
+            [
+                np.cos(alpha) * np.cos(phi)[:, None],
+                np.cos(alpha) * np.sin(phi)[:, None],
+                -np.sin(alpha),
+            ],
+            -1,
         )  # (T, 3, 3)
         p = np.broadcast_to(model.finger_base_mm[k], (T, 3)).copy()
         out[:, chain[1]] = p
@@ -94,13 +103,17 @@ def joints_local(model: HandModel, flex: np.ndarray, left: bool) -> np.ndarray:
     out[:, thumb[2]] = out[:, thumb[1]] + model.thumb_mm[0] * d1
     out[:, thumb[3]] = out[:, thumb[2]] + model.thumb_mm[1] * d2
     out[:, WRIST] = 0.0
-    out[:, PALM_CENTER] = 0.5 * out[:, FINGER_CHAINS[2][1]] + np.array([0.0, 0.0, -6.0 * model.scale])
+    out[:, PALM_CENTER] = 0.5 * out[:, FINGER_CHAINS[2][1]] + np.array(
+        [0.0, 0.0, -6.0 * model.scale]
+    )
     if left:
         out[..., 1] *= -1.0
     return out
 
 
-def joints_world(local: np.ndarray, R_world_from_hand: np.ndarray, wrist_world_mm: np.ndarray) -> np.ndarray:
+def joints_world(
+    local: np.ndarray, R_world_from_hand: np.ndarray, wrist_world_mm: np.ndarray
+) -> np.ndarray:
     """``(T, 21, 3)`` world joints from hand-frame joints and the hand's pose per frame."""
     return np.einsum("tij,tkj->tki", R_world_from_hand, local) + wrist_world_mm[:, None, :]
 
@@ -144,8 +157,14 @@ class HandSkin:
         return self.cap_q.shape[1] + len(self.sph_j)
 
 
-def make_skin(model: HandModel, left: bool, spacing_mm: float, base_albedo: float, salt: int,
-              rng: np.random.Generator) -> HandSkin:
+def make_skin(
+    model: HandModel,
+    left: bool,
+    spacing_mm: float,
+    base_albedo: float,
+    salt: int,
+    rng: np.random.Generator,
+) -> HandSkin:
     """Sample the skin on a jittered grid about ``spacing_mm`` apart; albedo from the rest pose."""
     rest = joints_local(model, np.full((1, 5), 0.3), left)[0]
     rest = np.concatenate([rest, [[-_FOREARM_MM * model.scale, 0.0, 0.0]]])
@@ -161,7 +180,9 @@ def make_skin(model: HandModel, left: bool, spacing_mm: float, base_albedo: floa
         gs, gt = np.meshgrid((np.arange(ns) + 0.5) / ns, (np.arange(nt) + 0.5) / nt, indexing="ij")
         gs = np.clip(gs.ravel() + (rng.random(gs.size) - 0.5) / ns, 0.0, 1.0)
         ang = 2.0 * np.pi * (gt.ravel() + (rng.random(gt.size) - 0.5) / nt)
-        if b == _FOREARM:  # a cone from the wrist's width to the forearm's: no open rim at the wrist
+        if (
+            b == _FOREARM
+        ):  # a cone from the wrist's width to the forearm's: no open rim at the wrist
             r = _WRIST_RADIUS_MM * model.scale + (r - _WRIST_RADIUS_MM * model.scale) * gs
         qs.append(np.stack([gs, r * np.cos(ang), r * np.sin(ang)], -1))
         nqs.append(np.stack([np.cos(ang), np.sin(ang)], -1))
@@ -185,15 +206,20 @@ def make_skin(model: HandModel, left: bool, spacing_mm: float, base_albedo: floa
         sj.append(np.full(n, j))
         sr.append(np.full(n, r))
     skin = HandSkin(
-        cap_joints=np.array(_CAPSULES), cap_slices=tuple(slices),
+        cap_joints=np.array(_CAPSULES),
+        cap_slices=tuple(slices),
         cap_q=np.ascontiguousarray(np.concatenate(qs).T, dtype=np.float32),
         cap_nq=np.ascontiguousarray(np.concatenate(nqs).T, dtype=np.float32),
-        sph_j=np.concatenate(sj), sph_dir=np.concatenate(sd).T.copy(), sph_r=np.concatenate(sr),
+        sph_j=np.concatenate(sj),
+        sph_dir=np.concatenate(sd).T.copy(),
+        sph_r=np.concatenate(sr),
         albedo=np.zeros(0, np.float32),
     )
     skin = _drop_hidden(skin, model, left)
     pts, _ = skin_points(skin, rest, np.eye(3))
-    return dataclasses.replace(skin, albedo=skin_albedo(pts.T, base_albedo, salt).astype(np.float32))
+    return dataclasses.replace(
+        skin, albedo=skin_albedo(pts.T, base_albedo, salt).astype(np.float32)
+    )
 
 
 def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -234,12 +260,20 @@ def _drop_hidden(skin: HandSkin, model: HandModel, left: bool, margin_mm: float 
         start += n
     ks = keep[n_cap:]
     kc = keep[:n_cap]
-    return dataclasses.replace(skin, cap_slices=tuple(slices), cap_q=np.ascontiguousarray(skin.cap_q[:, kc]),
-                               cap_nq=np.ascontiguousarray(skin.cap_nq[:, kc]), sph_j=skin.sph_j[ks],
-                               sph_dir=np.ascontiguousarray(skin.sph_dir[:, ks]), sph_r=skin.sph_r[ks])
+    return dataclasses.replace(
+        skin,
+        cap_slices=tuple(slices),
+        cap_q=np.ascontiguousarray(skin.cap_q[:, kc]),
+        cap_nq=np.ascontiguousarray(skin.cap_nq[:, kc]),
+        sph_j=skin.sph_j[ks],
+        sph_dir=np.ascontiguousarray(skin.sph_dir[:, ks]),
+        sph_r=skin.sph_r[ks],
+    )
 
 
-def skin_points(skin: HandSkin, joints: np.ndarray, R_world_from_hand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def skin_points(
+    skin: HandSkin, joints: np.ndarray, R_world_from_hand: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Skin points and outward normals ``(3, M)`` (float32) of one frame from its joints ``(21, 3)``
     and hand rotation.
 
@@ -254,7 +288,9 @@ def skin_points(skin: HandSkin, joints: np.ndarray, R_world_from_hand: np.ndarra
     axis = joints[skin.cap_joints[:, 1]] - A
     d = axis / np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), 1e-9)
     lateral = R_world_from_hand[:, 1]
-    ref = np.where((np.abs(d @ lateral) > 0.95)[:, None], R_world_from_hand[:, 2][None], lateral[None])
+    ref = np.where(
+        (np.abs(d @ lateral) > 0.95)[:, None], R_world_from_hand[:, 2][None], lateral[None]
+    )
     e1 = ref - (np.einsum("ij,ij->i", ref, d))[:, None] * d
     e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
     e2 = np.cross(d, e1)

@@ -37,11 +37,20 @@ class Intrinsics:
 def intrinsics(config: SynthConfig) -> Intrinsics:
     """``fx = fy = focal_ratio * width``, principal point at the image centre (pixel centres at integers)."""
     f = config.focal_ratio * config.width_px
-    return Intrinsics(f, f, (config.width_px - 1) / 2.0, (config.height_px - 1) / 2.0,
-                      config.width_px, config.height_px)
+    return Intrinsics(
+        f,
+        f,
+        (config.width_px - 1) / 2.0,
+        (config.height_px - 1) / 2.0,
+        config.width_px,
+        config.height_px,
+    )
 
 
-def look_rotation(forward: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> np.ndarray:
+WORLD_UP = np.array([0.0, 0.0, 1.0])
+
+
+def look_rotation(forward: np.ndarray, up: np.ndarray = WORLD_UP) -> np.ndarray:
     """World-from-camera rotations ``(..., 3, 3)`` whose ``z`` axis is ``forward`` (no roll w.r.t. ``up``)."""
     f = forward / np.linalg.norm(forward, axis=-1, keepdims=True)
     right = np.cross(f, up)
@@ -65,7 +74,9 @@ def _axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     )
 
 
-def camera_poses(config: SynthConfig, head_mm: np.ndarray, gaze_mm: np.ndarray, roll_rad: np.ndarray) -> np.ndarray:
+def camera_poses(
+    config: SynthConfig, head_mm: np.ndarray, gaze_mm: np.ndarray, roll_rad: np.ndarray
+) -> np.ndarray:
     """``T_WorldFromCamera`` ``(2, T, 4, 4)`` of both views from the head centre, gaze point and roll."""
     R_head = look_rotation(gaze_mm - head_mm)
     R_head = R_head @ _axis_rotation(np.tile([0.0, 0.0, 1.0], (len(roll_rad), 1)), roll_rad)
@@ -73,7 +84,9 @@ def camera_poses(config: SynthConfig, head_mm: np.ndarray, gaze_mm: np.ndarray, 
     toe = np.deg2rad(config.toe_out_deg)
     for view, side in enumerate((-1.0, 1.0)):
         c, s = np.cos(side * toe), np.sin(side * toe)
-        R_toe = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])  # about the camera's down axis
+        R_toe = np.array(
+            [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]
+        )  # about the camera's down axis
         out[view, :, :3, :3] = R_head @ R_toe
         out[view, :, :3, 3] = head_mm + side * 0.5 * config.baseline_mm * R_head[:, :, 0]
         out[view, :, 3, 3] = 1.0

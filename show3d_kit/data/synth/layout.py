@@ -55,11 +55,18 @@ def calibration_doc(intr: Intrinsics, ann: Annotations, view: int) -> dict[str, 
     for f in range(T.shape[0]):
         M = np.round(T[f], 7)
         M[:3, 3] = np.round(T[f, :3, 3], 3)
-        by_index[str(f)] = {"T_WorldFromCamera": M.tolist(), "is_synthesized": bool(ann.synthesized[view, f])}
+        by_index[str(f)] = {
+            "T_WorldFromCamera": M.tolist(),
+            "is_synthesized": bool(ann.synthesized[view, f]),
+        }
     return {
         "DistortionModel": "PinholePlane",
-        "fx": intr.fx_px, "fy": intr.fy_px, "cx": intr.cx_px, "cy": intr.cy_px,
-        "ImageSizeX": intr.width_px, "ImageSizeY": intr.height_px,
+        "fx": intr.fx_px,
+        "fy": intr.fy_px,
+        "cx": intr.cx_px,
+        "cy": intr.cy_px,
+        "ImageSizeX": intr.width_px,
+        "ImageSizeY": intr.height_px,
         "T_WorldFromCamera_by_index": by_index,
     }
 
@@ -86,18 +93,25 @@ def hand_pose_doc(ann: Annotations) -> dict[str, Any]:
             if not ann.hand_present[h, f]:
                 continue
             lm = None if ann.landmarks_null[h, f] else _r(ann.landmarks_mm[h, f], 3)
-            poses[HAND_POSE_KEYS[hand]] = {"confidence": round(float(ann.hand_confidence[h, f]), 4),
-                                           "landmarks_3d_mm": lm}
+            poses[HAND_POSE_KEYS[hand]] = {
+                "confidence": round(float(ann.hand_confidence[h, f]), 4),
+                "landmarks_3d_mm": lm,
+            }
         out[str(f)] = {"hand_poses": poses}
     return out
 
 
-def write_annotations(root: Path, subject: str, scene: str, intr: Intrinsics, ann: Annotations) -> None:
+def write_annotations(
+    root: Path, subject: str, scene: str, intr: Intrinsics, ann: Annotations
+) -> None:
     """Every JSON file of one recording."""
     sdir = scene_dir(root, subject, scene)
     for view, name in enumerate(VIEWS):
         _dump(sdir / "camera_calibration" / f"{name}.json", calibration_doc(intr, ann, view))
-    _dump(sdir / "metadata" / "frame_info.json", {"fps": VIDEO_FPS, "num_frames": int(ann.messy.shape[0])})
+    _dump(
+        sdir / "metadata" / "frame_info.json",
+        {"fps": VIDEO_FPS, "num_frames": int(ann.messy.shape[0])},
+    )
     _dump(object_pose_path(root, subject, scene), object_pose_doc(ann))
     _dump(hand_pose_path(root, subject, scene), hand_pose_doc(ann))
 
@@ -111,7 +125,9 @@ class VideoPair:
         fourcc = cv2.VideoWriter_fourcc(*"mp4v")
         self._writers = []
         for name in VIEWS:
-            w = cv2.VideoWriter(str(sdir / f"{name}.mp4"), fourcc, float(VIDEO_FPS), (intr.width_px, intr.height_px))
+            w = cv2.VideoWriter(
+                str(sdir / f"{name}.mp4"), fourcc, float(VIDEO_FPS), (intr.width_px, intr.height_px)
+            )
             if not w.isOpened():
                 raise KitError("OpenCV cannot open an mp4v video writer", path=sdir / f"{name}.mp4")
             self._writers.append(w)

@@ -81,7 +81,10 @@ class Recording:
 def _subject_ids(rng: np.random.Generator, n: int) -> list[str]:
     out: list[str] = []
     while len(out) < n:
-        name = "".join(rng.choice(list(string.ascii_uppercase), size=3)) + f"{int(rng.integers(0, 1000)):03d}"
+        name = (
+            "".join(rng.choice(list(string.ascii_uppercase), size=3))
+            + f"{int(rng.integers(0, 1000)):03d}"
+        )
         if name not in out:
             out.append(name)
     return out
@@ -96,12 +99,16 @@ def load_meshes(aliases: tuple[str, ...], meshes_dir: Path | None) -> dict[str, 
         else:
             path = Path(meshes_dir) / f"{alias}.glb"
             if not path.is_file():
-                raise KitError(f"no mesh for object {alias!r} (expected {alias}.glb)", path=meshes_dir)
+                raise KitError(
+                    f"no mesh for object {alias!r} (expected {alias}.glb)", path=meshes_dir
+                )
             out[alias] = read_glb(path)
     return out
 
 
-def plan_mirror(config: SynthConfig, seed: int, meshes: dict[str, Mesh]) -> tuple[list[Recording], list[dict]]:
+def plan_mirror(
+    config: SynthConfig, seed: int, meshes: dict[str, Mesh]
+) -> tuple[list[Recording], list[dict]]:
     """Every recording's motion and annotations, with the inconsistencies applied; and their truth rows."""
     n_train, n_test = config.train_recordings, config.test_recordings
     root = np.random.SeedSequence(seed)
@@ -110,7 +117,9 @@ def plan_mirror(config: SynthConfig, seed: int, meshes: dict[str, Mesh]) -> tupl
     n_subjects = config.train_subjects + (1 if n_test else 0)
     subjects = _subject_ids(rng, n_subjects)
     models = [make_hand_model(rng, config.hand_scale_spread) for _ in subjects]
-    hand_pairs = [(m, m) for m in models]  # one subject, one hand size (the left hand is its mirror)
+    hand_pairs = [
+        (m, m) for m in models
+    ]  # one subject, one hand size (the left hand is its mirror)
     tones = rng.uniform(0.5, 0.72, size=n_subjects)
     n_obj = len(config.objects)
     recordings: list[Recording] = []
@@ -130,30 +139,55 @@ def plan_mirror(config: SynthConfig, seed: int, meshes: dict[str, Mesh]) -> tupl
                 scenes_seen.add((subjects[s], scene))
                 break
         motion_ss, messy_ss, render_ss = rec_ss[r].spawn(3)
-        truth = make_recording(config, alias, action, meshes[alias], hand_pairs[s], np.random.default_rng(motion_ss))
+        truth = make_recording(
+            config, alias, action, meshes[alias], hand_pairs[s], np.random.default_rng(motion_ss)
+        )
         messy_rng = np.random.default_rng(messy_ss)
-        ann = clean_annotations(truth, bool(messy_rng.random() < config.t_column_fraction), messy_rng)
+        ann = clean_annotations(
+            truth, bool(messy_rng.random() < config.t_column_fraction), messy_rng
+        )
         add_messy(ann, config, messy_rng)
-        recordings.append(Recording(r, subjects[s], scene, alias, is_test, truth, ann, hand_pairs[s],
-                                    float(tones[s]), render_ss))
+        recordings.append(
+            Recording(
+                r,
+                subjects[s],
+                scene,
+                alias,
+                is_test,
+                truth,
+                ann,
+                hand_pairs[s],
+                float(tones[s]),
+                render_ss,
+            )
+        )
     # inconsistencies, on training recordings only (the test subject's labels stay as tracked)
     train = [rec for rec in recordings if not rec.is_test]
     sampled_targets = sum(
-        int(has_target(rec.ann, f).any()) for rec in train for f in range(0, rec.truth.n_frames, config.test_stride)
+        int(has_target(rec.ann, f).any())
+        for rec in train
+        for f in range(0, rec.truth.n_frames, config.test_stride)
     )
-    per_kind = max(config.inconsistencies_min_per_kind,
-                   math.ceil(config.inconsistency_rate * sampled_targets / len(KINDS)))
+    per_kind = max(
+        config.inconsistencies_min_per_kind,
+        math.ceil(config.inconsistency_rate * sampled_targets / len(KINDS)),
+    )
     candidates = {rec.index: eligible_frames(rec.ann, config) for rec in train}
     picks = plan_inconsistencies(candidates, per_kind, config, rng)
     truth_rows = []
     for r, frame, kind in sorted(picks):
         rec = recordings[r]
         scope = apply_inconsistency(rec.ann, frame, kind, rng)
-        truth_rows.append({
-            "sample_id": make_sample_id(rec.subject_id, rec.scene_id, frame),
-            "subject_id": rec.subject_id, "scene_id": rec.scene_id, "frame_index": int(frame),
-            "scope": scope, "kind": kind,
-        })
+        truth_rows.append(
+            {
+                "sample_id": make_sample_id(rec.subject_id, rec.scene_id, frame),
+                "subject_id": rec.subject_id,
+                "scene_id": rec.scene_id,
+                "frame_index": int(frame),
+                "scope": scope,
+                "kind": kind,
+            }
+        )
     return recordings, truth_rows
 
 
@@ -168,10 +202,18 @@ def _render_recording(args: tuple[Recording, SynthConfig, Path]) -> int:
     assert _TABLE is not None
     intr = intrinsics(config)
     surf_ss, noise_ss = rec.render_seed.spawn(2)
-    surf = make_surfaces(config, _MESHES[rec.alias], rec.hands, rec.skin_tone, 1000 + rec.index,
-                         np.random.default_rng(surf_ss))
+    surf = make_surfaces(
+        config,
+        _MESHES[rec.alias],
+        rec.hands,
+        rec.skin_tone,
+        1000 + rec.index,
+        np.random.default_rng(surf_ss),
+    )
     noise_rng = np.random.default_rng(noise_ss)
-    noise_bank = noise_rng.normal(0.0, config.noise_sigma, size=(16, intr.height_px, intr.width_px)).astype(np.float32)
+    noise_bank = noise_rng.normal(
+        0.0, config.noise_sigma, size=(16, intr.height_px, intr.width_px)
+    ).astype(np.float32)
     background = Background(intr, _TABLE)
     videos = VideoPair(root, rec.subject_id, rec.scene_id, intr)
     try:
@@ -189,11 +231,21 @@ def _render_recording(args: tuple[Recording, SynthConfig, Path]) -> int:
 
 
 def _write_jsonl(path: Path, rows: list[dict]) -> None:
-    path.write_text("".join(json.dumps(row, sort_keys=True) + "\n" for row in rows), encoding="utf-8")
+    path.write_text(
+        "".join(json.dumps(row, sort_keys=True) + "\n" for row in rows), encoding="utf-8"
+    )
 
 
-def generate_mirror(out_dir: str | Path, config: SynthConfig, seed: int, meshes_dir: str | Path | None = None, *,
-                    force: bool = False, workers: int = 1, progress: bool = True) -> dict[str, Any]:
+def generate_mirror(
+    out_dir: str | Path,
+    config: SynthConfig,
+    seed: int,
+    meshes_dir: str | Path | None = None,
+    *,
+    force: bool = False,
+    workers: int = 1,
+    progress: bool = True,
+) -> dict[str, Any]:
     """Write the synthetic mirror to ``out_dir`` (see the module docstring); returns a summary.
 
     ``workers`` > 1 renders recordings in parallel processes (same output).
@@ -202,7 +254,9 @@ def generate_mirror(out_dir: str | Path, config: SynthConfig, seed: int, meshes_
     start = time.perf_counter()
     out_dir = Path(out_dir)
     if out_dir.exists() and any(out_dir.iterdir()) and not force:
-        raise KitError("output folder exists and is not empty (use --force to replace it)", path=out_dir)
+        raise KitError(
+            "output folder exists and is not empty (use --force to replace it)", path=out_dir
+        )
     meshes = load_meshes(config.objects, Path(meshes_dir) if meshes_dir is not None else None)
     recordings, truth_rows = plan_mirror(config, seed, meshes)
     _TABLE = TableTexture(np.random.default_rng(np.random.SeedSequence([seed, 7])))
@@ -227,21 +281,44 @@ def generate_mirror(out_dir: str | Path, config: SynthConfig, seed: int, meshes_
                 write_glb(objects_dir / f"{alias}.glb", mesh.vertices_mm, mesh.faces)
             else:
                 shutil.copyfile(Path(meshes_dir) / f"{alias}.glb", objects_dir / f"{alias}.glb")
-        _write_jsonl(tmp / TRAIN_MANIFEST, [
-            {"object_alias": rec.alias, "scene_id": rec.scene_id, "subject_id": rec.subject_id}
-            for rec in recordings if not rec.is_test
-        ])
-        _write_jsonl(tmp / TEST_MANIFEST, [
-            {"frame_index": f, "object_alias": rec.alias, "sample_id": make_sample_id(rec.subject_id, rec.scene_id, f),
-             "scene_id": rec.scene_id, "subject_id": rec.subject_id}
-            for rec in recordings if rec.is_test for f in range(0, rec.truth.n_frames, config.test_stride)
-        ])
-        truth_doc = {"seed": int(seed), "config": _jsonable(to_dict(config)), "inconsistencies": truth_rows}
-        (tmp / TRUTH_FILE).write_text(json.dumps(truth_doc, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+        _write_jsonl(
+            tmp / TRAIN_MANIFEST,
+            [
+                {"object_alias": rec.alias, "scene_id": rec.scene_id, "subject_id": rec.subject_id}
+                for rec in recordings
+                if not rec.is_test
+            ],
+        )
+        _write_jsonl(
+            tmp / TEST_MANIFEST,
+            [
+                {
+                    "frame_index": f,
+                    "object_alias": rec.alias,
+                    "sample_id": make_sample_id(rec.subject_id, rec.scene_id, f),
+                    "scene_id": rec.scene_id,
+                    "subject_id": rec.subject_id,
+                }
+                for rec in recordings
+                if rec.is_test
+                for f in range(0, rec.truth.n_frames, config.test_stride)
+            ],
+        )
+        truth_doc = {
+            "seed": int(seed),
+            "config": _jsonable(to_dict(config)),
+            "inconsistencies": truth_rows,
+        }
+        (tmp / TRUTH_FILE).write_text(
+            json.dumps(truth_doc, indent=1, sort_keys=True) + "\n", encoding="utf-8"
+        )
     per_kind = {kind: sum(1 for row in truth_rows if row["kind"] == kind) for kind in KINDS}
     train = [rec for rec in recordings if not rec.is_test]
-    sampled_targets = sum(int(has_target(rec.ann, f).any()) for rec in train
-                          for f in range(0, rec.truth.n_frames, config.test_stride))
+    sampled_targets = sum(
+        int(has_target(rec.ann, f).any())
+        for rec in train
+        for f in range(0, rec.truth.n_frames, config.test_stride)
+    )
     return {
         "out": str(out_dir),
         "seed": int(seed),

@@ -46,7 +46,9 @@ def ease(x: np.ndarray) -> np.ndarray:
     return 0.5 - 0.5 * np.cos(np.pi * np.clip(x, 0.0, 1.0))
 
 
-def smooth_noise(rng: np.random.Generator, n: int, dims: int, amplitude: float, fps: float) -> np.ndarray:
+def smooth_noise(
+    rng: np.random.Generator, n: int, dims: int, amplitude: float, fps: float
+) -> np.ndarray:
     """``(n, dims)`` sum of three random sinusoids per dimension (0.1 to 0.8 Hz), peak about ``amplitude``."""
     t = np.arange(n) / fps
     out = np.zeros((n, dims))
@@ -69,7 +71,9 @@ def _rot_z(angle: float) -> np.ndarray:
     return Rotation.from_rotvec([0.0, 0.0, angle]).as_matrix()
 
 
-def _keyframes(times: list[float], Rs: list[np.ndarray], ts: list[np.ndarray], n: int) -> tuple[np.ndarray, np.ndarray]:
+def _keyframes(
+    times: list[float], Rs: list[np.ndarray], ts: list[np.ndarray], n: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Per-frame (R, t) eased between keyframes at frame times ``times`` (held outside)."""
     f = np.arange(n, dtype=np.float64)
     R_out = np.zeros((n, 3, 3))
@@ -90,8 +94,16 @@ def _rest_height(vertices_mm: np.ndarray, R: np.ndarray) -> float:
     return float(-(vertices_mm @ R.T)[:, 2].min())
 
 
-def _fit_grasp(model: HandModel, left: bool, flex: np.ndarray, R_hand: np.ndarray, palm_start: np.ndarray,
-               approach: np.ndarray, tree: cKDTree, gap_mm: float) -> np.ndarray:
+def _fit_grasp(
+    model: HandModel,
+    left: bool,
+    flex: np.ndarray,
+    R_hand: np.ndarray,
+    palm_start: np.ndarray,
+    approach: np.ndarray,
+    tree: cKDTree,
+    gap_mm: float,
+) -> np.ndarray:
     """Wrist position: slide the hand along ``approach`` until its nearest joint is ``gap_mm`` from a vertex."""
     local = joints_local(model, flex[None], left)[0]
     wrist = palm_start - R_hand @ local[PALM_CENTER]
@@ -105,8 +117,14 @@ def _fit_grasp(model: HandModel, left: bool, flex: np.ndarray, R_hand: np.ndarra
     return wrist
 
 
-def make_recording(config: SynthConfig, alias: str, action: str, mesh: Mesh, hands: tuple[HandModel, HandModel],
-                   rng: np.random.Generator) -> RecordingTruth:
+def make_recording(
+    config: SynthConfig,
+    alias: str,
+    action: str,
+    mesh: Mesh,
+    hands: tuple[HandModel, HandModel],
+    rng: np.random.Generator,
+) -> RecordingTruth:
     """Draw the motion of one recording (see the module docstring)."""
     n = config.frames_per_recording
     fps = 60.0
@@ -115,9 +133,9 @@ def make_recording(config: SynthConfig, alias: str, action: str, mesh: Mesh, han
     R0 = _rot_z(rng.uniform(-np.pi, np.pi)) @ rest_rotation(alias)
     t0 = np.array([rng.uniform(-50.0, 50.0), rng.uniform(300.0, 360.0), _rest_height(v, R0)])
     jitter = rng.uniform(-0.025, 0.025, size=7) * n
-    k_app, k_close, k_up, k_hold, k_down, k_open, k_away = (
-        np.array([0.20, 0.28, 0.42, 0.58, 0.72, 0.78, 0.95]) * n + np.sort(jitter)
-    )
+    k_app, k_close, k_up, k_hold, k_down, k_open, k_away = np.array(
+        [0.20, 0.28, 0.42, 0.58, 0.72, 0.78, 0.95]
+    ) * n + np.sort(jitter)
     lift = np.array([rng.uniform(-30, 30), rng.uniform(-50, 0), rng.uniform(80.0, 140.0)])
     turn1 = Rotation.from_rotvec(rng.normal(size=3) * np.deg2rad(12.0)).as_matrix()
     turn2 = np.eye(3)
@@ -125,9 +143,13 @@ def make_recording(config: SynthConfig, alias: str, action: str, mesh: Mesh, han
     t_end = t0.copy()
     if action == "inspecting":
         ax = rng.normal(size=3)
-        turn1 = Rotation.from_rotvec(ax / np.linalg.norm(ax) * np.deg2rad(rng.uniform(35, 60))).as_matrix()
+        turn1 = Rotation.from_rotvec(
+            ax / np.linalg.norm(ax) * np.deg2rad(rng.uniform(35, 60))
+        ).as_matrix()
         ax2 = rng.normal(size=3)
-        turn2 = Rotation.from_rotvec(ax2 / np.linalg.norm(ax2) * np.deg2rad(rng.uniform(20, 40))).as_matrix()
+        turn2 = Rotation.from_rotvec(
+            ax2 / np.linalg.norm(ax2) * np.deg2rad(rng.uniform(20, 40))
+        ).as_matrix()
     elif action == "moving-around":
         lift[:2] += rng.uniform(-80, 80, size=2)
         t_end[:2] += rng.uniform(-90, 90, size=2)
@@ -153,8 +175,15 @@ def make_recording(config: SynthConfig, alias: str, action: str, mesh: Mesh, han
         psi = np.deg2rad(rng.uniform(10.0, 35.0))
         fwd = np.array([-side * np.sin(psi), np.cos(psi), -0.15])
         rest_R.append(_frame(fwd, up))
-        rest_p.append(np.array([t0[0] + side * rng.uniform(150, 200), t0[1] - rng.uniform(110, 160),
-                                rng.uniform(45, 85)]))
+        rest_p.append(
+            np.array(
+                [
+                    t0[0] + side * rng.uniform(150, 200),
+                    t0[1] - rng.uniform(110, 160),
+                    rng.uniform(45, 85),
+                ]
+            )
+        )
     # --- the active hand's grasp, in the object's rest pose -------------------
     left = active == LEFT
     model = hands[active]
@@ -184,7 +213,9 @@ def make_recording(config: SynthConfig, alias: str, action: str, mesh: Mesh, han
         R_g = np.stack([np.cross(y_h, z_h), y_h, z_h], axis=-1)
         height = t0[2] + rng.uniform(-0.15, 0.2) * 2 * t0[2]
         palm_start = np.array([t0[0], t0[1], height]) - approach * 150.0
-    wrist_g = _fit_grasp(model, left, grasp_flex, R_g, palm_start, approach, tree0, rng.uniform(5.0, 11.0))
+    wrist_g = _fit_grasp(
+        model, left, grasp_flex, R_g, palm_start, approach, tree0, rng.uniform(5.0, 11.0)
+    )
     T_obj_hand = np.eye(4)
     T_obj_hand[:3, :3] = R0.T @ R_g
     T_obj_hand[:3, 3] = R0.T @ (wrist_g - t0)
@@ -198,21 +229,29 @@ def make_recording(config: SynthConfig, alias: str, action: str, mesh: Mesh, han
     attached_p = np.einsum("tij,j->ti", R_obj, T_obj_hand[:3, 3]) + t_obj
     rest2_p = rest_p[active] + rng.uniform(-40, 40, size=3) * np.array([1, 1, 0.3])
     R_a, p_a = _keyframes([0.0, k_app], [rest_R[active], R_g], [rest_p[active], wrist_g], n)
-    R_b, p_b = _keyframes([k_open, k_away], [attached_R[-1], rest_R[active]], [attached_p[-1], rest2_p], n)
+    R_b, p_b = _keyframes(
+        [k_open, k_away], [attached_R[-1], rest_R[active]], [attached_p[-1], rest2_p], n
+    )
     arc_a = 45.0 * np.sin(np.pi * np.clip(f / k_app, 0, 1))
     arc_b = 45.0 * np.sin(np.pi * np.clip((f - k_open) / (k_away - k_open), 0, 1))
     p_a[:, 2] += arc_a
     p_b[:, 2] += arc_b
     phase_a = f < k_close
     phase_b = f >= k_open
-    phase_h = ~phase_a & ~phase_b
-    hand_R[active] = np.where(phase_a[:, None, None], R_a, np.where(phase_b[:, None, None], R_b, attached_R))
+    hand_R[active] = np.where(
+        phase_a[:, None, None], R_a, np.where(phase_b[:, None, None], R_b, attached_R)
+    )
     hand_p[active] = np.where(phase_a[:, None], p_a, np.where(phase_b[:, None], p_b, attached_p))
     idle_flex = rng.uniform(0.15, 0.35, size=5)
     open_w = ease((f - 0.5 * k_app) / (0.5 * k_app)) * (1.0 - ease((f - k_app) / (k_close - k_app)))
-    close_w = ease((f - k_app) / (k_close - k_app)) * (1.0 - ease((f - k_open) / (0.5 * (k_away - k_open))))
-    flex[active] = (idle_flex[None] * (1.0 - open_w - close_w)[:, None] + 0.05 * open_w[:, None]
-                    + grasp_flex[None] * close_w[:, None])
+    close_w = ease((f - k_app) / (k_close - k_app)) * (
+        1.0 - ease((f - k_open) / (0.5 * (k_away - k_open)))
+    )
+    flex[active] = (
+        idle_flex[None] * (1.0 - open_w - close_w)[:, None]
+        + 0.05 * open_w[:, None]
+        + grasp_flex[None] * close_w[:, None]
+    )
     # the idle hand: drifts, sometimes reaches towards the object and back
     other = 1 - active
     reach = rng.uniform(0.1, 0.5) if action != "pick-up-put-down" else rng.uniform(0.0, 0.25)
@@ -245,5 +284,12 @@ def make_recording(config: SynthConfig, alias: str, action: str, mesh: Mesh, han
         lagged[i] = 0.88 * lagged[i - 1] + 0.12 * gaze[i]
     roll = np.deg2rad(smooth_noise(rng, n, 1, 3.0, fps)[:, 0])
     T_cam = camera_poses(config, head, lagged, roll)
-    return RecordingTruth(n_frames=n, R_obj=R_obj, t_obj_mm=t_obj, hand_R=hand_R, joints_mm=joints,
-                          T_world_from_cam=T_cam, active_hand=active)
+    return RecordingTruth(
+        n_frames=n,
+        R_obj=R_obj,
+        t_obj_mm=t_obj,
+        hand_R=hand_R,
+        joints_mm=joints,
+        T_world_from_cam=T_cam,
+        active_hand=active,
+    )

@@ -28,7 +28,9 @@ def _grid_faces(nu: int, nv: int, wrap_u: bool, wrap_v: bool) -> np.ndarray:
     b = ((iu + 1) % nu) * nv + iv
     c = ((iu + 1) % nu) * nv + (iv + 1) % nv
     d = iu * nv + (iv + 1) % nv
-    return np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    return np.concatenate(
+        [np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)]
+    )
 
 
 def _resample_profile(profile: list[tuple[float, float]], n: int) -> np.ndarray:
@@ -45,7 +47,12 @@ def lathe(profile: list[tuple[float, float]], n_around: int, n_profile: int) -> 
     ang = np.linspace(0.0, 2.0 * np.pi, n_around, endpoint=False)
     r, z = rz[:, 0], rz[:, 1]
     v = np.stack(
-        [np.cos(ang)[:, None] * r[None], np.sin(ang)[:, None] * r[None], np.broadcast_to(z, (n_around, len(z)))], -1
+        [
+            np.cos(ang)[:, None] * r[None],
+            np.sin(ang)[:, None] * r[None],
+            np.broadcast_to(z, (n_around, len(z))),
+        ],
+        -1,
     ).reshape(-1, 3)
     faces = _grid_faces(n_around, n_profile, wrap_u=True, wrap_v=False)
     return Mesh(vertices_mm=v, faces=faces[:, ::-1].copy())
@@ -74,7 +81,9 @@ def box(size_mm: tuple[float, float, float], n: int) -> Mesh:
     return Mesh(vertices_mm=np.concatenate(verts), faces=np.concatenate(faces))
 
 
-def torus(major_mm: float, minor_mm: float, n_major: int, n_minor: int, arc: float = 2.0 * np.pi) -> Mesh:
+def torus(
+    major_mm: float, minor_mm: float, n_major: int, n_minor: int, arc: float = 2.0 * np.pi
+) -> Mesh:
     """A torus (or a section of one, ``arc`` radians) about z in the xy plane."""
     full = arc >= 2.0 * np.pi - 1e-9
     u = np.linspace(0.0, arc, n_major, endpoint=not full)
@@ -120,25 +129,52 @@ def _build(alias: str) -> Mesh:
         body = lathe(_cylinder_profile(41.0, 96.0), 40, 34)
         handle = torus(27.0, 7.0, 20, 10, arc=np.pi)
         # the half-torus in the xz plane, its ends on the body's side
-        return _union((body, _I, _O), (handle, _rot_x(90.0) @ _rot_z(-90.0), np.array([38.0, 0.0, 0.0])))
+        return _union(
+            (body, _I, _O), (handle, _rot_x(90.0) @ _rot_z(-90.0), np.array([38.0, 0.0, 0.0]))
+        )
     if alias == "cansoup":
-        return lathe([(0.0, -51.0), (31.0, -51.0), (34.0, -47.0), (34.0, 47.0), (31.0, 51.0), (0.0, 51.0)], 40, 36)
+        return lathe(
+            [(0.0, -51.0), (31.0, -51.0), (34.0, -47.0), (34.0, 47.0), (31.0, 51.0), (0.0, 51.0)],
+            40,
+            36,
+        )
     if alias == "keyboard":
         return box((240.0, 90.0, 24.0), 20)
     if alias == "milk":
         return box((70.0, 70.0, 190.0), 16)
     if alias == "mustard":
         return lathe(
-            [(0.0, -92.0), (30.0, -92.0), (31.0, 30.0), (22.0, 58.0), (11.0, 66.0), (11.0, 84.0), (6.0, 92.0), (0.0, 92.0)],
-            36, 48,
+            [
+                (0.0, -92.0),
+                (30.0, -92.0),
+                (31.0, 30.0),
+                (22.0, 58.0),
+                (11.0, 66.0),
+                (11.0, 84.0),
+                (6.0, 92.0),
+                (0.0, 92.0),
+            ],
+            36,
+            48,
         )
     if alias == "dumbbell":
         return lathe(
-            [(0.0, -100.0), (34.0, -100.0), (36.0, -55.0), (14.0, -52.0), (13.0, 52.0), (36.0, 55.0), (34.0, 100.0),
-             (0.0, 100.0)],
-            32, 56,
+            [
+                (0.0, -100.0),
+                (34.0, -100.0),
+                (36.0, -55.0),
+                (14.0, -52.0),
+                (13.0, 52.0),
+                (36.0, 55.0),
+                (34.0, 100.0),
+                (0.0, 100.0),
+            ],
+            32,
+            56,
         )
-    raise KitError(f"no procedural mesh for object alias {alias!r}; known: {', '.join(PROCEDURAL_ALIASES)}")
+    raise KitError(
+        f"no procedural mesh for object alias {alias!r}; known: {', '.join(PROCEDURAL_ALIASES)}"
+    )
 
 
 PROCEDURAL_ALIASES: tuple[str, ...] = ("mug", "cansoup", "keyboard", "milk", "mustard", "dumbbell")
@@ -170,7 +206,9 @@ class SurfaceSamples:
     cull: bool  # whether normals are reliable enough for back-face culling
 
 
-def sample_mesh(mesh: Mesh, spacing_mm: float, salt: int, rng: np.random.Generator) -> SurfaceSamples:
+def sample_mesh(
+    mesh: Mesh, spacing_mm: float, salt: int, rng: np.random.Generator
+) -> SurfaceSamples:
     """About ``area / spacing^2`` points spread over the triangles by area; flat normals.
 
     Normals are oriented outwards by the sign of the enclosed volume; they are
@@ -194,4 +232,6 @@ def sample_mesh(mesh: Mesh, spacing_mm: float, salt: int, rng: np.random.Generat
     w0, w1, w2 = 1.0 - s, s * (1.0 - r2), s * r2
     pts = w0[:, None] * a[tri] + w1[:, None] * b[tri] + w2[:, None] * c[tri]
     nrm = sign * cross[tri] / np.maximum(area2[tri], 1e-12)[:, None]
-    return SurfaceSamples(points=pts, normals=nrm, albedo=object_albedo(pts, salt).astype(np.float32), cull=closed)
+    return SurfaceSamples(
+        points=pts, normals=nrm, albedo=object_albedo(pts, salt).astype(np.float32), cull=closed
+    )

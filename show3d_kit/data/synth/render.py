@@ -74,17 +74,30 @@ class TableTexture:
     def __init__(self, rng: np.random.Generator):
         w = int((self.X_RANGE_MM[1] - self.X_RANGE_MM[0]) / self.CELL_MM)
         h = int((self.Y_RANGE_MM[1] - self.Y_RANGE_MM[0]) / self.CELL_MM)
-        blot = cv2.resize(rng.random((h // 28, w // 28)).astype(np.float32), (w, h), interpolation=cv2.INTER_CUBIC)
-        grain = cv2.resize(rng.random((h // 2, w // 40)).astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
-        fine = cv2.resize(rng.random((h // 3, w // 3)).astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
-        self.albedo = np.clip(0.16 + 0.2 * blot + 0.1 * grain + 0.06 * fine, 0.0, 1.0).astype(np.float32)
+        blot = cv2.resize(
+            rng.random((h // 28, w // 28)).astype(np.float32), (w, h), interpolation=cv2.INTER_CUBIC
+        )
+        grain = cv2.resize(
+            rng.random((h // 2, w // 40)).astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR
+        )
+        fine = cv2.resize(
+            rng.random((h // 3, w // 3)).astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR
+        )
+        self.albedo = np.clip(0.16 + 0.2 * blot + 0.1 * grain + 0.06 * fine, 0.0, 1.0).astype(
+            np.float32
+        )
 
     def lookup(self, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
         """Bilinear albedo at world points on the table (edge values outside the map)."""
         mx = ((x_mm - self.X_RANGE_MM[0]) / self.CELL_MM - 0.5).astype(np.float32)
         my = ((y_mm - self.Y_RANGE_MM[0]) / self.CELL_MM - 0.5).astype(np.float32)
-        out = cv2.remap(self.albedo, mx.reshape(1, -1), my.reshape(1, -1), cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_REPLICATE)
+        out = cv2.remap(
+            self.albedo,
+            mx.reshape(1, -1),
+            my.reshape(1, -1),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
         return out.reshape(-1)
 
 
@@ -92,8 +105,12 @@ class Background:
     """The table plane and the wall behind it, rendered per camera pose."""
 
     def __init__(self, intr: Intrinsics, table: TableTexture):
-        u, v = np.meshgrid(np.arange(intr.width_px, dtype=np.float32), np.arange(intr.height_px, dtype=np.float32))
-        self._rx = ((u - intr.cx_px) / intr.fx_px).reshape(-1)  # rays (rx, ry, 1) in the camera frame
+        u, v = np.meshgrid(
+            np.arange(intr.width_px, dtype=np.float32), np.arange(intr.height_px, dtype=np.float32)
+        )
+        self._rx = ((u - intr.cx_px) / intr.fx_px).reshape(
+            -1
+        )  # rays (rx, ry, 1) in the camera frame
         self._ry = ((v - intr.cy_px) / intr.fy_px).reshape(-1)
         self._table = table
         self._table_shade = np.float32(255.0 * (_AMBIENT + (1.0 - _AMBIENT) * _LIGHT[2]))
@@ -114,7 +131,9 @@ class Background:
         grey = np.empty(len(rx), np.float32)
         tt = t[table]
         depth[table] = tt
-        grey[table] = self._table_shade * self._table.lookup(c[0] + tt * dx[table], c[1] + tt * dy[table])
+        grey[table] = self._table_shade * self._table.lookup(
+            c[0] + tt * dx[table], c[1] + tt * dy[table]
+        )
         wall = ~table
         if wall.any():
             wx, wy, wz = dx[wall], dy[wall], dz[wall]
@@ -151,7 +170,14 @@ def _fill_holes(key: np.ndarray, height: int, width: int) -> np.ndarray:
     if len(cand_y) == 0:
         return key
     pad = np.pad(img, 1, mode="edge")
-    neigh = np.stack([pad[cand_y + 1 + dy, cand_x + 1 + dx] for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx])
+    neigh = np.stack(
+        [
+            pad[cand_y + 1 + dy, cand_x + 1 + dx]
+            for dy in (-1, 0, 1)
+            for dx in (-1, 0, 1)
+            if dy or dx
+        ]
+    )
     d0 = depth[cand_y, cand_x]
     nd = (neigh >> np.uint64(16)).astype(np.float32) / _DEPTH_SCALE
     hole = (nd < d0[None] - np.maximum(30.0, 0.1 * d0[None])).sum(0) >= 6
@@ -160,8 +186,13 @@ def _fill_holes(key: np.ndarray, height: int, width: int) -> np.ndarray:
     return out.reshape(-1)
 
 
-def render_view(frame: FramePoints, T_world_from_cam: np.ndarray, intr: Intrinsics, background_key: np.ndarray,
-                noise: np.ndarray | None = None) -> RenderedView:
+def render_view(
+    frame: FramePoints,
+    T_world_from_cam: np.ndarray,
+    intr: Intrinsics,
+    background_key: np.ndarray,
+    noise: np.ndarray | None = None,
+) -> RenderedView:
     """Render one view; ``noise`` (H, W) float grey levels is added to the image (not to depth)."""
     R = T_world_from_cam[:3, :3].astype(np.float32)
     c = T_world_from_cam[:3, 3].astype(np.float32)

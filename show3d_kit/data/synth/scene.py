@@ -37,19 +37,33 @@ class SceneSurfaces:
     cullable: np.ndarray  # (No + Nleft + Nright,) bool
 
 
-def make_surfaces(config: SynthConfig, mesh: Mesh, hands: tuple[HandModel, HandModel], skin_tone: float,
-                  salt: int, rng: np.random.Generator) -> SceneSurfaces:
+def make_surfaces(
+    config: SynthConfig,
+    mesh: Mesh,
+    hands: tuple[HandModel, HandModel],
+    skin_tone: float,
+    salt: int,
+    rng: np.random.Generator,
+) -> SceneSurfaces:
     spacing = sample_spacing_mm(config)
     obj = sample_mesh(mesh, spacing, salt, rng)
-    skins = tuple(make_skin(hands[h], h == 0, spacing, skin_tone, salt + 100 + h, rng) for h in (0, 1))
+    skins = tuple(
+        make_skin(hands[h], h == 0, spacing, skin_tone, salt + 100 + h, rng) for h in (0, 1)
+    )
     n_obj, n_left, n_right = len(obj.points), skins[0].size, skins[1].size
     return SceneSurfaces(
-        obj=obj, skins=skins,  # type: ignore[arg-type]
+        obj=obj,
+        skins=skins,  # type: ignore[arg-type]
         obj_points_t=np.ascontiguousarray(obj.points.T, dtype=np.float32),
         obj_normals_t=np.ascontiguousarray(obj.normals.T, dtype=np.float32),
         albedo=np.concatenate([obj.albedo, skins[0].albedo, skins[1].albedo]),
-        labels=np.concatenate([np.full(n_obj, OBJECT, np.uint8), np.full(n_left, LEFT_HAND, np.uint8),
-                               np.full(n_right, RIGHT_HAND, np.uint8)]),
+        labels=np.concatenate(
+            [
+                np.full(n_obj, OBJECT, np.uint8),
+                np.full(n_left, LEFT_HAND, np.uint8),
+                np.full(n_right, RIGHT_HAND, np.uint8),
+            ]
+        ),
         cullable=np.concatenate([np.full(n_obj, obj.cull), np.ones(n_left + n_right, bool)]),
     )
 
@@ -64,5 +78,10 @@ def frame_points(surf: SceneSurfaces, truth: RecordingTruth, frame: int) -> Fram
         pts.append(p)
         nrm.append(n)
     normals = np.concatenate(nrm, axis=1)
-    return FramePoints(points_mm=np.concatenate(pts, axis=1), normals=normals, grey=shade(surf.albedo, normals),
-                       label=surf.labels, cullable=surf.cullable)
+    return FramePoints(
+        points_mm=np.concatenate(pts, axis=1),
+        normals=normals,
+        grey=shade(surf.albedo, normals),
+        label=surf.labels,
+        cullable=surf.cullable,
+    )
