@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from show3d_kit.data.glb import read_glb
-from show3d_kit.data.labels import MeshIndex, fields_brute_force, fields_indexed
+from show3d_kit.data.label_rule import MeshIndex, fields_brute_force, fields_indexed
 from show3d_kit.data.schema import read_manifest, stack_column
 
 SHARED_OBJECTS = Path(__file__).resolve().parents[2] / "shared" / "show3d-official" / "objects"

@@ -15,7 +15,7 @@ from show3d_kit.cli.main import cli
 from show3d_kit.constants import make_sample_id
 from show3d_kit.data.schema import write_manifest
 from show3d_kit.evaluation.evaluate import evaluate
-from show3d_kit.evaluation.labels import read_labels, write_labels
+from show3d_kit.evaluation.reference_labels import read_labels, write_labels
 from show3d_kit.submission.jsonl import write_rows
 from show3d_kit.submission.predfile import write_predictions
 

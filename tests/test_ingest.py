@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from show3d_kit.data import labels as L
+from show3d_kit.data import label_rule as L
 from show3d_kit.data.ingest import ingest
 from show3d_kit.data.mirror import read_calibration, read_hand_poses, read_object_poses
 from show3d_kit.data.schema import read_manifest, stack_column

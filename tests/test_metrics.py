@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from show3d_kit.evaluation.evaluate import score
-from show3d_kit.evaluation.labels import LabelSet
 from show3d_kit.evaluation.metrics import field_metrics, joint_errors_mm, temporal_acc_sums
+from show3d_kit.evaluation.reference_labels import LabelSet
 from show3d_kit.submission.predfile import make_predictions
 
 SCENE = "mug_drinking_ab12"

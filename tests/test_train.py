@@ -481,8 +481,12 @@ def test_predict_rotates_to_world_for_every_row_without_labels(tmp_path: Path) -
         )
     )
     is1 = (df["object_alias"] == "obj1").to_numpy()
-    np.testing.assert_allclose(mixed.left_to_object_mm[~is1], preds.left_to_object_mm[~is1])
-    assert not np.allclose(mixed.left_to_object_mm[is1], preds.left_to_object_mm[is1])
+    # Same model, other batch composition: equal up to float32 rounding (1e-6 mm seen here),
+    # while the expert's rows differ by far more than that.
+    np.testing.assert_allclose(
+        mixed.left_to_object_mm[~is1], preds.left_to_object_mm[~is1], rtol=0, atol=1e-4
+    )
+    assert not np.allclose(mixed.left_to_object_mm[is1], preds.left_to_object_mm[is1], atol=1e-2)
 
 
 def _cli(*args: str):

@@ -82,7 +82,7 @@ def evaluate_cmd(
 def labels_cmd(manifest: Path, out: Path) -> None:
     """Read a labelled parquet MANIFEST; write the official reference labels (labels.jsonl):
     one line per frame with a target, null for a hand without one, numbers that round-trip."""
-    from show3d_kit.evaluation.labels import write_labels
+    from show3d_kit.evaluation.reference_labels import write_labels
 
     counts = write_labels(manifest, out)
     click.echo(

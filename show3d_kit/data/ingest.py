@@ -2,7 +2,7 @@
 
 One row per sampled frame (schema: :mod:`show3d_kit.data.schema`), with both
 views' calibration, the annotations as given, and the labels built by the
-official rule (:mod:`show3d_kit.data.labels`):
+official rule (:mod:`show3d_kit.data.label_rule`):
 
 - a frame untracked under the view rule (``headset0``: headset0's
   ``is_synthesized``, as the starter kit's ``labels.jsonl``; ``both``: either
@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from show3d_kit.constants import HANDS, NUM_JOINTS, VIDEO_FPS, VIEW_RULES, VIEWS, make_sample_id
 from show3d_kit.data.glb import read_glb
-from show3d_kit.data.labels import MeshIndex, fields_indexed, hand_has_target, object_is_valid
+from show3d_kit.data.label_rule import MeshIndex, fields_indexed, hand_has_target, object_is_valid
 from show3d_kit.data.mirror import (
     Calibration,
     RecordingPaths,

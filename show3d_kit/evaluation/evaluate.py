@@ -22,7 +22,6 @@ import pandas as pd
 from show3d_kit.constants import FIELD_KEYS, HANDS, NUM_JOINTS
 from show3d_kit.errors import KitError
 from show3d_kit.evaluation.breakdowns import BREAKDOWNS, by_group, by_joint
-from show3d_kit.evaluation.labels import LabelSet, read_labels, split_sample_ids
 from show3d_kit.evaluation.metrics import (
     ACC_KEYS,
     field_metrics,
@@ -31,6 +30,7 @@ from show3d_kit.evaluation.metrics import (
     summary,
     temporal_acc_m_s2,
 )
+from show3d_kit.evaluation.reference_labels import LabelSet, read_labels, split_sample_ids
 from show3d_kit.submission.frames import read_frame_list
 from show3d_kit.submission.predfile import Predictions
 from show3d_kit.submission.readers import read_any_predictions

@@ -36,7 +36,7 @@ from show3d_kit.data.frame_store import FrameStore
 from show3d_kit.data.schema import CAMS
 from show3d_kit.errors import KitError
 from show3d_kit.provenance import provenance
-from show3d_kit.report.breakdown import (
+from show3d_kit.report.error_breakdown import (
     VariantErrors,
     ade_per_joint,
     ade_per_object,
