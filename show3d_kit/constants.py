@@ -106,6 +106,14 @@ ACC_THRESHOLDS_MM: Final[tuple[float, ...]] = (10.0, 50.0, 100.0)
 # --- the JSSR paper and its supplement -------------------------------------
 #: Stereo pairs a temporal variant sees: the target and six neighbours.
 TEMPORAL_WINDOW: Final = 7
+#: Video frames between the frames of a temporal window (``f + stride k``, ``k = -3..3``).
+#: The paper gives seven stereo pairs but not their spacing; the kit spaces them one
+#: step of the official baseline's 10 fps sampling apart (FORMAT.md "Reference
+#: numbers": 10 fps of the 60 fps videos), as docs/data.md and docs/clean_split.md say.
+WINDOW_STRIDE_FRAMES: Final = 6
+#: Formats of the frame store (show3d_kit/data/frame_codec.py): plain uint8 arrays,
+#: lossless PNG rows, visually lossless JPEG rows.
+STORE_FORMATS: Final[tuple[str, ...]] = ("npy", "png", "jpeg")
 #: Candidate depths along each calibrated ray (eq:epipolar).
 EPIPOLAR_CANDIDATES_K: Final = 32
 #: Image-plane offsets of the shared support: centre, left, right, up, down (eq:support).

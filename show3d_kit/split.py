@@ -33,7 +33,13 @@ import pandas as pd
 
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.config import from_dict, load_config, to_dict
-from show3d_kit.constants import HANDS, PAPER_EVAL_TARGETS, PAPER_TRAIN_TARGETS, TEMPORAL_WINDOW
+from show3d_kit.constants import (
+    HANDS,
+    PAPER_EVAL_TARGETS,
+    PAPER_TRAIN_TARGETS,
+    TEMPORAL_WINDOW,
+    WINDOW_STRIDE_FRAMES,
+)
 from show3d_kit.data.schema import label_column, read_manifest, write_manifest
 from show3d_kit.errors import KitError
 from show3d_kit.provenance import provenance
@@ -56,7 +62,7 @@ class SplitConfig:
     #: Seed of the hash that decides each clip's (subject's, object's) side.
     seed: int = 0
     #: Stride of the temporal window, in frames of the 60 fps video.
-    window_stride_frames: int = 6
+    window_stride_frames: int = WINDOW_STRIDE_FRAMES
     #: Subjects (``by = "subject"``) or object aliases (``by = "object"``) to hold out.
     holdout: tuple[str, ...] = ()
 

@@ -6,7 +6,13 @@ from pathlib import Path
 
 import click
 
-from show3d_kit.constants import DEFAULT_VIEW_RULE, TEMPORAL_WINDOW, VIEW_RULES
+from show3d_kit.constants import (
+    DEFAULT_VIEW_RULE,
+    STORE_FORMATS,
+    TEMPORAL_WINDOW,
+    VIEW_RULES,
+    WINDOW_STRIDE_FRAMES,
+)
 
 
 @click.command("ingest")
@@ -89,7 +95,7 @@ def ingest_cmd(
 )
 @click.option(
     "--stride",
-    default=6,
+    default=WINDOW_STRIDE_FRAMES,
     show_default=True,
     help="Frames of the 60 fps video between window frames.",
 )
@@ -97,7 +103,15 @@ def ingest_cmd(
     "--max-side",
     default=256,
     show_default=True,
-    help="Longest side of stored frames in px (0: native size).",
+    help="Longest side of stored frames in px (0: native size). Full scale (512x512 input): 640.",
+)
+@click.option(
+    "--format",
+    "store_format",
+    type=click.Choice(STORE_FORMATS),
+    default="npy",
+    show_default=True,
+    help="npy: plain uint8, memory-mapped; png: lossless compact; jpeg: visually lossless compact (q95).",
 )
 @click.option("--workers", default=1, show_default=True, help="Recordings decoded in parallel.")
 @click.option(
@@ -113,11 +127,13 @@ def extract_cmd(
     window: int,
     stride: int,
     max_side: int,
+    store_format: str,
     workers: int,
     shard: str,
 ) -> None:
     """Decode each video once, sequentially, into a random-access frame store holding
-    every row's target frame and temporal neighbours in both views. Resumable."""
+    every row's target frame and temporal neighbours in both views. Resumable; prints the
+    projected size first and refuses a store that will not fit on its disk."""
     from show3d_kit.data.extract import extract, parse_shard
 
     counts = extract(
@@ -127,11 +143,14 @@ def extract_cmd(
         window=window,
         stride=stride,
         max_side=max_side or None,
+        store_format=store_format,
         workers=workers,
         shard=parse_shard(shard),
+        announce=click.echo,
     )
     click.echo(
-        f"store {store}: {counts['extracted']} recordings extracted, {counts['skipped']} already there, "
+        f"store {store}: {counts['extracted']} recordings extracted ({counts['redone']} of them redone), "
+        f"{counts['skipped']} already there, "
         f"{counts['frames_per_view']} frames per view"
     )
 

@@ -4,15 +4,27 @@ For every row, the target frame and its temporal neighbours (``window`` frames a
 ``stride``, clamped to the recording's calibrated frames) in both views. Each
 video is decoded once, sequentially from its start (``grab`` for frames not
 needed, ``retrieve`` for the rest), never by per-frame seeking, and stops after
-the last needed frame. A recording already complete in the store is skipped
-(resumable); ``shard=(i, n)`` takes every n-th recording so a cluster can split
-the work; ``workers`` decodes recordings in parallel processes.
+the last needed frame. A recording already complete and consistent in the store
+is skipped (resumable); one whose views disagree with its ``frames.json`` is redone.
+``shard=(i, n)`` takes every n-th recording so a cluster can split the work;
+``workers`` decodes recordings in parallel processes.
+
+A recording is written whole into a temporary sibling folder
+(``.<scene>.*.extract-tmp``) and swapped in with two renames (the old version
+aside, the new one in): a failed or killed extraction leaves the previous complete
+version, or none, never a mix. Leftovers of a kill are removed by the next run.
+Before writing, the store's projected size is announced and checked against the
+free space of its disk.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
+import tempfile
+import uuid
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -22,15 +34,26 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from show3d_kit.atomic import atomic_path, write_text_atomic
-from show3d_kit.constants import TEMPORAL_WINDOW, VIEWS
-from show3d_kit.data.frame_store import FRAMES_FILE, STORE_META, StoreMeta, window_frames
+from show3d_kit.atomic import write_text_atomic
+from show3d_kit.constants import TEMPORAL_WINDOW, VIEWS, WINDOW_STRIDE_FRAMES
+from show3d_kit.data.frame_codec import STORE_FORMATS, encode_frame, write_view
+from show3d_kit.data.frame_store import (
+    FRAMES_FILE,
+    STORE_META,
+    StoreMeta,
+    recording_problem,
+    window_frames,
+)
 from show3d_kit.data.mirror import RecordingPaths, read_calibration
 from show3d_kit.data.schema import read_manifest
 from show3d_kit.errors import KitError
 
-DEFAULT_STRIDE = 6
 DEFAULT_MAX_SIDE = 256
+TMP_SUFFIX = ".extract-tmp"
+OLD_SUFFIX = ".extract-old"
+#: Frames encoded to project the size of a compact store (the first recording's first).
+SIZE_SAMPLE_FRAMES = 4
+GB = 1e9
 
 
 def store_size(width_px: int, height_px: int, max_side: int | None) -> tuple[int, int]:
@@ -79,22 +102,45 @@ class _Job:
     scene_id: str
     frames: tuple[int, ...]
     size_px: tuple[int, int]
+    format: str
+
+
+def _remove_leftovers(parent: Path, scene_id: str) -> None:
+    """Temporary and set-aside versions of ``scene_id`` left by a killed extraction."""
+    for leftover in parent.glob(f".{scene_id}.*"):
+        if leftover.is_dir() and leftover.name.endswith((TMP_SUFFIX, OLD_SUFFIX)):
+            shutil.rmtree(leftover, ignore_errors=True)
+
+
+def _swap_in(new: Path, target: Path) -> None:
+    """Put the complete folder ``new`` at ``target``: the old version aside, the new in, the old gone."""
+    if target.exists():
+        old = target.parent / f".{target.name}.{uuid.uuid4().hex[:8]}{OLD_SUFFIX}"
+        os.replace(target, old)
+        os.replace(new, target)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(new, target)
 
 
 def _extract_recording(job: _Job) -> int:
     paths = RecordingPaths(Path(job.root), job.subject_id, job.scene_id)
-    folder = Path(job.store) / job.subject_id / job.scene_id
-    folder.mkdir(parents=True, exist_ok=True)
+    parent = Path(job.store) / job.subject_id
+    parent.mkdir(parents=True, exist_ok=True)
+    _remove_leftovers(parent, job.scene_id)
     wanted = list(job.frames)
-    for view in VIEWS:
-        video = paths.video(view)
-        if not video.is_file():
-            raise KitError("video not found", path=video)
-        frames = decode_frames(video, wanted, job.size_px)
-        with atomic_path(folder / f"{view}.npy") as tmp:
-            with open(tmp, "wb") as f:
-                np.save(f, frames)
-    write_text_atomic(folder / FRAMES_FILE, json.dumps(wanted))
+    tmp = Path(tempfile.mkdtemp(prefix=f".{job.scene_id}.", suffix=TMP_SUFFIX, dir=parent))
+    try:
+        for view in VIEWS:
+            video = paths.video(view)
+            if not video.is_file():
+                raise KitError("video not found", path=video)
+            write_view(tmp, view, decode_frames(video, wanted, job.size_px), job.format)
+        (tmp / FRAMES_FILE).write_text(json.dumps(wanted))
+        _swap_in(tmp, parent / job.scene_id)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
     return len(wanted)
 
 
@@ -112,14 +158,14 @@ def _needed_frames(
     return needed
 
 
-def _complete(folder: Path, frames: tuple[int, ...]) -> bool:
-    marker = folder / FRAMES_FILE
-    if not marker.is_file() or not all((folder / f"{v}.npy").is_file() for v in VIEWS):
-        return False
-    try:
-        return set(frames) <= set(json.loads(marker.read_text()))
-    except json.JSONDecodeError:
-        return False
+def _state(folder: Path, frames: tuple[int, ...], meta: StoreMeta) -> tuple[str | None, set[int]]:
+    """(``None`` when ``folder`` holds every frame of ``frames``, consistently, else why not;
+    the frames of its consistent version, to keep when it is redone)."""
+    problem = recording_problem(folder, meta)
+    if problem is not None:
+        return problem, set()
+    stored = set(json.loads((folder / FRAMES_FILE).read_text()))
+    return (None if set(frames) <= stored else "frames missing"), stored
 
 
 def parse_shard(text: str) -> tuple[int, int]:
@@ -133,24 +179,11 @@ def parse_shard(text: str) -> tuple[int, int]:
     return i, n
 
 
-def extract(
-    manifest: str | Path,
-    store: str | Path,
-    *,
-    root: str | Path | None = None,
-    window: int = TEMPORAL_WINDOW,
-    stride: int = DEFAULT_STRIDE,
-    max_side: int | None = DEFAULT_MAX_SIDE,
-    workers: int = 1,
-    shard: tuple[int, int] = (0, 1),
-    progress: bool = True,
-) -> dict[str, int]:
-    """Extract every frame that ``manifest``'s rows need into ``store``; returns counts."""
-    df = read_manifest(manifest, ("raw", "clean", "train", "eval"))
-    root = Path(root or df.attrs.get("mirror_root") or "")
-    if not (root / "scenes").is_dir():
-        raise KitError("mirror not found (pass --root MIRROR)", path=root)
-    store = Path(store)
+def _store_meta(
+    df: pd.DataFrame, manifest: Path, max_side: int | None, stride: int, window: int, fmt: str
+) -> StoreMeta:
+    if fmt not in STORE_FORMATS:
+        raise KitError(f"store format {fmt!r}: expected one of {', '.join(STORE_FORMATS)}")
     first = df.iloc[0]
     src = (int(first["cam0_width_px"]), int(first["cam0_height_px"]))
     for cam in ("cam0", "cam1"):
@@ -161,21 +194,110 @@ def extract(
                 path=manifest,
             )
     size = store_size(*src, max_side)
-    meta = StoreMeta(size[0], size[1], src[0], src[1], stride, window)
+    return StoreMeta(size[0], size[1], src[0], src[1], stride, window, fmt)
+
+
+def bytes_per_frame(meta: StoreMeta, sample: np.ndarray | None = None) -> float:
+    """Bytes of one stored frame: exact for ``npy``, the mean over ``sample`` frames encoded otherwise."""
+    if meta.format == "npy":
+        return float(meta.width_px * meta.height_px)
+    assert sample is not None and len(sample)
+    return float(np.mean([len(encode_frame(f, meta.format)) for f in sample]))
+
+
+def _free_bytes(path: Path) -> int:
+    while not path.exists():
+        path = path.parent
+    return shutil.disk_usage(path).free
+
+
+def _check_space(
+    store: Path, meta: StoreMeta, jobs: list[_Job], announce: Callable[[str], None]
+) -> None:
+    """Announce the projected size of what ``jobs`` write; refuse when it exceeds the free space."""
+    if not jobs:
+        return
+    rows = sum(len(j.frames) for j in jobs)
+    sample = None
+    if meta.format != "npy":
+        j = jobs[0]
+        video = RecordingPaths(Path(j.root), j.subject_id, j.scene_id).video(VIEWS[0])
+        sample = decode_frames(video, list(j.frames[:SIZE_SAMPLE_FRAMES]), j.size_px)
+    need = rows * len(VIEWS) * bytes_per_frame(meta, sample)
+    free = _free_bytes(store)
+    how = "" if meta.format == "npy" else f", from {len(sample)} frames encoded"
+    announce(
+        f"store {store}: {len(jobs)} recordings x 2 views, {rows} frames per view at "
+        f"{meta.width_px}x{meta.height_px} {meta.format}: projected {need / GB:.2f} GB{how}; "
+        f"{free / GB:.2f} GB free"
+    )
+    if need > free:
+        raise KitError(
+            f"the store will not fit: projected {need / GB:.2f} GB, {free / GB:.2f} GB free "
+            "(choose another disk, a smaller --max-side, or --format png/jpeg)",
+            path=store,
+        )
+
+
+def _open_store(store: Path, meta: StoreMeta) -> None:
     if (store / STORE_META).is_file():
         existing = StoreMeta.read(store)
         if existing != meta:
             raise KitError(
-                f"store was made with {asdict(existing)}, not {asdict(meta)}", path=store
+                f"store was made with other settings: {existing.differences(meta)}; "
+                "extract into a new folder",
+                path=store,
             )
     else:
         store.mkdir(parents=True, exist_ok=True)
         write_text_atomic(store / STORE_META, json.dumps(asdict(meta), indent=1))
 
+
+def extract(
+    manifest: str | Path,
+    store: str | Path,
+    *,
+    root: str | Path | None = None,
+    window: int = TEMPORAL_WINDOW,
+    stride: int = WINDOW_STRIDE_FRAMES,
+    max_side: int | None = DEFAULT_MAX_SIDE,
+    store_format: str = "npy",
+    workers: int = 1,
+    shard: tuple[int, int] = (0, 1),
+    progress: bool = True,
+    announce: Callable[[str], None] = lambda line: None,
+) -> dict[str, int]:
+    """Extract every frame that ``manifest``'s rows need into ``store``; returns counts."""
+    df = read_manifest(manifest, ("raw", "clean", "train", "eval"))
+    root = Path(root or df.attrs.get("mirror_root") or "")
+    if not (root / "scenes").is_dir():
+        raise KitError("mirror not found (pass --root MIRROR)", path=root)
+    store = Path(store)
+    meta = _store_meta(df, Path(manifest), max_side, stride, window, store_format)
     needed = _needed_frames(df, root, window, stride)
     keys = sorted(needed)[shard[0] :: shard[1]]
-    todo = [k for k in keys if not _complete(store / k[0] / k[1], needed[k])]
-    jobs = [_Job(str(root), str(store), s, sc, needed[(s, sc)], size) for s, sc in todo]
+    if (store / STORE_META).is_file():
+        _open_store(store, meta)
+    states = {k: _state(store / k[0] / k[1], needed[k], meta) for k in keys}
+    todo = [k for k in keys if states[k][0] is not None]
+    redo = [k for k in todo if states[k][0] not in ("not extracted", "frames missing")]
+    for k in redo:
+        announce(f"redoing {k[0]}/{k[1]}: {states[k][0]}")
+    size = (meta.width_px, meta.height_px)
+    jobs = [
+        _Job(
+            str(root),
+            str(store),
+            s,
+            sc,
+            tuple(sorted(set(needed[(s, sc)]) | states[(s, sc)][1])),
+            size,
+            meta.format,
+        )
+        for s, sc in todo
+    ]
+    _check_space(store, meta, jobs, announce)
+    _open_store(store, meta)
     done_frames = 0
     bar = tqdm(total=len(jobs), desc="extract", unit="rec", disable=not progress)
     if workers > 1 and len(jobs) > 1:
@@ -191,6 +313,7 @@ def extract(
     return {
         "recordings": len(keys),
         "extracted": len(jobs),
+        "redone": len(redo),
         "skipped": len(keys) - len(jobs),
         "frames_per_view": done_frames,
     }

@@ -3,12 +3,15 @@
 Layout (written by :mod:`show3d_kit.data.extract`)::
 
     STORE/store.json                       {"width_px", "height_px", "source_width_px",
-                                            "source_height_px", "stride", "window", ...}
+                                            "source_height_px", "stride", "window", "format"}
     STORE/<subject>/<scene>/frames.json    the stored frame indices, in row order
-    STORE/<subject>/<scene>/headset0.npy   uint8 (rows, H, W), memory-mapped on read
-    STORE/<subject>/<scene>/headset1.npy
+    STORE/<subject>/<scene>/headset0.*     the rows of each view in the store's format
+    STORE/<subject>/<scene>/headset1.*     (:mod:`show3d_kit.data.frame_codec`)
 
-``frames.json`` is written last: a recording without it is not (completely) extracted.
+A recording is one unit: extract writes it into a temporary sibling folder and
+swaps it in whole, so a reader sees the previous complete version or none. Every
+read checks it anyway: both views must hold exactly the rows ``frames.json`` lists
+at the store's frame size, else one :class:`KitError` names the recording.
 Frames are grayscale, resized to the store's size; the manifests' calibration is
 for the videos' native size (rescale with :meth:`PinholeCamera.resized`).
 """
@@ -16,12 +19,13 @@ for the videos' native size (rescale with :meth:`PinholeCamera.resized`).
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from show3d_kit.constants import VIEWS
+from show3d_kit.data.frame_codec import STORE_FORMATS, ViewError, open_view
 from show3d_kit.errors import KitError
 
 STORE_META = "store.json"
@@ -42,6 +46,17 @@ class StoreMeta:
     source_height_px: int
     stride: int
     window: int
+    #: One of :data:`STORE_FORMATS`; stores written before formats existed are ``npy``.
+    format: str = "npy"
+
+    def __post_init__(self) -> None:
+        if self.format not in STORE_FORMATS:
+            raise ValueError(f"format {self.format!r}: expected one of {', '.join(STORE_FORMATS)}")
+
+    def differences(self, other: StoreMeta) -> str:
+        """``"key mine (requested other's)"`` for every setting that differs ("" when equal)."""
+        a, b = asdict(self), asdict(other)
+        return ", ".join(f"{k} {a[k]} (requested {b[k]})" for k in a if a[k] != b[k])
 
     @staticmethod
     def read(store: Path) -> StoreMeta:
@@ -52,17 +67,34 @@ class StoreMeta:
             )
         try:
             doc = json.loads(path.read_text())
-            return StoreMeta(**{k: int(doc[k]) for k in StoreMeta.__dataclass_fields__})
+            ints = {k: int(doc[k]) for k in StoreMeta.__dataclass_fields__ if k != "format"}
+            return StoreMeta(**ints, format=str(doc.get("format", "npy")))
         except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
             raise KitError(f"store.json is malformed ({err})", path=path) from None
 
 
+def read_frame_list(folder: Path) -> list[int]:
+    """``frames.json`` of a recording folder: unique frame indices (ViewError otherwise)."""
+    try:
+        frames = json.loads((folder / FRAMES_FILE).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ViewError(f"{FRAMES_FILE} cannot be read ({err})") from None
+    if not isinstance(frames, list) or not all(type(f) is int for f in frames) or not frames:
+        raise ViewError(f"{FRAMES_FILE} is not a non-empty list of frame indices")
+    if len(set(frames)) != len(frames):
+        raise ViewError(f"{FRAMES_FILE} lists a frame twice")
+    return frames
+
+
 class _Recording:
-    def __init__(self, folder: Path):
-        self.frames: list[int] = json.loads((folder / FRAMES_FILE).read_text())
+    """One recording, checked: both views hold exactly the rows ``frames.json`` lists."""
+
+    def __init__(self, folder: Path, meta: StoreMeta):
+        self.frames = read_frame_list(folder)
         self.row_of = {f: i for i, f in enumerate(self.frames)}
         self.sorted_frames = np.asarray(sorted(self.frames))
-        self.views = {v: np.load(folder / f"{v}.npy", mmap_mode="r") for v in VIEWS}
+        size = (meta.width_px, meta.height_px)
+        self.views = {v: open_view(folder, v, meta.format, len(self.frames), size) for v in VIEWS}
 
     def nearest(self, frame_index: int) -> int:
         i = int(np.searchsorted(self.sorted_frames, frame_index))
@@ -70,13 +102,40 @@ class _Recording:
         return int(min(cands, key=lambda f: (abs(f - frame_index), f)))
 
 
-class FrameStore:
-    """Random access to extracted frames."""
+def recording_problem(folder: Path, meta: StoreMeta) -> str | None:
+    """Why the recording in ``folder`` cannot be served (``None``: it is complete and consistent)."""
+    if not (folder / FRAMES_FILE).is_file():
+        return "not extracted"
+    try:
+        _Recording(folder, meta)
+    except ViewError as err:
+        return str(err)
+    return None
 
-    def __init__(self, path: str | Path):
+
+class FrameStore:
+    """Random access to extracted frames.
+
+    ``expect``: settings of :class:`StoreMeta` the caller requires (e.g.
+    ``{"format": "png", "stride": 6}``); a store made with others is refused.
+    """
+
+    def __init__(self, path: str | Path, expect: dict[str, int | str] | None = None):
         self.path = Path(path)
         self.meta = StoreMeta.read(self.path)
         self._recordings: dict[tuple[str, str], _Recording] = {}
+        have = asdict(self.meta)
+        unknown = sorted(set(expect or {}) - set(have))
+        if unknown:
+            raise ValueError(f"FrameStore(expect=...) has unknown settings {unknown}")
+        wrong = [
+            f"{k} {have[k]} (requested {v})" for k, v in (expect or {}).items() if have[k] != v
+        ]
+        if wrong:
+            raise KitError(
+                f"store was made with {', '.join(wrong)}; re-extract it with the requested settings",
+                path=self.path,
+            )
 
     @property
     def size_px(self) -> tuple[int, int]:
@@ -92,8 +151,24 @@ class FrameStore:
                     f"recording {subject_id}/{scene_id} was never extracted; run `show3d-kit extract`",
                     path=self.path,
                 )
-            self._recordings[key] = _Recording(folder)
+            try:
+                self._recordings[key] = _Recording(folder, self.meta)
+            except ViewError as err:
+                raise self._broken(subject_id, scene_id, err) from None
         return self._recordings[key]
+
+    def _broken(self, subject_id: str, scene_id: str, err: ViewError) -> KitError:
+        return KitError(
+            f"recording {subject_id}/{scene_id} is inconsistent ({err}); "
+            "re-run `show3d-kit extract` to redo it",
+            path=self.path,
+        )
+
+    def _row(self, rec: _Recording, key: tuple[str, str], view: str, row: int) -> np.ndarray:
+        try:
+            return rec.views[view][row]
+        except ViewError as err:
+            raise self._broken(*key, err) from None
 
     def has(self, subject_id: str, scene_id: str, frame_index: int) -> bool:
         folder = self.path / subject_id / scene_id
@@ -110,7 +185,7 @@ class FrameStore:
                 f"frame {frame_index} of {subject_id}/{scene_id} was never extracted; run `show3d-kit extract`",
                 path=self.path,
             )
-        return np.asarray(rec.views[view][row])
+        return self._row(rec, (subject_id, scene_id), view, row)
 
     def window(
         self,
@@ -134,5 +209,5 @@ class FrameStore:
             row = rec.row_of.get(f)
             if row is None:
                 row = rec.row_of[rec.nearest(f)]
-            out.append(np.stack([np.asarray(rec.views[v][row]) for v in VIEWS]))
+            out.append(np.stack([self._row(rec, (subject_id, scene_id), v, row) for v in VIEWS]))
         return np.stack(out)

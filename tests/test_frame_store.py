@@ -1,0 +1,197 @@
+"""The frame store cannot lie: one unit per recording, checked on every read, formats, space."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from show3d_kit.data import extract as E
+from show3d_kit.data.frame_store import FrameStore
+from show3d_kit.data.ingest import ingest
+from show3d_kit.data.schema import read_manifest, write_manifest
+from show3d_kit.errors import KitError
+from tests import handmade_mirror as hm
+
+REPO = Path(__file__).resolve().parents[1]
+
+#: Runs an extraction in a child process that SIGKILLs itself at ``point``:
+#: "view" right after headset0 of a recording is written (headset1 not yet),
+#: "swap" between the two renames that swap the new version in.
+KILLER = """
+import os, signal, sys
+from show3d_kit.data import extract as E
+point = sys.argv[4]
+if point == "view":
+    real_write = E.write_view
+    def write_view(folder, view, frames, fmt):
+        n = real_write(folder, view, frames, fmt)
+        if view == "headset0":
+            os.kill(os.getpid(), signal.SIGKILL)
+        return n
+    E.write_view = write_view
+else:
+    real_replace = os.replace
+    calls = []
+    def replace(a, b):
+        calls.append(a)
+        if len(calls) == 2:
+            os.kill(os.getpid(), signal.SIGKILL)
+        real_replace(a, b)
+    E.os.replace = replace
+E.extract(sys.argv[1], sys.argv[2], root=sys.argv[3], window=1, max_side=0, progress=False)
+"""
+
+
+@pytest.fixture(scope="module")
+def mirror(tmp_path_factory) -> tuple[Path, Path]:
+    root = tmp_path_factory.mktemp("mirror")
+    info = hm.write(root)
+    raw = root.parent / "raw.parquet"
+    ingest(root, info["manifest"], raw, fps=10, progress=False)
+    return root, raw
+
+
+def _subset(raw: Path, out: Path, last_frame: int) -> Path:
+    df = read_manifest(raw, ("raw",))
+    write_manifest(
+        df[df["frame_index"] <= last_frame].reset_index(drop=True), out, "raw", view_rule="headset0"
+    )
+    return out
+
+
+def _assert_consistent(store: Path, scene: str) -> list[int]:
+    """Every row of both views shows the frame ``frames.json`` says (headset1 = headset0 + 100)."""
+    fs = FrameStore(store)
+    frames = json.loads((store / hm.SUBJECT / scene / "frames.json").read_text())
+    for f in frames:
+        a = float(fs.get(hm.SUBJECT, scene, "headset0", f).mean())
+        b = float(fs.get(hm.SUBJECT, scene, "headset1", f).mean())
+        assert abs(a - (7 * f) % 256) < 6 and abs(b - (7 * f + 100) % 256) < 6, (f, a, b)
+    return frames
+
+
+@pytest.mark.parametrize("point", ["view", "swap"])
+def test_killed_reextraction_is_never_served_mixed(mirror, tmp_path, point) -> None:
+    root, raw = mirror
+    store = tmp_path / "store"
+    scene = sorted(hm.SCENES)[0]  # the first recording extract writes, where the kill falls
+    first = E.extract(_subset(raw, tmp_path / "a.parquet", 12), store, root=root, window=1,
+                      max_side=0, progress=False)  # fmt: skip
+    assert first["extracted"] == 2
+    old = _assert_consistent(store, scene)
+    assert max(old) == 12
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    res = subprocess.run(
+        [sys.executable, "-c", KILLER, str(raw), str(store), str(root), point],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == -9, res.stderr  # really killed mid-way
+    folder = store / hm.SUBJECT / scene
+    if point == "view":  # the previous complete version, untouched
+        assert _assert_consistent(store, scene) == old
+    else:  # between the renames: no version at all, and a reader says so
+        assert not folder.exists()
+        with pytest.raises(KitError, match="never extracted"):
+            FrameStore(store).get(hm.SUBJECT, scene, "headset0", 0)
+    assert list((store / hm.SUBJECT).glob(".*.extract-*"))  # the kill's leftovers
+    again = E.extract(raw, store, root=root, window=1, max_side=0, progress=False)
+    assert again["extracted"] == 2 and again["skipped"] == 0
+    new = _assert_consistent(store, scene)
+    assert set(old) < set(new) and max(new) == 30
+    assert not list((store / hm.SUBJECT).glob(".*"))  # leftovers removed
+
+
+def test_wrong_row_count_is_refused_and_extract_repairs_it(mirror, tmp_path) -> None:
+    from show3d_kit.training.dataset import FieldDataset, load_manifest
+
+    root, raw = mirror
+    store = tmp_path / "store"
+    E.extract(raw, store, root=root, window=1, max_side=0, progress=False)
+    view = store / hm.SUBJECT / hm.SCENES[1] / "headset1.npy"
+    np.save(view, np.load(view)[:-1])  # a view one row short of frames.json
+    with pytest.raises(KitError) as err:
+        FieldDataset(load_manifest(raw), store, window=1, input_size_px=(hm.W, hm.H))
+    line = str(err.value)
+    assert "\n" not in line and f"recording {hm.SUBJECT}/{hm.SCENES[1]}" in line
+    assert "headset1.npy has 5 rows, frames.json lists 6" in line
+    said: list[str] = []
+    counts = E.extract(raw, store, root=root, window=1, max_side=0, progress=False,
+                       announce=said.append)  # fmt: skip
+    assert counts["extracted"] == 1 and counts["redone"] == 1 and counts["skipped"] == 1
+    assert any("redoing" in s and hm.SCENES[1] in s for s in said)
+    _assert_consistent(store, hm.SCENES[1])
+    ds = FieldDataset(load_manifest(raw), store, window=1, input_size_px=(hm.W, hm.H))
+    assert len(ds) > 0
+
+
+def test_compact_formats_hold_the_same_frames(mirror, tmp_path) -> None:
+    root, raw = mirror
+    stores = {}
+    for fmt in ("npy", "png", "jpeg"):
+        stores[fmt] = tmp_path / fmt
+        E.extract(raw, stores[fmt], root=root, max_side=0, store_format=fmt, progress=False)
+        assert json.loads((stores[fmt] / "store.json").read_text())["format"] == fmt
+    plain, png, jpeg = (FrameStore(stores[f]) for f in ("npy", "png", "jpeg"))
+    for scene in hm.SCENES:
+        a = plain.window(hm.SUBJECT, scene, 18, 7)
+        np.testing.assert_array_equal(png.window(hm.SUBJECT, scene, 18, 7), a)  # lossless
+        diff = np.abs(jpeg.window(hm.SUBJECT, scene, 18, 7).astype(int) - a)
+        assert diff.max() <= 3
+    png_file = stores["png"] / hm.SUBJECT / hm.SCENES[0] / "headset0.bin"
+    npy_file = stores["npy"] / hm.SUBJECT / hm.SCENES[0] / "headset0.npy"
+    assert png_file.stat().st_size < npy_file.stat().st_size
+    # a truncated compact view is refused with one line naming the recording
+    with open(png_file, "r+b") as f:
+        f.truncate(png_file.stat().st_size - 10)
+    with pytest.raises(KitError, match=f"recording {hm.SUBJECT}/{hm.SCENES[0]} is inconsistent"):
+        FrameStore(stores["png"]).window(hm.SUBJECT, hm.SCENES[0], 18, 7)
+
+
+def test_settings_are_checked(mirror, tmp_path) -> None:
+    root, raw = mirror
+    store = tmp_path / "store"
+    E.extract(raw, store, root=root, max_side=0, progress=False)
+    with pytest.raises(KitError, match=r"format npy \(requested png\)"):
+        FrameStore(store, expect={"format": "png"})
+    assert FrameStore(store, expect={"format": "npy", "stride": 6}).size_px == (hm.W, hm.H)
+    with pytest.raises(KitError, match=r"other settings: format npy \(requested png\)"):
+        E.extract(raw, store, root=root, max_side=0, store_format="png", progress=False)
+
+
+def test_a_store_that_will_not_fit_is_refused(mirror, tmp_path, monkeypatch) -> None:
+    root, raw = mirror
+    said: list[str] = []
+    monkeypatch.setattr(E, "_free_bytes", lambda path: 10**12)
+    E.extract(raw, tmp_path / "a", root=root, max_side=0, progress=False, announce=said.append)
+    rows = sum(len(json.loads(p.read_text())) for p in (tmp_path / "a").glob("*/*/frames.json"))
+    assert f"2 recordings x 2 views, {rows} frames per view at {hm.W}x{hm.H} npy" in said[0]
+    projected = 2 * rows * hm.W * hm.H  # exact for the plain format, but the .npy headers
+    used = sum(p.stat().st_size for p in (tmp_path / "a").glob("*/*/*.npy"))
+    assert f"projected {projected / 1e9:.2f} GB" in said[0] and 0 < used - projected <= 4 * 128
+    monkeypatch.setattr(E, "_free_bytes", lambda path: projected - 1)
+    with pytest.raises(KitError, match=r"will not fit: projected 0\.00 GB, 0\.00 GB free"):
+        E.extract(raw, tmp_path / "b", root=root, max_side=0, progress=False)
+    assert not (tmp_path / "b").exists()  # nothing written
+
+
+def test_full_scale_input_is_never_upsampled(tmp_path) -> None:
+    from show3d_kit.training.dataset import FieldDataset, load_manifest
+    from tests.test_dataset import STORE_H, STORE_W, make_split
+
+    manifest, store, _ = make_split(tmp_path)  # a 32x40 store
+    df = load_manifest(manifest)
+    with pytest.raises(KitError, match="32x40 frames, smaller than the model input 512x512") as err:
+        FieldDataset(df, store, window=1, input_size_px=(512, 512))
+    assert "--max-side 640" in str(err.value)  # 1024x1280 at 640: 512x640
+    with pytest.raises(KitError, match="smaller than the model input 224x224"):
+        FieldDataset(df, store, window=1, input_size_px=(224, 224))
+    small = FieldDataset(df, store, window=1, input_size_px=(2 * STORE_W, 2 * STORE_H))
+    assert small[0]["images"].shape == (1, 2, 2 * STORE_H, 2 * STORE_W)  # smoke sizes may
