@@ -159,10 +159,8 @@ def test_contract_shapes_and_target_rows(split) -> None:
     assert 0 < len(ds) == int(labelled.sum()) < len(df)
     sample = ds[0]
     assert (
-        sample["images"].shape == (7, 2, STORE_H, STORE_W)
-        and sample["images"].dtype == torch.float32
+        sample["images"].shape == (7, 2, STORE_H, STORE_W) and sample["images"].dtype == torch.uint8
     )
-    assert 0.0 <= float(sample["images"].min()) and float(sample["images"].max()) <= 1.0
     assert sample["K_px"].shape == (2, 3, 3)
     assert sample["T_cam0_from_cam_m"].shape == (2, 4, 4)
     assert sample["R_world_from_cam0"].shape == (3, 3)
@@ -174,6 +172,7 @@ def test_contract_shapes_and_target_rows(split) -> None:
     loader = torch.utils.data.DataLoader(ds, batch_size=4)
     batch = next(iter(loader))
     assert batch["images"].shape == (4, 7, 2, STORE_H, STORE_W)
+    assert batch["images"].dtype == torch.uint8  # uint8 through the loader, float on the device
 
 
 def test_targets_in_camera0(split) -> None:
@@ -234,7 +233,7 @@ def test_window_frames_and_clamping(split) -> None:
         imgs = ds[i]["images"].numpy()
         for t, k in enumerate(range(-3, 4)):
             want = min(max(f + STRIDE * k, frames[0]), frames[-1])
-            np.testing.assert_allclose(imgs[t, 1], rec[frames.index(want)] / 255.0, atol=1e-6)
+            np.testing.assert_array_equal(imgs[t, 1], rec[frames.index(want)])
 
 
 def test_resized_images(split) -> None:
@@ -244,8 +243,8 @@ def test_resized_images(split) -> None:
     img = ds[2]["images"].numpy()
     assert img.shape == (1, 2, 24, 16)
     row = np.load(store / "SUB000" / "obj0_1" / "headset0.npy")[2]
-    np.testing.assert_allclose(
-        img[0, 0], cv2.resize(row, (16, 24), interpolation=cv2.INTER_AREA) / 255.0, atol=1e-6
+    np.testing.assert_array_equal(
+        img[0, 0], cv2.resize(row, (16, 24), interpolation=cv2.INTER_AREA)
     )
 
 

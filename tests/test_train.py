@@ -26,6 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_dataset import make_split  # noqa: E402
 
 from show3d_kit.errors import KitError  # noqa: E402
+from show3d_kit.models.batch import images_to_float  # noqa: E402
 from show3d_kit.training.checkpoint import load_checkpoint  # noqa: E402
 from show3d_kit.training.factory import ModelFactory  # noqa: E402
 from show3d_kit.training.loop import train  # noqa: E402
@@ -65,7 +66,7 @@ class TinyModel(nn.Module):
     def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         if self.sleep_s:
             time.sleep(self.sleep_s)
-        x = batch["images"].flatten(1, 2)
+        x = images_to_float(batch["images"]).flatten(1, 2)
         B = x.shape[0]
         feats = torch.cat(
             [

@@ -1,6 +1,7 @@
 """Checks of the model batch contract (shapes the models rely on).
 
-``images (B, T, 2, H, W)`` float in [0, 1] with the target frame at ``T // 2``;
+``images (B, T, 2, H, W)`` uint8 (as the DataLoader sends them) or float in [0, 1],
+with the target frame at ``T // 2`` (models call :func:`images_to_float` first);
 ``K_px (B, 2, 3, 3)``; ``T_cam0_from_cam_m (B, 2, 4, 4)``; targets
 ``field_cam0_mm``/``joints_cam0_mm`` ``(B, 2, 21, 3)`` with ``has_target``/``has_joints (B, 2)``.
 """
@@ -11,6 +12,18 @@ import torch
 
 from show3d_kit.constants import NUM_JOINTS
 from show3d_kit.errors import KitError
+
+
+def images_to_float(images: torch.Tensor) -> torch.Tensor:
+    """Images as float32 in [0, 1] on their device: uint8 is scaled by 1/255, float kept.
+
+    The dataset sends uint8 (a quarter of float32's bytes through the workers' IPC,
+    pinned memory and the host-to-device copy); the scaling happens here, on the
+    device, with the same float32 arithmetic the dataset used before.
+    """
+    if images.dtype == torch.uint8:
+        return images.float() * (1.0 / 255.0)
+    return images.float()
 
 
 def check_inputs(batch: dict[str, torch.Tensor], window: int, variant: str) -> tuple[int, int, int]:

@@ -30,7 +30,7 @@ from torch import nn
 from show3d_kit.constants import MM_PER_M
 from show3d_kit.geometry.camera import inverse_transform, project, transform_points
 from show3d_kit.models.backbones import Backbone, load_backbone_weights
-from show3d_kit.models.batch import check_inputs, check_targets
+from show3d_kit.models.batch import check_inputs, check_targets, images_to_float
 from show3d_kit.models.decoder import JointQueryDecoder
 from show3d_kit.models.epipolar import EpipolarStage
 from show3d_kit.models.gate import ResidualGate, gated_field
@@ -122,7 +122,7 @@ class StereoJointNet(nn.Module):
         image_size = (W, H)
         K_px = batch["K_px"].float()
         T_cam0 = batch["T_cam0_from_cam_m"].float()
-        maps = self.encode(batch["images"].float())
+        maps = self.encode(images_to_float(batch["images"]))
         t0 = self.window // 2
         current = maps[:, t0]  # (B, V, D, h, w)
         dev = maps.device

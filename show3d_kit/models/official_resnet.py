@@ -16,7 +16,7 @@ from torch import nn
 
 from show3d_kit.constants import NUM_JOINTS
 from show3d_kit.models.backbones import Backbone, load_backbone_weights
-from show3d_kit.models.batch import check_inputs, check_targets
+from show3d_kit.models.batch import check_inputs, check_targets, images_to_float
 from show3d_kit.models.heads import OUTPUT_SCALE_MM
 from show3d_kit.models.losses import masked_mean_l2
 from show3d_kit.models.model_config import ModelConfig
@@ -55,7 +55,7 @@ class OfficialResNet(nn.Module):
 
     def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         B, _, _ = check_inputs(batch, self.window, self.variant)
-        view0 = batch["images"][:, self.window // 2, 0]  # (B, H, W)
+        view0 = images_to_float(batch["images"][:, self.window // 2, 0])  # (B, H, W)
         fmap = self.backbone(view0[:, None]).feature_map
         pooled = fmap.mean(dim=(2, 3))
         with float32_region(pooled.device):  # mm outputs in float32 under bf16 autocast

@@ -11,13 +11,16 @@ recording), resized to the model's input size with the intrinsics rescaled by
 - ``joints_cam0 = world_to_camera(T0, landmarks_world)``,
 - ``T_cam0_from_cam = T0^-1 T_view`` with its translation in metres.
 
-The frame store layout (written by ``show3d-kit extract``): ``STORE/store.json``,
-and per recording ``STORE/<subject>/<scene>/headset{0,1}.npy`` (uint8
-``(rows, H, W)``) with ``frames.json`` (row ``i`` holds frame ``frames[i]``).
+Images leave the workers as uint8 ``(T, 2, H, W)`` (a quarter of float32's bytes
+through IPC, pinned memory and the host-to-device copy); the models turn them into
+float in [0, 1] on their device (:func:`show3d_kit.models.batch.images_to_float`).
+A store smaller than a full-scale model input is refused: such frames are never upsampled.
+The frame store and its formats: :mod:`show3d_kit.data.frame_store`.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +30,7 @@ import pandas as pd
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
-from show3d_kit.constants import HANDS, MM_PER_M, NUM_JOINTS
+from show3d_kit.constants import HANDS, MM_PER_M, NUM_JOINTS, OFFICIAL_BASELINE_INPUT_PX
 from show3d_kit.data.frame_store import FrameStore
 from show3d_kit.data.schema import (
     camera_matrices,
@@ -59,6 +62,24 @@ def check_extracted(df: pd.DataFrame, store: FrameStore) -> None:
                 " (run `show3d-kit extract` on this manifest)",
                 path=store.path,
             )
+
+
+def check_not_upsampled(store: FrameStore, input_size_px: tuple[int, int]) -> None:
+    """A full-scale input is never fed upsampled frames: the store must be at least as large.
+
+    Full scale: either side of the input at least :data:`OFFICIAL_BASELINE_INPUT_PX`
+    (224, the smallest input of the full-scale rows; the DINOv3 rows take 512x512).
+    The smoke configs' small inputs (64 to 160 px) may come from a smaller test store.
+    """
+    (sw, sh), (w, h) = store.size_px, input_size_px
+    if max(w, h) < OFFICIAL_BASELINE_INPUT_PX or (sw >= w and sh >= h):
+        return
+    side = math.ceil(max(sw, sh) * max(w / sw, h / sh))
+    raise KitError(
+        f"the store holds {sw}x{sh} frames, smaller than the model input {w}x{h}: they would be"
+        f" upsampled; extract a store with --max-side {side} or more (make ... SCALE=full)",
+        path=store.path,
+    )
 
 
 def camera_targets(df: pd.DataFrame, input_size_px: tuple[int, int]) -> dict[str, np.ndarray]:
@@ -149,6 +170,7 @@ class FieldDataset(Dataset):
         self.object_aliases = sub["object_alias"].to_numpy().astype(str)
         self.recordings = list(zip(sub["subject_id"].astype(str), sub["scene_id"].astype(str)))
         self.frame_index = sub["frame_index"].to_numpy().astype(np.int64)
+        check_not_upsampled(self.store, self.input_size_px)
         check_extracted(sub, self.store)
         self.arrays = camera_targets(sub, self.input_size_px)
 
@@ -167,18 +189,16 @@ class FieldDataset(Dataset):
         return state
 
     def images(self, i: int) -> np.ndarray:
-        """``(T, 2, H, W)`` float32 in [0, 1] at the model's input size."""
+        """``(T, 2, H, W)`` uint8 at the model's input size (the model makes it float on its device)."""
         width, height = self.input_size_px
         subject, scene = self.recordings[i]
         frames = self.store.window(subject, scene, int(self.frame_index[i]), self.window)
-        out = np.empty((self.window, 2, height, width), dtype=np.float32)
+        if frames.shape[2:] == (height, width):
+            return np.ascontiguousarray(frames)
+        out = np.empty((self.window, 2, height, width), dtype=np.uint8)
         for t in range(frames.shape[0]):
             for v in range(2):
-                frame = frames[t, v]
-                if frame.shape != (height, width):
-                    frame = cv2.resize(frame, (width, height), interpolation=cv2.INTER_AREA)
-                out[t, v] = frame
-        out *= 1.0 / 255.0
+                out[t, v] = cv2.resize(frames[t, v], (width, height), interpolation=cv2.INTER_AREA)
         return out
 
     def __getitem__(self, i: int) -> dict[str, Any]:
