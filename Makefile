@@ -21,9 +21,15 @@ SEED      ?= 0
 # default, so that its few recordings give the tiny CPU models enough training targets.
 FPS       ?= $(if $(filter $(OUT)/mirror,$(MIRROR)),30,10)
 VIEW_RULE ?= headset0
-MAX_SIDE  ?= 256
 WORKERS   ?= 2
 SCALE     ?= smoke
+# The frame store follows SCALE. smoke: 256 px longest side, plain uint8 (.npy).
+# full: 640 px longest side, so 1024x1280 frames are stored at 512x640, never below the
+# 512x512 input of the DINOv3 rows (pipelines/variants/*.full.toml), in the compact
+# store format (docs/data.md, "Store formats": the official train set in under 40 GB).
+MAX_SIDE  ?= $(if $(filter full,$(SCALE)),640,256)
+STORE_FORMAT ?= $(if $(filter full,$(SCALE)),png,npy)
+STORE_DIR ?= $(OUT)/store$(if $(filter full,$(SCALE)),_full)
 SUBMISSION ?= submissions/jssr_ensemble.zip
 SYSTEM_A  ?= full_jssr
 SYSTEM_B  ?= twoview_endpoints
@@ -32,12 +38,12 @@ VIEW_MODE ?= multi-view
 
 STAMP     := $(VENV)/.installed
 RAW       := $(OUT)/raw.parquet
-STORE     := $(OUT)/store/store.json
+STORE     := $(STORE_DIR)/store.json
 CLEAN     := $(OUT)/clean.parquet
 SPLIT     := $(OUT)/split/train.parquet
 TRAINALL  := $(OUT)/results/ablation.md
 TEST_RAW  := $(OUT)/test.parquet
-TEST_STORE := $(OUT)/store/.test_extracted
+TEST_STORE := $(STORE_DIR)/.test_extracted
 EXPERTS   := $(OUT)/experts/.complete
 ENS       := $(OUT)/ensemble
 
@@ -65,7 +71,7 @@ $(RAW): $(MANIFEST) | $(STAMP)
 	$(KIT) ingest --root $(MIRROR) --manifest $(MANIFEST) --fps $(FPS) --meshes $(MESHES) --view-rule $(VIEW_RULE) --out $@
 
 $(STORE): $(RAW)
-	$(KIT) extract --manifest $(RAW) --out $(OUT)/store --max-side $(MAX_SIDE) --workers $(WORKERS)
+	$(KIT) extract --manifest $(RAW) --out $(STORE_DIR) --max-side $(MAX_SIDE) --format $(STORE_FORMAT) --workers $(WORKERS)
 
 data: $(RAW) $(STORE) ## synth (default mirror only), ingest and extract
 
@@ -82,7 +88,7 @@ $(SPLIT): $(CLEAN) pipelines/split.toml
 split: $(SPLIT) ## clip-held-out split (split/train.parquet, split/eval.parquet, split/split_report.json)
 
 $(TRAINALL): $(SPLIT) $(STORE)
-	$(KIT) train-all --train $(OUT)/split/train.parquet --eval $(OUT)/split/eval.parquet --store $(OUT)/store --out $(OUT)/results --scale $(SCALE)
+	$(KIT) train-all --train $(OUT)/split/train.parquet --eval $(OUT)/split/eval.parquet --store $(STORE_DIR) --out $(OUT)/results --scale $(SCALE)
 
 train-all: $(TRAINALL) ## train the five ablation variants, predict, evaluate, write results/ablation.md
 
@@ -90,23 +96,23 @@ $(TEST_RAW): $(TEST_MANIFEST) | $(STAMP)
 	$(KIT) ingest --root $(MIRROR) --manifest $(TEST_MANIFEST) --meshes $(MESHES) --view-rule $(VIEW_RULE) --out $@
 
 $(TEST_STORE): $(TEST_RAW) $(STORE)
-	$(KIT) extract --manifest $(TEST_RAW) --out $(OUT)/store --max-side $(MAX_SIDE) --workers $(WORKERS)
+	$(KIT) extract --manifest $(TEST_RAW) --out $(STORE_DIR) --max-side $(MAX_SIDE) --format $(STORE_FORMAT) --workers $(WORKERS)
 	touch $@
 
 $(EXPERTS): $(TRAINALL)
 	for s in $(SYSTEM_A) $(SYSTEM_B); do \
 	  $(KIT) finetune --base $(OUT)/results/runs/$$s/checkpoint.pt --all-objects --min-targets $(MIN_OBJECT_TARGETS) \
-	    --train $(OUT)/split/train.parquet --store $(OUT)/store --out $(OUT)/experts/$$s || exit 1; \
+	    --train $(OUT)/split/train.parquet --store $(STORE_DIR) --out $(OUT)/experts/$$s || exit 1; \
 	done
 	touch $@
 
 finetune: $(EXPERTS) ## object-specific fine-tuning of the two ensemble systems (experts/<system>/<alias>/)
 
 $(ENS)/eval_%.npz: $(EXPERTS)
-	$(KIT) predict --checkpoint $(OUT)/results/runs/$*/checkpoint.pt --experts $(OUT)/experts/$* --manifest $(OUT)/split/eval.parquet --store $(OUT)/store --out $@
+	$(KIT) predict --checkpoint $(OUT)/results/runs/$*/checkpoint.pt --experts $(OUT)/experts/$* --manifest $(OUT)/split/eval.parquet --store $(STORE_DIR) --out $@
 
 $(ENS)/test_%.npz: $(EXPERTS) $(TEST_STORE)
-	$(KIT) predict --checkpoint $(OUT)/results/runs/$*/checkpoint.pt --experts $(OUT)/experts/$* --manifest $(TEST_RAW) --store $(OUT)/store --out $@
+	$(KIT) predict --checkpoint $(OUT)/results/runs/$*/checkpoint.pt --experts $(OUT)/experts/$* --manifest $(TEST_RAW) --store $(STORE_DIR) --out $@
 
 $(ENS)/eval_ensemble.npz: $(ENS)/eval_$(SYSTEM_A).npz $(ENS)/eval_$(SYSTEM_B).npz
 	$(KIT) ensemble $^ --weights 0.5,0.5 --out $@
@@ -124,7 +130,7 @@ $(SUBMISSION): $(ENS)/test_ensemble.npz $(TEST_MANIFEST)
 package: $(SUBMISSION) ## the official submission zip (predictions.jsonl at its root) + report, validated
 
 $(OUT)/report/index.html: $(TRAINALL) $(SPLIT) $(STORE)
-	$(KIT) report --results $(OUT)/results --eval $(OUT)/split/eval.parquet --store $(OUT)/store --out $(OUT)/report --frames 4 \
+	$(KIT) report --results $(OUT)/results --eval $(OUT)/split/eval.parquet --store $(STORE_DIR) --out $(OUT)/report --frames 4 \
 	  $(if $(wildcard $(ENS)/eval_ensemble.npz),--pred expert_ensemble=$(ENS)/eval_ensemble.npz)
 
 report: $(OUT)/report/index.html ## HTML report: ablation table, error plots, overlays (report/index.html)
