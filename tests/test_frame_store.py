@@ -195,3 +195,19 @@ def test_full_scale_input_is_never_upsampled(tmp_path) -> None:
         FieldDataset(df, store, window=1, input_size_px=(224, 224))
     small = FieldDataset(df, store, window=1, input_size_px=(2 * STORE_W, 2 * STORE_H))
     assert small[0]["images"].shape == (1, 2, 2 * STORE_H, 2 * STORE_W)  # smoke sizes may
+
+
+def test_extract_cli_prints_the_projection_first(mirror, tmp_path) -> None:
+    from click.testing import CliRunner
+
+    from show3d_kit.cli.main import cli
+
+    root, raw = mirror
+    args = ["extract", "--manifest", str(raw), "--out", str(tmp_path / "s"), "--root", str(root)]
+    res = CliRunner().invoke(cli, [*args, "--max-side", "0", "--format", "png"])
+    assert res.exit_code == 0, res.output
+    lines = res.output.splitlines()
+    assert "projected" in lines[0] and f"{hm.W}x{hm.H} png" in lines[0] and "GB free" in lines[0]
+    assert "2 recordings extracted (0 of them redone), 0 already there" in res.output
+    again = CliRunner().invoke(cli, [*args, "--max-side", "0", "--format", "npy"])
+    assert again.exit_code == 2 and "format png (requested npy)" in again.output
