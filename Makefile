@@ -25,10 +25,11 @@ WORKERS   ?= 2
 SCALE     ?= smoke
 # The frame store follows SCALE. smoke: 256 px longest side, plain uint8 (.npy).
 # full: 640 px longest side, so 1024x1280 frames are stored at 512x640, never below the
-# 512x512 input of the DINOv3 rows (pipelines/variants/*.full.toml), in the compact
-# store format (docs/data.md, "Store formats": the official train set in under 40 GB).
+# 512x512 input of the DINOv3 rows (pipelines/variants/*.full.toml), as visually lossless
+# JPEG (q95; docs/data.md "Store formats": the official train set in about 15-23 GB, where
+# plain uint8 takes 88 GB and lossless PNG 30-48 GB). STORE_FORMAT=png for lossless.
 MAX_SIDE  ?= $(if $(filter full,$(SCALE)),640,256)
-STORE_FORMAT ?= $(if $(filter full,$(SCALE)),png,npy)
+STORE_FORMAT ?= $(if $(filter full,$(SCALE)),jpeg,npy)
 STORE_DIR ?= $(OUT)/store$(if $(filter full,$(SCALE)),_full)
 SUBMISSION ?= submissions/jssr_ensemble.zip
 SYSTEM_A  ?= full_jssr

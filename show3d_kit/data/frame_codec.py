@@ -6,8 +6,9 @@
   ``bin[offsets[i]:offsets[i + 1]]``); decoded with ``cv2.imdecode`` in the
   DataLoader workers.
 - ``jpeg`` (compact, visually lossless at quality :data:`JPEG_QUALITY`): the same
-  layout with JPEG rows; about 3x smaller than ``png`` on real sensor noise, not
-  bit-exact.
+  layout with JPEG rows; not bit-exact (PSNR about 44 dB, below sensor noise), about
+  half of ``png``'s size and a third of its decode time
+  (``benchmarks/bench_store_size.py``; docs/data.md "Store formats").
 
 :func:`open_view` checks a view against the rows ``frames.json`` lists and the
 store's frame size and returns a reason string for the caller's one-line error.
