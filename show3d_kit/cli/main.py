@@ -3,6 +3,12 @@
 Each area's commands live in ``show3d_kit/cli/<area>.py`` as a ``COMMANDS`` list;
 this module gathers them. A :class:`~show3d_kit.errors.KitError` becomes one line
 on stderr and exit status 2, never a traceback.
+
+Every command module is imported for ``show3d-kit --help``, so at its top it imports
+only click and light kit modules (constants, errors, defaults); heavy libraries
+(torch, pandas, pyarrow, cv2, matplotlib, scipy, timm, numpy) are imported inside the
+command functions that use them. ``tests/test_house.py`` checks it,
+``benchmarks/bench_startup.py`` times it.
 """
 
 from __future__ import annotations

@@ -7,8 +7,7 @@ from pathlib import Path
 import click
 
 from show3d_kit.errors import KitError
-from show3d_kit.report.inputs import parse_pred_option
-from show3d_kit.report.report import DEFAULT_FRAMES, DEFAULT_SEED, make_report
+from show3d_kit.report.defaults import DEFAULT_FRAMES, DEFAULT_SEED
 
 
 @click.command("report")
@@ -75,6 +74,10 @@ def report_cmd(
     object (PNG + JSON of the numbers), and overlay PNGs of true (green) against
     predicted (magenta) fields in both views.
     """
+    # The report's libraries (pandas, matplotlib, cv2) load here, not for every command.
+    from show3d_kit.report.inputs import parse_pred_option
+    from show3d_kit.report.report import make_report
+
     explicit: dict[str, Path] = {}
     for text in preds:
         name, path = parse_pred_option(text)

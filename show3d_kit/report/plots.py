@@ -1,4 +1,4 @@
-"""The report's plots (matplotlib, Agg backend), each written with the numbers it shows.
+"""The report's plots (matplotlib figures drawn without pyplot), each written with the numbers it shows.
 
 Every plot ``NAME.png`` has a ``NAME.json`` beside it holding exactly the values
 drawn, so a reader (or a test) can check a bar without reading pixels.
@@ -11,12 +11,11 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from show3d_kit.constants import ABLATION_ROW_NAMES, ACC_THRESHOLDS_MM, JOINT_NAMES  # noqa: E402
+from show3d_kit.constants import ABLATION_ROW_NAMES, ACC_THRESHOLDS_MM, JOINT_NAMES
 
 DPI = 110
 
@@ -27,21 +26,24 @@ def label_of(name: str) -> str:
 
 
 def _colors(n: int) -> list:
-    cmap = plt.get_cmap("tab10")
+    cmap = matplotlib.colormaps["tab10"]
     return [cmap(i % 10) for i in range(n)]
 
 
-def _write(fig: plt.Figure, png: Path, data: dict[str, Any]) -> None:
+def _figure(figsize: tuple[float, float]) -> tuple[Figure, Axes]:
+    """A figure with one axes, not registered with pyplot: no global backend, nothing to close."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots()
+
+
+def _write(fig: Figure, png: Path, data: dict[str, Any]) -> None:
     fig.savefig(png, dpi=DPI, bbox_inches="tight")
-    plt.close(fig)
     png.with_suffix(".json").write_text(
         json.dumps(data, indent=1, allow_nan=False) + "\n", encoding="utf-8"
     )
 
 
-def _grouped_bars(
-    ax: plt.Axes, categories: list[str], series: dict[str, list[float | None]]
-) -> None:
+def _grouped_bars(ax: Axes, categories: list[str], series: dict[str, list[float | None]]) -> None:
     k = max(len(series), 1)
     width = 0.8 / k
     x = np.arange(len(categories))
@@ -56,7 +58,7 @@ def _grouped_bars(
 
 def plot_error_cdf(cdfs: dict[str, dict[str, Any]], png: Path) -> None:
     """CDF of the per-joint L2 error (both hands pooled), one curve per variant; Acc thresholds marked."""
-    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    fig, ax = _figure((7.5, 4.8))
     for (name, c), color in zip(cdfs.items(), _colors(len(cdfs))):
         if not c["num_joints"]:
             continue
@@ -90,7 +92,7 @@ def plot_error_cdf(cdfs: dict[str, dict[str, Any]], png: Path) -> None:
 
 def plot_ade_per_joint(per_joint: dict[str, dict[str, Any]], png: Path) -> None:
     """ADE of each of the 21 joints (:data:`JOINT_NAMES` order), both hands pooled, bars per variant."""
-    fig, ax = plt.subplots(figsize=(13, 4.8))
+    fig, ax = _figure((13, 4.8))
     _grouped_bars(ax, list(JOINT_NAMES), {n: d["both_mm"] for n, d in per_joint.items()})
     ax.set_ylabel("ADE (mm)")
     ax.set_title("ADE per joint (both hands, predicted targets)")
@@ -101,9 +103,7 @@ def plot_ade_per_joint(per_joint: dict[str, dict[str, Any]], png: Path) -> None:
 def plot_ade_per_object(per_object: dict[str, dict[str, Any]], png: Path) -> None:
     """ADE of each object (``object_alias``), both hands pooled, bars per variant."""
     objects = next(iter(per_object.values()))["objects"]
-    fig, ax = plt.subplots(
-        figsize=(min(20.0, 3.0 + 0.3 * len(objects) * max(2, len(per_object))), 4.8)
-    )
+    fig, ax = _figure((min(20.0, 3.0 + 0.3 * len(objects) * max(2, len(per_object))), 4.8))
     _grouped_bars(ax, objects, {n: d["ade_mm"] for n, d in per_object.items()})
     ax.set_ylabel("ADE (mm)")
     ax.set_title("ADE per object (both hands, predicted targets)")

@@ -36,6 +36,7 @@ from show3d_kit.data.frame_store import FrameStore
 from show3d_kit.data.schema import CAMS
 from show3d_kit.errors import KitError
 from show3d_kit.provenance import provenance
+from show3d_kit.report.defaults import DEFAULT_FRAMES, DEFAULT_SEED
 from show3d_kit.report.error_breakdown import (
     VariantErrors,
     ade_per_joint,
@@ -62,9 +63,6 @@ from show3d_kit.report.plots import (
     plot_error_cdf,
 )
 
-#: The ``--frames`` default: overlay frames per variant.
-DEFAULT_FRAMES = 4
-DEFAULT_SEED = 0
 CDF_POINTS = 301
 
 

@@ -1,0 +1,38 @@
+"""House rules checked over the whole tree: light command start-up, module and function sizes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: Libraries that cost tenths of a second to import: only the commands that use them load them.
+HEAVY = ("torch", "pandas", "pyarrow", "cv2", "matplotlib", "scipy", "timm", "numpy", "av", "tqdm")
+
+_HELP_EVERYWHERE = """
+import json, sys
+from show3d_kit.cli.main import cli
+names = sorted(cli.commands)
+for argv in [["--help"], ["--version"]] + [[name, "--help"] for name in names]:
+    code = cli.main(argv, standalone_mode=False)
+    assert code in (None, 0), (argv, code)
+print(json.dumps({"commands": names, "modules": sorted(sys.modules)}))
+"""
+
+
+def test_help_of_every_command_imports_nothing_heavy():
+    out = subprocess.run(
+        [sys.executable, "-c", _HELP_EVERYWHERE],
+        cwd=ROOT,
+        env={"PYTHONPATH": str(ROOT), "PATH": ""},
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    result = json.loads(out.stdout.splitlines()[-1])
+    assert {"validate", "train", "report", "evaluate"} <= set(result["commands"])
+    loaded = {m.split(".")[0] for m in result["modules"]}
+    assert sorted(loaded & set(HEAVY)) == []
