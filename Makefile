@@ -41,18 +41,22 @@ TEST_STORE := $(OUT)/store/.test_extracted
 EXPERTS   := $(OUT)/experts/.complete
 ENS       := $(OUT)/ensemble
 
-.PHONY: help venv demo test data clean-data split train-all finetune ensemble package report all distclean
+.PHONY: help venv lint demo test data clean-data split train-all finetune ensemble package report all distclean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-12s %s\n", $$1, $$2}'
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
-	$(VENV)/bin/pip install -q -e '.[test]'
+	$(VENV)/bin/pip install -q -c constraints.txt -e '.[test,dev,science]'
 	touch $@
 
-venv: $(STAMP) ## create .venv and install the kit with its pinned dependencies
+venv: $(STAMP) ## create .venv: the kit with its test, dev and science extras, versions from constraints.txt
+
+lint: $(STAMP) ## ruff: lint and formatting check of the whole tree (config in pyproject.toml)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 test: $(STAMP) ## run the test suite
 	$(PY) -m pytest
