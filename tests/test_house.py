@@ -36,3 +36,13 @@ def test_help_of_every_command_imports_nothing_heavy():
     assert {"validate", "train", "report", "evaluate"} <= set(result["commands"])
     loaded = {m.split(".")[0] for m in result["modules"]}
     assert sorted(loaded & set(HEAVY)) == []
+
+
+def test_version_is_the_one_in_pyproject():
+    import tomllib
+
+    import show3d_kit
+
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    assert show3d_kit.__version__ == pyproject["project"]["version"]
+    assert show3d_kit._read_version() == pyproject["project"]["version"]

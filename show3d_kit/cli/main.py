@@ -18,7 +18,7 @@ import sys
 
 import click
 
-from show3d_kit import __version__
+import show3d_kit
 from show3d_kit.errors import KitError
 
 AREAS = ("data", "synth", "cleaning", "evaluation", "models", "training", "submission", "report")
@@ -33,8 +33,22 @@ class KitGroup(click.Group):
             sys.exit(err.exit_code)
 
 
+def _print_version(ctx: click.Context, _param: click.Parameter, value: bool) -> None:
+    # The version is read (importlib.metadata) only when asked for.
+    if value and not ctx.resilient_parsing:
+        click.echo(f"show3d-kit, version {show3d_kit.__version__}")
+        ctx.exit()
+
+
 @click.group(cls=KitGroup, context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(__version__, prog_name="show3d-kit")
+@click.option(
+    "--version",
+    is_flag=True,
+    expose_value=False,
+    is_eager=True,
+    callback=_print_version,
+    help="Show the version and exit.",
+)
 def cli() -> None:
     """show3d-kit: ingest, clean, split, train, predict, ensemble, package and evaluate
     for the SHOW3D Interaction Field Challenge."""
