@@ -23,11 +23,3 @@ class KitError(Exception):
             parts.append(where)
         prefix = ": ".join(parts)
         super().__init__(f"{prefix}: {message}" if prefix else message)
-
-
-def require(
-    condition: bool, message: str, *, path: str | Path | None = None, where: str | None = None
-) -> None:
-    """Raise :class:`KitError` unless ``condition`` holds."""
-    if not condition:
-        raise KitError(message, path=path, where=where)

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from show3d_kit.constants import HAND_POSE_KEYS, HANDS, NUM_JOINTS, VIEWS
+from show3d_kit.constants import HAND_POSE_KEYS, HANDS, NUM_JOINTS
 from show3d_kit.errors import KitError
 
 
@@ -100,10 +100,6 @@ class ObjectPose:
     confidence: float
     R_world_from_object: np.ndarray  # (3, 3)
     t_world_mm: np.ndarray  # (3,)
-
-    def pose_vertices(self, vertices_object_mm: np.ndarray) -> np.ndarray:
-        """``V_world = V_object @ R.T + t`` (FORMAT.md)."""
-        return vertices_object_mm @ self.R_world_from_object.T + self.t_world_mm
 
 
 @dataclass(frozen=True)
@@ -243,36 +239,3 @@ def read_hand_poses(path: Path) -> dict[int, HandFrame]:
             frame[hand] = HandPose(conf, landmarks)
         out[idx] = frame
     return out
-
-
-def read_frame_info(path: Path) -> dict[str, Any]:
-    """``metadata/frame_info.json``: its content is not documented officially; returned as parsed."""
-    doc = load_json_object(path, "frame info")
-    return doc
-
-
-@dataclass(frozen=True)
-class Recording:
-    """Everything ingest needs of one recording (videos are read later, by extract)."""
-
-    paths: RecordingPaths
-    calibration: dict[str, Calibration]  # view -> calibration
-    object_poses: dict[int, ObjectPose]
-    hand_poses: dict[int, HandFrame]
-
-
-def read_recording(
-    root: str | Path, subject_id: str, scene_id: str, *, check_videos: bool = True
-) -> Recording:
-    """Read one recording's calibration and annotations, checking that its files exist."""
-    paths = RecordingPaths(Path(root), subject_id, scene_id)
-    if not paths.scene_dir.is_dir():
-        raise KitError(f"scene {subject_id}/{scene_id} is not in the mirror", path=paths.scene_dir)
-    if check_videos:
-        for view in VIEWS:
-            if not paths.video(view).is_file():
-                raise KitError("video not found", path=paths.video(view))
-    calib = {view: read_calibration(paths.calibration(view)) for view in VIEWS}
-    return Recording(
-        paths, calib, read_object_poses(paths.object_pose), read_hand_poses(paths.hand_pose)
-    )

@@ -37,7 +37,7 @@ from show3d_kit.data.schema import (
     stack_column,
 )
 from show3d_kit.errors import KitError
-from show3d_kit.geometry.camera import PinholeCamera, inverse_transform, rotation, world_to_camera
+from show3d_kit.geometry.camera import inverse_transform, rotation, world_to_camera
 
 #: Manifest kinds the training and prediction stages read.
 MANIFEST_KINDS = ("train", "eval", "clean", "raw")
@@ -108,11 +108,6 @@ def camera_targets(df: pd.DataFrame, input_size_px: tuple[int, int]) -> dict[str
         "joints_cam0_mm": joints.astype(np.float32),
         "has_joints": has_joints,
     }
-
-
-def resized_camera(camera: PinholeCamera, input_size_px: tuple[int, int]) -> PinholeCamera:
-    """The camera for the model's input images (``PinholeCamera.resized``)."""
-    return camera.resized(int(input_size_px[0]), int(input_size_px[1]))
 
 
 class FieldDataset(Dataset):
