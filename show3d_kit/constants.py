@@ -36,8 +36,18 @@ JOINT_NAMES: Final[tuple[str, ...]] = (
     "pinky_distal",
     "palm_center",
 )
-WRIST: Final = 5
-PALM_CENTER: Final = 20
+
+
+def joint_index(name: str) -> int:
+    """The index of the joint ``name`` in :data:`JOINT_NAMES` (the submission's joint order)."""
+    try:
+        return JOINT_NAMES.index(name)
+    except ValueError:
+        raise ValueError(f"no joint named {name!r}; joints: {', '.join(JOINT_NAMES)}") from None
+
+
+WRIST: Final = joint_index("wrist")
+PALM_CENTER: Final = joint_index("palm_center")
 FINGERTIPS: Final[tuple[int, ...]] = (0, 1, 2, 3, 4)
 
 # Kinematic chains from the wrist to each fingertip, and the palm arch.

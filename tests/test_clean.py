@@ -19,7 +19,7 @@ from click.testing import CliRunner
 from scipy.spatial import cKDTree
 
 from show3d_kit.clean import CleanConfig, clean_manifest, load_clean_config, score_rejected
-from show3d_kit.clean.checks import frame_arrays
+from show3d_kit.clean.arrays import frame_arrays
 from show3d_kit.clean.clean import decide, run_checks
 from show3d_kit.constants import FINGER_CHAINS, HANDS, NUM_JOINTS, make_sample_id
 from show3d_kit.data.schema import read_manifest, write_manifest
@@ -565,6 +565,43 @@ def test_bad_input_is_one_kit_error(tmp_path: Path, base_df: pd.DataFrame) -> No
     (tmp_path / "t.json").write_text('{"nope": []}')
     with pytest.raises(KitError, match="inconsistencies"):
         score_rejected(tmp_path / "r.parquet", tmp_path / "t.json")
+
+
+@pytest.mark.parametrize(
+    "table,line,message",
+    [
+        ("temporal", "fps = 0", r"\[temporal\] fps = 0.0: allowed range is \(0, inf\)"),
+        ("temporal", "fps = nan", r"fps = nan: allowed range is \(0, inf\)"),
+        (
+            "temporal",
+            "max_hand_speed_m_s = -1.0",
+            r"max_hand_speed_m_s = -1.0: allowed range is \[0, inf\)",
+        ),
+        ("temporal", "max_gap_frames = 0", r"max_gap_frames = 0: allowed range is \[1, inf\)"),
+        ("bones", "min_length_mm = -inf", r"\[bones\] min_length_mm = -inf"),
+        ("labels", "extent_quantile = 1.5", r"extent_quantile = 1.5: allowed range is \[0, 1\]"),
+        ("cameras", "max_hand_distance_mm = nan", r"\[cameras\] max_hand_distance_mm = nan"),
+    ],
+)
+def test_config_refuses_thresholds_out_of_range(
+    tmp_path: Path, table: str, line: str, message: str
+) -> None:
+    cfg = tmp_path / "clean.toml"
+    cfg.write_text(f"[{table}]\n{line}\n")
+    with pytest.raises(KitError, match=message) as err:
+        load_clean_config(cfg)
+    assert str(cfg) in str(err.value)
+
+
+def test_config_accepts_the_edges_of_its_ranges(tmp_path: Path) -> None:
+    cfg = tmp_path / "clean.toml"
+    cfg.write_text(
+        "[temporal]\nfps = 0.5\nmax_gap_frames = 1\n[labels]\nextent_quantile = 1.0\n"
+        "[hand_pair]\ncoincide_mm = 0.0\n"
+    )
+    got = load_clean_config(cfg)
+    assert (got.temporal.fps, got.temporal.max_gap_frames) == (0.5, 1)
+    assert (got.labels.extent_quantile, got.hand_pair.coincide_mm) == (1.0, 0.0)
 
 
 def test_cli_clean_and_score(tmp_path: Path, base_df: pd.DataFrame) -> None:

@@ -27,16 +27,9 @@ import numpy as np
 import pandas as pd
 
 from show3d_kit.atomic import write_text_atomic
-from show3d_kit.clean.checks import (
-    FRAME,
-    STATIC_CHECKS,
-    TEMPORAL_CHECKS,
-    Finding,
-    FrameArrays,
-    frame_arrays,
-    make_vertex_check,
-    without_flagged,
-)
+from show3d_kit.clean.arrays import FRAME, Finding, FrameArrays, frame_arrays
+from show3d_kit.clean.checks import STATIC_CHECKS, TEMPORAL_CHECKS, without_flagged
+from show3d_kit.clean.checks_label import make_vertex_check
 from show3d_kit.clean.config import CleanConfig
 from show3d_kit.config import to_dict
 from show3d_kit.constants import HANDS

@@ -4,30 +4,70 @@ Every number a check of :mod:`show3d_kit.clean.checks` compares against lives
 here, with its unit in its name. The values are physical bounds (how fast a hand
 moves, how long a human finger bone is, how far an object held in front of a
 headset can be), not fits to any data set.
+
+Every threshold is a finite number of at least 0, frame rates and counts at least
+1 where noted in :data:`RANGES`; a value outside its range is refused at load,
+with the range named.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 from show3d_kit.config import load_config
 
+#: ``table.key`` -> (lowest, highest, lowest allowed itself) of the keys whose range is not
+#: the default ``[0, inf)``.
+RANGES: dict[str, tuple[float, float, bool]] = {
+    "temporal.fps": (0.0, math.inf, False),
+    "temporal.max_gap_frames": (1, math.inf, True),
+    "bones.min_frames_for_median": (1, math.inf, True),
+    "labels.extent_quantile": (0.0, 1.0, True),
+}
+_DEFAULT_RANGE = (0.0, math.inf, True)
+
+
+class _Thresholds:
+    """Refuses a threshold outside its range (:data:`RANGES`) when the table is built."""
+
+    TABLE: ClassVar[str]
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            value = getattr(self, f.name)
+            key = f"{self.TABLE}.{f.name}"
+            low, high, low_ok = RANGES.get(key, _DEFAULT_RANGE)
+            if not math.isfinite(value) or not (value >= low if low_ok else value > low) or value > high:
+                allowed = (
+                    f"{'[' if low_ok else '('}{low:g}, {high:g}{']' if high < math.inf else ')'}"
+                )
+                raise ValueError(f"[{self.TABLE}] {f.name} = {value!r}: allowed range is {allowed}")
+
 
 @dataclass(frozen=True)
-class FiniteConfig:
+class FiniteConfig(_Thresholds):
+    TABLE: ClassVar[str] = "finite"
+
     #: All 21 joints within this distance of their centroid: a degenerate hand.
     min_hand_spread_mm: float = 1.0
 
 
 @dataclass(frozen=True)
-class RotationConfig:
+class RotationConfig(_Thresholds):
+    TABLE: ClassVar[str] = "rotation"
+
     #: ``max(||R^T R - I||_F, |det R - 1|)`` above this: not a rotation (object and cameras).
     max_error: float = 1e-2
 
 
 @dataclass(frozen=True)
-class BoneConfig:
+class BoneConfig(_Thresholds):
+    TABLE: ClassVar[str] = "bones"
+
     #: A bone whose length differs from the same hand's recording median by more than this fraction...
     max_relative_deviation: float = 0.25
     #: ...and by more than this many millimetres (short bones have noisy relative lengths).
@@ -40,7 +80,9 @@ class BoneConfig:
 
 
 @dataclass(frozen=True)
-class TemporalConfig:
+class TemporalConfig(_Thresholds):
+    TABLE: ClassVar[str] = "temporal"
+
     #: Frame rate of the videos whose frame indices the manifest uses.
     fps: float = 60.0
     #: A hand's mean joint displacement from its neighbours' path, per second, above this is a jump (m/s).
@@ -56,7 +98,9 @@ class TemporalConfig:
 
 
 @dataclass(frozen=True)
-class HandPairConfig:
+class HandPairConfig(_Thresholds):
+    TABLE: ClassVar[str] = "hand_pair"
+
     #: Mean distance between the two hands' joints below this: the hands coincide (mm).
     coincide_mm: float = 5.0
     #: Swapped: the cross distances (each hand to the other's neighbour path) below this
@@ -67,7 +111,9 @@ class HandPairConfig:
 
 
 @dataclass(frozen=True)
-class LabelConfig:
+class LabelConfig(_Thresholds):
+    TABLE: ClassVar[str] = "labels"
+
     #: A field vector longer than this is not plausible (mm).
     max_field_mm: float = 600.0
     #: Nearest-vertex rule: a joint's endpoint may be farther than another endpoint of the
@@ -86,7 +132,9 @@ class LabelConfig:
 
 
 @dataclass(frozen=True)
-class CameraConfig:
+class CameraConfig(_Thresholds):
+    TABLE: ClassVar[str] = "cameras"
+
     #: The hand's median joint depth must exceed this in at least one camera (mm).
     min_depth_mm: float = 20.0
     #: The projected hand centre may lie at most this many image sizes outside the image.

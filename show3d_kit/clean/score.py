@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from show3d_kit.clean.checks import FRAME, SCOPES
+from show3d_kit.clean.arrays import FRAME, SCOPES
 from show3d_kit.constants import HANDS
 from show3d_kit.data.mirror import load_json
 from show3d_kit.data.schema import label_column, read_manifest
