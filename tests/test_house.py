@@ -46,3 +46,32 @@ def test_version_is_the_one_in_pyproject():
     pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
     assert show3d_kit.__version__ == pyproject["project"]["version"]
     assert show3d_kit._read_version() == pyproject["project"]["version"]
+
+
+def test_logging_levels_of_v_and_q(capsys):
+    import logging
+
+    from show3d_kit.cli.main import configure_logging
+
+    log = logging.getLogger("show3d_kit.somewhere")
+    kit = logging.getLogger("show3d_kit")
+    try:
+        for verbosity, shown in [
+            (0, {"info", "warning"}),
+            (1, {"debug", "info", "warning"}),
+            (-1, {"warning"}),
+            (-2, set()),
+        ]:
+            configure_logging(verbosity)
+            log.debug("debug")
+            log.info("info")
+            log.warning("warning")
+            err = capsys.readouterr().err.splitlines()
+            assert {line.rsplit(" ", 1)[-1] for line in err} == shown, (verbosity, err)
+            assert len([h for h in kit.handlers if type(h).__name__ == "_StderrHandler"]) == 1
+        configure_logging(0)
+        log.warning("careful")
+        assert capsys.readouterr().err == "warning: careful\n"
+    finally:
+        kit.handlers = [h for h in kit.handlers if type(h).__name__ != "_StderrHandler"]
+        kit.setLevel(logging.NOTSET)

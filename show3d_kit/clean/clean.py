@@ -17,7 +17,7 @@ The paper removes "535 geometrically inconsistent annotations" before its split
 from __future__ import annotations
 
 import json
-import sys
+import logging
 from collections import Counter, defaultdict
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -36,6 +36,8 @@ from show3d_kit.constants import HANDS
 from show3d_kit.data.schema import label_column, read_manifest, write_manifest
 from show3d_kit.errors import KitError
 from show3d_kit.provenance import provenance
+
+log = logging.getLogger(__name__)
 
 Check = Callable[[FrameArrays, CleanConfig], list[Finding]]
 
@@ -123,9 +125,7 @@ def clean_manifest(
             raise KitError("meshes folder not found", path=meshes_dir)
         static.append(make_vertex_check(meshes_dir))
     if progress:
-        print(
-            f"clean: {len(static) + len(TEMPORAL_CHECKS)} checks on {arr.n} frames", file=sys.stderr
-        )
+        log.info("clean: %d checks on %d frames", len(static) + len(TEMPORAL_CHECKS), arr.n)
     findings = run_checks(arr, config, static, TEMPORAL_CHECKS)
     decisions = decide(arr, findings)
 

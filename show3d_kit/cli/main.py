@@ -14,6 +14,7 @@ command functions that use them. ``tests/test_house.py`` checks it,
 from __future__ import annotations
 
 import importlib
+import logging
 import sys
 
 import click
@@ -22,6 +23,43 @@ import show3d_kit
 from show3d_kit.errors import KitError
 
 AREAS = ("data", "synth", "cleaning", "evaluation", "models", "training", "submission", "report")
+
+
+class _StderrHandler(logging.StreamHandler):
+    """Writes to whatever ``sys.stderr`` is when a line is logged (click's test runner swaps it)."""
+
+    @property  # type: ignore[override]
+    def stream(self):  # noqa: D102
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, _value) -> None:
+        pass
+
+
+class _Formatter(logging.Formatter):
+    """INFO as the plain message; warnings and errors prefixed with their level; DEBUG with its logger."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        message = super().format(record)
+        if record.levelno >= logging.WARNING:
+            return f"{record.levelname.lower()}: {message}"
+        if record.levelno < logging.INFO:
+            return f"debug {record.name}: {message}"
+        return message
+
+
+def configure_logging(verbosity: int) -> None:
+    """The kit's log (logger ``show3d_kit``) to stderr: INFO by default, ``-v`` DEBUG,
+    ``-q`` WARNING, ``-qq`` ERROR. Done once per command; a second call replaces the first."""
+    logger = logging.getLogger("show3d_kit")
+    for handler in [h for h in logger.handlers if isinstance(h, _StderrHandler)]:
+        logger.removeHandler(handler)
+    handler = _StderrHandler()
+    handler.setFormatter(_Formatter("%(message)s"))
+    logger.addHandler(handler)
+    level = logging.INFO + 10 * max(-1, min(2, -verbosity))
+    logger.setLevel(level)
 
 
 class KitGroup(click.Group):
@@ -49,9 +87,14 @@ def _print_version(ctx: click.Context, _param: click.Parameter, value: bool) -> 
     callback=_print_version,
     help="Show the version and exit.",
 )
-def cli() -> None:
+@click.option("-v", "--verbose", count=True, help="More log lines (-v: debug).")
+@click.option(
+    "-q", "--quiet", count=True, help="Fewer log lines (-q: warnings and no progress, -qq: errors)."
+)
+def cli(verbose: int, quiet: int) -> None:
     """show3d-kit: ingest, clean, split, train, predict, ensemble, package and evaluate
     for the SHOW3D Interaction Field Challenge."""
+    configure_logging(verbose - quiet)
 
 
 for _area in AREAS:

@@ -20,7 +20,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pandas as pd
-from tqdm import tqdm
 
 from show3d_kit.atomic import atomic_path, write_text_atomic
 from show3d_kit.constants import TEMPORAL_WINDOW, VIEWS
@@ -28,6 +27,7 @@ from show3d_kit.data.frame_store import FRAMES_FILE, STORE_META, StoreMeta, wind
 from show3d_kit.data.mirror import RecordingPaths, read_calibration
 from show3d_kit.data.schema import read_manifest
 from show3d_kit.errors import KitError
+from show3d_kit.progress import progress_bar
 
 DEFAULT_STRIDE = 6
 DEFAULT_MAX_SIDE = 256
@@ -177,7 +177,7 @@ def extract(
     todo = [k for k in keys if not _complete(store / k[0] / k[1], needed[k])]
     jobs = [_Job(str(root), str(store), s, sc, needed[(s, sc)], size) for s, sc in todo]
     done_frames = 0
-    bar = tqdm(total=len(jobs), desc="extract", unit="rec", disable=not progress)
+    bar = progress_bar(total=len(jobs), desc="extract", unit="rec", disable=not progress)
     if workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(max_workers=min(workers, os.cpu_count() or 1)) as pool:
             for n in pool.map(_extract_recording, jobs):

@@ -24,7 +24,6 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from tqdm import tqdm
 
 from show3d_kit.constants import HANDS, NUM_JOINTS, VIDEO_FPS, VIEW_RULES, VIEWS, make_sample_id
 from show3d_kit.data.glb import read_glb
@@ -39,6 +38,7 @@ from show3d_kit.data.mirror import (
 from show3d_kit.data.official_manifests import OfficialManifest, read_official_manifest
 from show3d_kit.data.schema import write_manifest
 from show3d_kit.errors import KitError
+from show3d_kit.progress import progress_bar
 from show3d_kit.provenance import provenance
 
 
@@ -209,7 +209,7 @@ def ingest(
 
     rows: list[dict[str, Any]] = []
     for lineno, rec in enumerate(
-        tqdm(man.recordings, desc="ingest", unit="rec", disable=not progress), 1
+        progress_bar(man.recordings, desc="ingest", unit="rec", disable=not progress), 1
     ):
         paths = RecordingPaths(root, rec.subject_id, rec.scene_id)
         if not paths.scene_dir.is_dir():

@@ -28,13 +28,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pandas as pd
-from tqdm import tqdm
 
 from show3d_kit.atomic import atomic_dir
 from show3d_kit.constants import ACC_THRESHOLDS_MM, HANDS, VIEWS
 from show3d_kit.data.frame_store import FrameStore
 from show3d_kit.data.schema import CAMS
 from show3d_kit.errors import KitError
+from show3d_kit.progress import progress_bar
 from show3d_kit.provenance import provenance
 from show3d_kit.report.defaults import DEFAULT_FRAMES, DEFAULT_SEED
 from show3d_kit.report.error_breakdown import (
@@ -126,7 +126,7 @@ def render_overlays(
     folder.mkdir(parents=True, exist_ok=True)
     entries: list[dict] = []
     jobs = [(k, row, ps) for k, row in enumerate(rows) for ps in sets]
-    for k, row, ps in tqdm(jobs, desc="overlays", unit="image", disable=not jobs):
+    for k, row, ps in progress_bar(jobs, desc="overlays", unit="image", disable=not jobs):
         r = ev.df.iloc[row]
         sid = str(r["sample_id"])
         images = [

@@ -404,9 +404,9 @@ def _train(
 
     progress = None
     if world.is_main and config.progress:
-        from tqdm import tqdm
+        from show3d_kit.progress import progress_bar
 
-        progress = tqdm(
+        progress = progress_bar(
             total=end_step,
             initial=start_step,
             desc=f"train {variant}",

@@ -74,9 +74,9 @@ def predict_fields_world_mm(
     use_bf16 = device.type == "cuda"
     it = loader
     if progress:
-        from tqdm import tqdm
+        from show3d_kit.progress import progress_bar
 
-        it = tqdm(
+        it = progress_bar(
             loader,
             desc=f"predict {getattr(model, 'variant', '')}",
             unit="batch",

@@ -31,7 +31,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from show3d_kit.atomic import atomic_dir
 from show3d_kit.config import to_dict
@@ -56,6 +55,7 @@ from show3d_kit.data.synth.objects import procedural_mesh
 from show3d_kit.data.synth.render import Background, TableTexture, render_view
 from show3d_kit.data.synth.scene import frame_points, make_surfaces
 from show3d_kit.errors import KitError
+from show3d_kit.progress import progress_bar
 
 TRUTH_FILE = "synth_truth.json"
 TRAIN_MANIFEST = "train_manifest.jsonl"
@@ -264,7 +264,9 @@ def generate_mirror(
     _MESHES.update(meshes)
     with atomic_dir(out_dir) as tmp:
         jobs = [(rec, config, tmp) for rec in recordings]
-        bar = tqdm(total=len(jobs), desc="synth: recordings", unit="rec", disable=not progress)
+        bar = progress_bar(
+            total=len(jobs), desc="synth: recordings", unit="rec", disable=not progress
+        )
         if workers > 1:
             with multiprocessing.get_context("fork").Pool(workers) as pool:
                 for _ in pool.imap_unordered(_render_recording, jobs):
