@@ -8,6 +8,8 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.exit_codes import CHECK_FAILED
+
 COMMANDS: list[click.Command] = []
 
 _PATH = click.Path(path_type=Path)
@@ -90,14 +92,31 @@ def clean_cmd(
 @click.option(
     "--json", "json_path", type=_PATH, default=None, help="also write the scores as JSON here"
 )
+@click.option(
+    "--min-precision",
+    type=click.FloatRange(0, 1),
+    default=None,
+    help="exit 1 if the precision is below this",
+)
+@click.option(
+    "--min-recall",
+    type=click.FloatRange(0, 1),
+    default=None,
+    help="exit 1 if the recall is below this",
+)
 def clean_score_cmd(
-    rejected_path: Path, truth_path: Path, raw_path: Path | None, json_path: Path | None
+    rejected_path: Path,
+    truth_path: Path,
+    raw_path: Path | None,
+    json_path: Path | None,
+    min_precision: float | None,
+    min_recall: float | None,
 ) -> None:
     """Score a rejected set against a synthetic mirror's planted inconsistencies.
 
     Reads --rejected, --truth (and --raw). Prints precision (rejected rows that
     match a planted entry) and recall (planted entries found), per kind and per
-    reason. Exits 0 whatever the scores.
+    reason. Exits 1 when a score is below --min-precision / --min-recall, else 0.
     """
     from show3d_kit.atomic import write_text_atomic
     from show3d_kit.clean import format_score, score_rejected
@@ -106,6 +125,17 @@ def clean_score_cmd(
     click.echo(format_score(score))
     if json_path is not None:
         write_text_atomic(json_path, json.dumps(score.as_dict(), indent=2) + "\n")
+    below = [
+        f"{name} {value:.4f} < {floor:g}"
+        for name, value, floor in (
+            ("precision", score.precision, min_precision),
+            ("recall", score.recall, min_recall),
+        )
+        if floor is not None and value < floor
+    ]
+    if below:
+        click.echo(f"clean-score failed: {', '.join(below)}", err=True)
+        sys.exit(CHECK_FAILED)
 
 
 @click.command("split")
@@ -189,7 +219,7 @@ def split_check_cmd(train: Path, eval_: Path, stride: int | None) -> None:
         for p in problems:
             click.echo(p)
         click.echo(f"{len(problems)} problem(s)", err=True)
-        sys.exit(1)
+        sys.exit(CHECK_FAILED)
     click.echo("split ok: no overlap")
 
 

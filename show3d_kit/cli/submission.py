@@ -8,6 +8,8 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.exit_codes import CHECK_FAILED
+
 
 @click.command("ensemble")
 @click.argument("inputs", nargs=-1, required=True, type=click.Path(path_type=Path))
@@ -122,7 +124,8 @@ def validate_cmd(
     submission: Path, manifest: Path, allow_incomplete: bool, show_all: bool, json_out: Path | None
 ) -> None:
     """Check a submission .zip or predictions.jsonl against the manifest and list every
-    problem at once. Exit 0 only when it is valid."""
+    problem at once. Exit 0 when it is valid, 1 when it is not (or cannot be read), 2 on bad
+    input (the manifest)."""
     from show3d_kit.atomic import write_text_atomic
     from show3d_kit.submission.validate import validate_submission
 
@@ -145,7 +148,7 @@ def validate_cmd(
             click.echo(f"problem: {line}", err=True)
     if not report["valid"]:
         click.echo(f"error: {submission}: INVALID, {report['problem_count']} problem(s)", err=True)
-        sys.exit(2)
+        sys.exit(CHECK_FAILED)
     click.echo(
         f"{submission}: valid ({report['rows']} rows for {report['frames']} manifest frames)"
     )

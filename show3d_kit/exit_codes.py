@@ -1,0 +1,20 @@
+"""The exit statuses of every ``show3d-kit`` command (README, "Exit codes").
+
+- ``OK`` (0): the command did its work; a check found nothing wrong.
+- ``CHECK_FAILED`` (1): a check ran to its end and the thing checked failed it:
+  ``validate`` (an invalid or unreadable submission), ``split-check`` (train and eval
+  overlap), ``clean-score`` (a score below ``--min-precision`` / ``--min-recall``).
+- ``BAD_INPUT`` (2): bad input or usage: a :class:`~show3d_kit.errors.KitError` (one line
+  on stderr, nothing half-written), and click's own usage errors (unknown option,
+  missing argument), which are 2 as well.
+
+A real bug still ends in a traceback (Python's status 1).
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+OK: Final = 0
+CHECK_FAILED: Final = 1
+BAD_INPUT: Final = 2
