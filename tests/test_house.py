@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 #: Libraries that cost tenths of a second to import: only the commands that use them load them.
@@ -75,3 +77,45 @@ def test_logging_levels_of_v_and_q(capsys):
     finally:
         kit.handlers = [h for h in kit.handlers if type(h).__name__ != "_StderrHandler"]
         kit.setLevel(logging.NOTSET)
+
+
+# --- sizes: no function over 100 lines, no module over 400 (BRIEF, "How we write it") ---
+
+MAX_FUNCTION_LINES = 100
+MAX_MODULE_LINES = 400
+
+#: Over a limit today, being split on another branch; the lead empties this after the merge
+#: (and removes the xfail mark below).
+KNOWN_OFFENDERS = {
+    "show3d_kit/training/loop.py",  # h-train: the module (500 lines) and _train (254)
+    "show3d_kit/data/synth/motion.py",  # make_recording (176): nobody's on this round
+}
+
+
+def size_offenders() -> list[str]:
+    """``path: what`` for every module and function of the package over its limit."""
+    import ast
+
+    out = []
+    for path in sorted((ROOT / "show3d_kit").rglob("*.py")):
+        rel = path.relative_to(ROOT).as_posix()
+        text = path.read_text(encoding="utf-8")
+        n_lines = len(text.splitlines())
+        if n_lines > MAX_MODULE_LINES:
+            out.append(f"{rel}: module of {n_lines} lines")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                length = node.end_lineno - node.lineno + 1
+                if length > MAX_FUNCTION_LINES:
+                    out.append(f"{rel}: {node.name} of {length} lines (line {node.lineno})")
+    return out
+
+
+@pytest.mark.xfail(reason="over the limits: see KNOWN_OFFENDERS; enable after the merge")
+def test_no_function_over_100_lines_no_module_over_400():
+    assert size_offenders() == []
+
+
+def test_no_new_size_offenders():
+    new = [o for o in size_offenders() if o.split(":")[0] not in KNOWN_OFFENDERS]
+    assert new == []

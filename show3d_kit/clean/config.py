@@ -41,7 +41,11 @@ class _Thresholds:
             value = getattr(self, f.name)
             key = f"{self.TABLE}.{f.name}"
             low, high, low_ok = RANGES.get(key, _DEFAULT_RANGE)
-            if not math.isfinite(value) or not (value >= low if low_ok else value > low) or value > high:
+            if (
+                not math.isfinite(value)
+                or not (value >= low if low_ok else value > low)
+                or value > high
+            ):
                 allowed = (
                     f"{'[' if low_ok else '('}{low:g}, {high:g}{']' if high < math.inf else ')'}"
                 )

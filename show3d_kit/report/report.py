@@ -45,7 +45,6 @@ from show3d_kit.report.error_breakdown import (
     headline,
     variant_errors,
 )
-from show3d_kit.report.index import Figure, Section, render_index
 from show3d_kit.report.inputs import (
     ABLATION_CSV,
     ABLATION_MD,
@@ -56,6 +55,7 @@ from show3d_kit.report.inputs import (
     read_eval,
 )
 from show3d_kit.report.overlays import camera_of, draw_overlay
+from show3d_kit.report.page import write_page
 from show3d_kit.report.plots import (
     label_of,
     plot_ade_per_joint,
@@ -213,6 +213,16 @@ def _cdf_grid(errors: list[VariantErrors]) -> np.ndarray:
     return np.linspace(0.0, 10.0 * math.ceil(top / 10.0), CDF_POINTS)
 
 
+def _write_plots(folder: Path, ev: EvalSet, errors: list[VariantErrors]) -> None:
+    """The error CDF, ADE per joint and ADE per object (PNG + JSON of the numbers)."""
+    grid = _cdf_grid(errors)
+    plot_error_cdf({ve.name: error_cdf(ve, grid) for ve in errors}, folder / "error_cdf.png")
+    plot_ade_per_joint({ve.name: ade_per_joint(ve) for ve in errors}, folder / "ade_per_joint.png")
+    plot_ade_per_object(
+        {ve.name: ade_per_object(ev, ve) for ve in errors}, folder / "ade_per_object.png"
+    )
+
+
 def make_report(
     results_dir: str | Path,
     eval_manifest: str | Path,
@@ -260,12 +270,7 @@ def make_report(
         if (results_dir / ABLATION_MD).is_file():
             shutil.copyfile(results_dir / ABLATION_MD, tmp / ABLATION_MD)
         recomputed.to_csv(tmp / "recomputed.csv", index=False)
-        grid = _cdf_grid(errors)
-        plot_error_cdf({ve.name: error_cdf(ve, grid) for ve in errors}, tmp / "error_cdf.png")
-        plot_ade_per_joint({ve.name: ade_per_joint(ve) for ve in errors}, tmp / "ade_per_joint.png")
-        plot_ade_per_object(
-            {ve.name: ade_per_object(ev, ve) for ve in errors}, tmp / "ade_per_object.png"
-        )
+        _write_plots(tmp, ev, errors)
         overlays = render_overlays(ev, fs, sets, rows, tmp)
         (tmp / "overlays.json").write_text(json.dumps(overlays, indent=1) + "\n", encoding="utf-8")
         config = {"frames": frames, "seed": seed, "store": str(store), "results": str(results_dir)}
@@ -281,85 +286,16 @@ def make_report(
         (tmp / "report.json").write_text(
             json.dumps(doc, indent=1, default=str) + "\n", encoding="utf-8"
         )
-        n_targets = {h: int(ev.has_target[h].sum()) for h in HANDS}
-        html = render_index(
+        write_page(
             tmp,
-            title="show3d-kit report",
-            inputs={
-                "results": str(results_dir),
-                "evaluation manifest": f"{eval_manifest} ({len(ev)} frames; targets: "
-                + ", ".join(f"{h} {n}" for h, n in n_targets.items())
-                + ")",
-                "frame store": str(store),
-                "prediction sets": ", ".join(f"{ps.name} = {ps.path}" for ps in sets),
-            },
-            tables=[
-                (
-                    "Ablation (train-all)",
-                    "RESULTS_DIR/ablation.csv as train-all wrote it: the paper's Table 1 columns "
-                    "(tab:block-ablation). ADE in mm, Acc@10 in %.",
-                    ablation,
-                ),
-                (
-                    "Recomputed on the evaluation manifest",
-                    "The same columns computed here from each prediction file against the manifest's labels "
-                    "(official metrics, FORMAT.md 'Metrics'); recall = predicted targets / targets.",
-                    recomputed,
-                ),
-            ],
-            sections=[
-                Section(
-                    "Error distributions",
-                    "Both hands' predicted targets pooled; every joint counts once.",
-                    (
-                        Figure(
-                            "error_cdf.png",
-                            "Cumulative distribution of the per-joint L2 error, one curve per "
-                            "variant. Dashed lines: the Acc thresholds (10, 50, 100 mm); where a curve crosses "
-                            "10 mm is its Acc@10.",
-                            "error_cdf.json",
-                        ),
-                        Figure(
-                            "ade_per_joint.png",
-                            "Mean per-joint error (ADE) of each of the 21 joints, in the "
-                            "official joint order (fingertips first, then wrist, finger joints, palm centre).",
-                            "ade_per_joint.json",
-                        ),
-                        Figure(
-                            "ade_per_object.png",
-                            "ADE of each object of the evaluation manifest (all joints of "
-                            "both hands of the frames of that object).",
-                            "ade_per_object.json",
-                        ),
-                    ),
-                ),
-                Section(
-                    "Overlays",
-                    f"{len(rows)} evaluation frames with both hands' targets (seed {seed}), "
-                    "each variant's prediction on the same frames. Both views side by side, upscaled. "
-                    "Green dots: the true joints; green lines and small dots: the true endpoints "
-                    "(joint + field, i.e. the nearest object point); magenta: the predicted endpoints.",
-                    tuple(
-                        Figure(
-                            e["file"],
-                            f"{e['sample_id']}, {label_of(e['variant'])}: frame ADE "
-                            + ", ".join(
-                                f"{h} {a:.1f} mm" if a is not None else f"{h} not predicted"
-                                for h, a in e["frame_ade_mm"].items()
-                            ),
-                        )
-                        for e in overlays
-                    ),
-                ),
-            ],
+            ev=ev,
+            sets=sets,
+            ablation=ablation,
+            recomputed=recomputed,
+            overlays=overlays,
             notes=notes,
-            links=[
-                (ABLATION_MD, "train-all's table (Markdown)"),
-                (ABLATION_CSV, "train-all's table (CSV)"),
-                ("recomputed.csv", "the recomputed table"),
-                ("overlays.json", "what each overlay shows"),
-                ("report.json", "provenance, inputs and metrics"),
-            ],
+            inputs={"results": results_dir, "eval": eval_manifest, "store": store},
+            n_frames=len(rows),
+            seed=seed,
         )
-        (tmp / "index.html").write_text(html, encoding="utf-8")
     return out_dir / "index.html"
