@@ -12,7 +12,7 @@ from click.testing import CliRunner
 from show3d_kit.config import load_config
 from show3d_kit.constants import ABLATION_VARIANTS, NUM_JOINTS
 from show3d_kit.errors import KitError
-from show3d_kit.models.backbones import Backbone, load_backbone_weights
+from show3d_kit.models.backbones import Backbone
 from show3d_kit.models.batch import synthetic_batch
 from show3d_kit.models.registry import (
     VARIANTS,
@@ -34,7 +34,7 @@ def smoke_model(variant: str, **changes):
 def test_registry_covers_the_ablation_rows() -> None:
     assert VARIANTS == ABLATION_VARIANTS
     for v in VARIANTS:
-        for scale in ("smoke", "full"):
+        for scale in ("smoke", "full", "science"):
             cfg = load_model_config(variant_config_path(v, scale))
             assert cfg.variant == v
     full = load_variant_config("full_jssr", "full")
@@ -154,15 +154,16 @@ def test_bad_inputs_and_configs_are_kit_errors(tmp_path: Path) -> None:
         load_model_config(bad)
     with pytest.raises(KitError, match="not 'full_jssr'"):
         build_model("full_jssr", load_variant_config("dino_direct", "smoke"))
-    with pytest.raises(KitError, match="unknown model variant"):
+    with pytest.raises(
+        KitError, match="unknown variant .resnet.; expected one of official_resnet50, dino_direct"
+    ):
         build_model("resnet", load_variant_config("dino_direct", "smoke"))
     cfg = load_config(ModelConfig, variant_config_path("dino_direct", "smoke"))
     assert isinstance(cfg.input_size_px, tuple)
 
 
-def test_backbone_weights_load_from_local_files(
-    tmp_path: Path, caplog: pytest.LogCaptureFixture
-) -> None:
+def test_backbone_weights_load_through_the_config(tmp_path: Path) -> None:
+    """build_model loads ``weights`` (wrapper prefixes stripped; .safetensors and .pth)."""
     from safetensors.torch import save_file
 
     torch.manual_seed(0)
@@ -170,35 +171,24 @@ def test_backbone_weights_load_from_local_files(
         "vit_small_patch16_dinov3", (64, 80), {"embed_dim": 64, "depth": 2, "num_heads": 2}
     )
     sd = {f"module.backbone.{k}": v.clone() for k, v in src.net.state_dict().items()}
-    sd["module.backbone.extra_head.weight"] = torch.zeros(3)
-    del sd["module.backbone.blocks.1.mlp.fc2.bias"]
     st = tmp_path / "w.safetensors"
     save_file(sd, str(st))
     pth = tmp_path / "w.pth"
     torch.save({"state_dict": sd}, pth)
     for path in (st, pth):
         torch.manual_seed(1)
-        dst = Backbone(
-            "vit_small_patch16_dinov3", (64, 80), {"embed_dim": 64, "depth": 2, "num_heads": 2}
+        model = build_model(
+            "dino_direct", replace(load_variant_config("dino_direct", "smoke"), weights=str(path))
         )
-        report = load_backbone_weights(dst, path)
-        assert report.missing == ("blocks.1.mlp.fc2.bias",) and report.unexpected == (
-            "extra_head.weight",
+        assert model.weights_report.complete
+        assert torch.equal(
+            model.backbone.net.patch_embed.proj.weight, src.net.patch_embed.proj.weight
         )
-        assert "missing 1" in report.line() and "unexpected 1" in report.line()
-        assert torch.equal(dst.net.blocks[0].attn.qkv.weight, src.net.blocks[0].attn.qkv.weight)
-    wrong = Backbone(
-        "vit_small_patch16_dinov3", (64, 80), {"embed_dim": 32, "depth": 2, "num_heads": 2}
-    )
-    with pytest.raises(KitError, match="shape"):
-        load_backbone_weights(wrong, st)
     with pytest.raises(KitError, match="not found"):
-        load_backbone_weights(wrong, tmp_path / "absent.pth")
-    # through the config: build_model loads the file
-    model = build_model(
-        "dino_direct", replace(load_variant_config("dino_direct", "smoke"), weights=str(st))
-    )
-    assert torch.equal(model.backbone.net.patch_embed.proj.weight, src.net.patch_embed.proj.weight)
+        build_model(
+            "dino_direct",
+            replace(load_variant_config("dino_direct", "smoke"), weights=str(tmp_path / "no.pth")),
+        )
 
 
 def test_models_command_lists_every_variant() -> None:

@@ -14,8 +14,10 @@ from pathlib import Path
 from typing import Any
 
 from show3d_kit.config import load_config
-from show3d_kit.constants import ABLATION_VARIANTS, OFFICIAL_BASELINE_DROPOUT, OFFICIAL_BASELINE_MLP
-from show3d_kit.errors import KitError
+from show3d_kit.constants import OFFICIAL_BASELINE_DROPOUT, OFFICIAL_BASELINE_MLP
+
+#: Strides a CNN encoder's feature map may be taken at (``feature_stride``).
+FEATURE_STRIDES: tuple[int, ...] = (4, 8, 16, 32)
 
 
 @dataclass(frozen=True)
@@ -26,8 +28,22 @@ class ModelConfig:
     input_size_px: tuple[int, int]
     #: The variant this file is for ("" = any); build_model refuses a mismatch.
     variant: str = ""
-    #: Local backbone checkpoint (.safetensors / .pth / .pt); None: random initialisation.
+    #: Local backbone checkpoint (.safetensors / .pth / .pt) in timm's, torchvision's,
+    #: Meta's DINOv3 or EfficientNet-PyTorch's layout; None: random initialisation.
+    #: Every encoder tensor must load (see show3d_kit/models/weights.py).
     weights: str | None = None
+    #: Load a weights file that leaves encoder tensors at their initial values
+    #: (``--allow-partial-weights``); the load report still names them.
+    allow_partial_weights: bool = False
+    #: This config is meant to start from pretrained weights (the full scale): training
+    #: refuses it without ``weights`` unless ``allow_random_init`` (``--allow-random-init``).
+    require_weights: bool = False
+    allow_random_init: bool = False
+    #: CNN encoders: the stride (px) of the feature map used (the deepest stage at that
+    #: stride; later layers are removed). None: the last stage (ResNet-50: 32). ViTs: the patch.
+    feature_stride: int | None = None
+    #: Recompute the encoder's blocks in the backward pass (less memory, same result).
+    grad_checkpointing: bool = False
     #: timm create_model overrides for tiny CPU architectures (None: the architecture's own).
     backbone_embed_dim: int | None = None
     backbone_depth: int | None = None
@@ -64,9 +80,13 @@ class ModelConfig:
     def __post_init__(self) -> None:
         if len(self.input_size_px) != 2 or min(self.input_size_px) <= 0:
             raise ValueError(f"input_size_px must be (width, height) > 0, got {self.input_size_px}")
-        if self.variant and self.variant not in ABLATION_VARIANTS:
+        from show3d_kit.models.registry import VARIANTS, unknown_variant
+
+        if self.variant and self.variant not in VARIANTS:
+            raise ValueError(unknown_variant(self.variant))
+        if self.feature_stride is not None and self.feature_stride not in FEATURE_STRIDES:
             raise ValueError(
-                f"unknown variant {self.variant!r}; expected one of {', '.join(ABLATION_VARIANTS)}"
+                f"feature_stride {self.feature_stride}: expected one of {', '.join(map(str, FEATURE_STRIDES))}"
             )
         if self.embed_dim % 4 or self.embed_dim % self.decoder_heads:
             raise ValueError(
@@ -91,10 +111,3 @@ def load_model_config(path: str | Path, overrides: dict[str, Any] | None = None)
 
     A relative ``weights`` path is taken as given (relative to the working directory)."""
     return load_config(ModelConfig, path, overrides)
-
-
-def require_variant(variant: str) -> None:
-    if variant not in ABLATION_VARIANTS:
-        raise KitError(
-            f"unknown model variant {variant!r}; expected one of {', '.join(ABLATION_VARIANTS)}"
-        )

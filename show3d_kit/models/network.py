@@ -29,7 +29,7 @@ from torch import nn
 
 from show3d_kit.constants import MM_PER_M
 from show3d_kit.geometry.camera import inverse_transform, project, transform_points
-from show3d_kit.models.backbones import Backbone, load_backbone_weights
+from show3d_kit.models.backbones import build_backbone
 from show3d_kit.models.batch import check_inputs, check_targets
 from show3d_kit.models.decoder import JointQueryDecoder
 from show3d_kit.models.epipolar import EpipolarStage
@@ -67,10 +67,8 @@ class StereoJointNet(nn.Module):
         self.window, use_twoview, use_geometry = VARIANT_STAGES[variant]
         self.input_size_px = tuple(config.input_size_px)
         D, hidden = config.embed_dim, config.mlp_hidden
-        self.backbone = Backbone(config.backbone, self.input_size_px, config.backbone_overrides())
-        self.weights_report = (
-            load_backbone_weights(self.backbone, config.weights) if config.weights else None
-        )
+        self.backbone = build_backbone(config)
+        self.weights_report = self.backbone.weights_report
         self.layout = TokenLayout(self.backbone.out_channels, D, self.window)
         self.temporal = (
             HandTemporalAggregator(

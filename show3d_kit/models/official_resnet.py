@@ -15,7 +15,7 @@ import torch
 from torch import nn
 
 from show3d_kit.constants import NUM_JOINTS
-from show3d_kit.models.backbones import Backbone, load_backbone_weights
+from show3d_kit.models.backbones import build_backbone
 from show3d_kit.models.batch import check_inputs, check_targets
 from show3d_kit.models.heads import OUTPUT_SCALE_MM
 from show3d_kit.models.losses import masked_mean_l2
@@ -31,10 +31,8 @@ class OfficialResNet(nn.Module):
         self.variant = variant
         self.config = config
         self.input_size_px = tuple(config.input_size_px)
-        self.backbone = Backbone(config.backbone, self.input_size_px, config.backbone_overrides())
-        self.weights_report = (
-            load_backbone_weights(self.backbone, config.weights) if config.weights else None
-        )
+        self.backbone = build_backbone(config)
+        self.weights_report = self.backbone.weights_report
         layers: list[nn.Module] = []
         d = self.backbone.out_channels
         for width in config.official_mlp:

@@ -1,23 +1,32 @@
-"""The variant registry: the five rows of Table 1 (``constants.ABLATION_VARIANTS``).
+"""The variant registry: the five rows of Table 1, the one list of variant names.
 
-``build_model(variant, config)`` builds one; each variant's configs are
-``pipelines/variants/<variant>.smoke.toml`` (tiny, CPU) and ``<variant>.full.toml``
-(the paper's scale: DINOv3 ViT-B/16 at 512x512; ResNet-50 at 224x224 for the
-official row).
+``VARIANTS`` (the paper's order, from ``constants.ABLATION_VARIANTS``) is what every
+command, config and table checks a name against: :func:`require_variant` (a KitError
+naming the five), :func:`variant_choice` (the ``click.Choice`` of the CLI: help text,
+completion and the error list come from it). ``build_model(variant, config)`` builds
+one; each variant's configs are ``pipelines/variants/<variant>.<scale>.toml``:
+``smoke`` (tiny, CPU), ``full`` (the paper's scale: DINOv3 ViT-B/16 at 512x512;
+ResNet-50 at 224x224 for the official row) and ``science`` (a pretrained
+EfficientNet-Lite0 encoder for the four DINO rows; see docs/models.md).
+
+Importing this module does not import torch (the CLI builds its options from it).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-
-from torch import nn
+from typing import TYPE_CHECKING
 
 from show3d_kit.constants import ABLATION_VARIANTS
 from show3d_kit.errors import KitError
-from show3d_kit.models.model_config import ModelConfig, load_model_config, require_variant
+from show3d_kit.models.model_config import ModelConfig, load_model_config
+
+if TYPE_CHECKING:
+    import click
+    from torch import nn
 
 VARIANTS: tuple[str, ...] = ABLATION_VARIANTS
-SCALES: tuple[str, ...] = ("smoke", "full")
+SCALES: tuple[str, ...] = ("smoke", "full", "science")
 #: pipelines/variants of the repository holding this package.
 VARIANTS_DIR: Path = Path(__file__).resolve().parents[2] / "pipelines" / "variants"
 
@@ -26,11 +35,31 @@ __all__ = [
     "SCALES",
     "ModelConfig",
     "load_model_config",
+    "require_variant",
+    "unknown_variant",
+    "variant_choice",
     "build_model",
     "variant_config_path",
     "load_variant_config",
     "count_parameters",
 ]
+
+
+def unknown_variant(variant: str) -> str:
+    """The one message for a name that is not a variant."""
+    return f"unknown variant {variant!r}; expected one of {', '.join(VARIANTS)}"
+
+
+def require_variant(variant: str) -> None:
+    if variant not in VARIANTS:
+        raise KitError(unknown_variant(variant))
+
+
+def variant_choice() -> click.Choice:
+    """``click.Choice`` of :data:`VARIANTS` (``--variant nonsense`` lists the five)."""
+    import click
+
+    return click.Choice(VARIANTS)
 
 
 def variant_config_path(variant: str, scale: str, root: str | Path | None = None) -> Path:
