@@ -24,6 +24,11 @@ VIEW_RULE ?= headset0
 MAX_SIDE  ?= 256
 WORKERS   ?= 2
 SCALE     ?= smoke
+# Backbone weights of train-all (local files): WEIGHTS for the four DINOv3 rows, RESNET_WEIGHTS
+# for the official row; SCALE=full refuses to train without them unless ALLOW_RANDOM_INIT=1.
+WEIGHTS   ?=
+RESNET_WEIGHTS ?=
+ALLOW_RANDOM_INIT ?=
 SUBMISSION ?= submissions/jssr_ensemble.zip
 SYSTEM_A  ?= full_jssr
 SYSTEM_B  ?= twoview_endpoints
@@ -82,7 +87,8 @@ $(SPLIT): $(CLEAN) pipelines/split.toml
 split: $(SPLIT) ## clip-held-out split (split/train.parquet, split/eval.parquet, split/split_report.json)
 
 $(TRAINALL): $(SPLIT) $(STORE)
-	$(KIT) train-all --train $(OUT)/split/train.parquet --eval $(OUT)/split/eval.parquet --store $(OUT)/store --out $(OUT)/results --scale $(SCALE)
+	$(KIT) train-all --train $(OUT)/split/train.parquet --eval $(OUT)/split/eval.parquet --store $(OUT)/store --out $(OUT)/results --scale $(SCALE) \
+	  $(if $(WEIGHTS),--set model.weights=$(WEIGHTS)) $(if $(RESNET_WEIGHTS),--resnet-weights $(RESNET_WEIGHTS)) $(if $(ALLOW_RANDOM_INIT),--allow-random-init)
 
 train-all: $(TRAINALL) ## train the five ablation variants, predict, evaluate, write results/ablation.md
 

@@ -250,3 +250,39 @@ def test_geometric_stage_stays_float32_under_bf16_autocast() -> None:
     assert torch.equal(out["field_cam0_mm"], out["field_par_cam0_mm"])
     total.backward()
     assert torch.isfinite(total)
+
+
+def test_every_parameter_of_every_variant_gets_a_gradient(tmp_path: Path) -> None:
+    """One step on a batch of the kit's Dataset reaches every parameter of every variant, so
+    DDP runs without ``find_unused_parameters`` (pipelines/train/full_*.toml turn it off)."""
+    from torch.utils.data import DataLoader
+
+    from show3d_kit.training.dataset import FieldDataset, load_manifest
+    from tests.test_dataset import make_split
+
+    manifest, store, _ = make_split(tmp_path)
+    rows = load_manifest(manifest)
+    for variant in VARIANTS:
+        model = smoke_model(variant)
+        ds = FieldDataset(rows, store, window=model.window, input_size_px=model.input_size_px)
+        batch = next(iter(DataLoader(ds, batch_size=2)))
+        total, _ = model.loss(batch, model(batch))
+        total.backward()
+        unused = [n for n, p in model.named_parameters() if p.requires_grad and p.grad is None]
+        assert not unused, (variant, unused)
+    for name in ("pipelines/train/full_1gpu.toml", "pipelines/train/full_8gpu.toml"):
+        cfg = (Path(__file__).resolve().parents[1] / name).read_text(encoding="utf-8")
+        assert "ddp_find_unused_parameters = false" in cfg, name
+
+
+def test_pruned_cnn_encoder_uses_every_tensor() -> None:
+    """feature_stride removes the stages after the feature level: every parameter gets a gradient."""
+    for name, stride, channels in (("tf_efficientnet_lite0", 8, 40), ("resnet18", 16, 256)):
+        backbone = Backbone(name, (64, 64), feature_stride_px=stride)
+        assert backbone.stride_px == stride and backbone.out_channels == channels
+        out = backbone(torch.rand(2, 1, 64, 64))
+        assert out.feature_map.shape == (2, channels, 64 // stride, 64 // stride)
+        out.feature_map.square().mean().backward()
+        assert all(p.grad is not None for p in backbone.parameters()), name
+    with pytest.raises(KitError, match="strides"):
+        Backbone("resnet18", (64, 64), feature_stride_px=64)

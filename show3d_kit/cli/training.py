@@ -6,21 +6,36 @@ from pathlib import Path
 
 import click
 
-from show3d_kit.constants import ABLATION_VARIANTS
 from show3d_kit.errors import KitError
+from show3d_kit.models.registry import VARIANTS, variant_choice
 
 _PATH = click.Path(path_type=Path)
 
 
-def _check_variant(variant: str) -> None:
-    if variant not in ABLATION_VARIANTS:
-        raise KitError(
-            f"unknown variant {variant!r}; expected one of {', '.join(ABLATION_VARIANTS)}"
-        )
+def _weights_flags(fn):  # type: ignore[no-untyped-def]
+    """--allow-random-init / --allow-partial-weights: model-config switches (models/weights.py)."""
+    fn = click.option(
+        "--allow-partial-weights",
+        is_flag=True,
+        help="Load a backbone weights file that leaves encoder tensors unloaded (named in the log).",
+    )(fn)
+    return click.option(
+        "--allow-random-init",
+        is_flag=True,
+        help="Train a full-scale config without backbone weights (random initialisation).",
+    )(fn)
+
+
+def _with_flags(model: dict, allow_random_init: bool, allow_partial_weights: bool) -> dict:  # type: ignore[type-arg]
+    if allow_random_init:
+        model["allow_random_init"] = True
+    if allow_partial_weights:
+        model["allow_partial_weights"] = True
+    return model
 
 
 @click.command("train")
-@click.option("--variant", required=True, help=f"One of {', '.join(ABLATION_VARIANTS)}.")
+@click.option("--variant", required=True, type=variant_choice(), help="The Table 1 row.")
 @click.option(
     "--config",
     "config_path",
@@ -61,6 +76,7 @@ def _check_variant(variant: str) -> None:
     metavar="KEY=VALUE",
     help="Override a config key (TOML value); model.KEY=VALUE for the model config.",
 )
+@_weights_flags
 def train_cmd(
     variant: str,
     config_path: Path,
@@ -72,6 +88,8 @@ def train_cmd(
     weights: Path | None,
     workers: int | None,
     sets: tuple[str, ...],
+    allow_random_init: bool,
+    allow_partial_weights: bool,
 ) -> None:
     """Train VARIANT on TRAIN with frames from STORE (the paper's protocol: AdamW, lr 1e-5/1e-4,
     global batch 16, 8 epochs, paired flipping, epoch 8 kept). Writes RUN_DIR/checkpoint.pt (every N
@@ -80,8 +98,8 @@ def train_cmd(
     from show3d_kit.training.config import parse_overrides
     from show3d_kit.training.loop import train
 
-    _check_variant(variant)
     overrides, model_overrides = parse_overrides(sets)
+    _with_flags(model_overrides, allow_random_init, allow_partial_weights)
     path = train(
         variant,
         config_path,
@@ -114,7 +132,9 @@ def train_cmd(
     default=None,
     help="Folder of object experts: DIR/<alias>.pt or DIR/<alias>/checkpoint.pt.",
 )
-@click.option("--variant", default=None, help="Refuse a checkpoint of another variant.")
+@click.option(
+    "--variant", default=None, type=variant_choice(), help="Refuse a checkpoint of another variant."
+)
 @click.option("--batch-size", type=int, default=16, show_default=True)
 @click.option("--workers", type=int, default=0, show_default=True)
 @click.option(
@@ -135,8 +155,6 @@ def predict_cmd(
     the kit's prediction format) with the variant, checkpoint sha256 and configs as metadata."""
     from show3d_kit.training.predict import predict
 
-    if variant is not None:
-        _check_variant(variant)
     click.echo(
         str(
             predict(
@@ -190,14 +208,27 @@ def predict_cmd(
     "--variant",
     "variants",
     multiple=True,
+    type=variant_choice(),
     help="Only these variants (repeatable); default all five.",
 )
 @click.option(
     "--workers", type=int, default=None, help="DataLoader workers (overrides the config)."
 )
 @click.option(
-    "--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a train config key."
+    "--set",
+    "sets",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Override a train config key; model.KEY=VALUE a model-config key of every row "
+    "(model.weights: the four DINOv3 rows' encoder file).",
 )
+@click.option(
+    "--resnet-weights",
+    type=_PATH,
+    default=None,
+    help="Backbone weights file of the official ResNet-50 row.",
+)
+@_weights_flags
 def train_all_cmd(
     train_manifest: Path,
     eval_manifest: Path,
@@ -208,30 +239,34 @@ def train_all_cmd(
     variants: tuple[str, ...],
     workers: int | None,
     sets: tuple[str, ...],
+    resnet_weights: Path | None,
+    allow_random_init: bool,
+    allow_partial_weights: bool,
 ) -> None:
     """Train the five variants of the paper's Table 1 on TRAIN, predict and score EVAL, and write the
     ablation table (Left, Right, Mean ADE in mm, Acc@10 in %; zeros and training-mean reference rows)
     to RESULTS_DIR/ablation.md and ablation.csv. Complete runs are skipped (resumable)."""
+    from show3d_kit.models.registry import check_variant_configs, train_all_model_overrides
     from show3d_kit.training.ablation import train_all
     from show3d_kit.training.config import parse_overrides
 
-    for v in variants:
-        _check_variant(v)
     overrides, model_overrides = parse_overrides(sets)
-    if model_overrides:
-        raise KitError(
-            "train-all takes no model.* overrides; edit pipelines/variants/<V>.<scale>.toml"
-        )
+    _with_flags(model_overrides, allow_random_init, allow_partial_weights)
+    per_variant = train_all_model_overrides(
+        variants or VARIANTS, model_overrides, str(resnet_weights) if resnet_weights else None
+    )
+    check_variant_configs(scale, per_variant)  # refuse before the first row trains
     path = train_all(
         train_manifest,
         eval_manifest,
         store,
         out,
         scale=scale,
-        variants=variants or ABLATION_VARIANTS,
+        variants=variants or VARIANTS,
         train_config=config_path,
         workers=workers,
         overrides=overrides,
+        model_overrides=per_variant,
     )
     click.echo(path.read_text(encoding="utf-8"))
 
@@ -285,7 +320,13 @@ def train_all_cmd(
 @click.option(
     "--workers", type=int, default=None, help="DataLoader workers (overrides the config)."
 )
-@click.option("--set", "sets", multiple=True, help="Override a train config key (KEY=VALUE).")
+@click.option(
+    "--set",
+    "sets",
+    multiple=True,
+    help="Override a train config key (KEY=VALUE); model.KEY=VALUE a key of the base's model "
+    "config (e.g. model.weights=PATH where the backbone file now lives).",
+)
 def finetune_cmd(
     base: Path,
     object_alias: str | None,
@@ -301,13 +342,12 @@ def finetune_cmd(
     """Object-specific fine-tuning: continue BASE on one object's training targets (or every
     object's, one expert each). Writes OUT/checkpoint.pt, run.json, log.jsonl (per expert);
     `predict --experts DIR` then routes each sample to its object's expert."""
-    from show3d_kit.errors import KitError
     from show3d_kit.training.config import parse_overrides
     from show3d_kit.training.finetune import DEFAULT_FINETUNE_CONFIG, finetune, finetune_all
 
     if all_objects == (object_alias is not None):
         raise KitError("give exactly one of --object ALIAS and --all-objects")
-    overrides, _ = parse_overrides(sets)
+    overrides, model_overrides = parse_overrides(sets)
     cfg = config_path or DEFAULT_FINETUNE_CONFIG
     if object_alias is not None:
         path = finetune(
@@ -318,6 +358,7 @@ def finetune_cmd(
             out,
             config_path=cfg,
             overrides=overrides,
+            model_overrides=model_overrides,
             workers=workers,
         )
         click.echo(f"expert {object_alias}: {path}")
@@ -330,6 +371,7 @@ def finetune_cmd(
         min_targets=min_targets,
         config_path=cfg,
         overrides=overrides,
+        model_overrides=model_overrides,
         workers=workers,
     )
     click.echo(

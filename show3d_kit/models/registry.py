@@ -15,7 +15,7 @@ Importing this module does not import torch (the CLI builds its options from it)
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from show3d_kit.constants import ABLATION_VARIANTS
 from show3d_kit.errors import KitError
@@ -38,6 +38,8 @@ __all__ = [
     "require_variant",
     "unknown_variant",
     "variant_choice",
+    "train_all_model_overrides",
+    "check_variant_configs",
     "build_model",
     "variant_config_path",
     "load_variant_config",
@@ -56,10 +58,48 @@ def require_variant(variant: str) -> None:
 
 
 def variant_choice() -> click.Choice:
-    """``click.Choice`` of :data:`VARIANTS` (``--variant nonsense`` lists the five)."""
+    """``click.Choice`` of :data:`VARIANTS`: the help text and shell completion list the
+    five; a name that is not one is the kit's one-line KitError naming them (exit 2)."""
     import click
 
-    return click.Choice(VARIANTS)
+    class VariantChoice(click.Choice):
+        def convert(self, value, param, ctx):  # type: ignore[no-untyped-def]
+            if value not in self.choices:
+                raise KitError(unknown_variant(str(value)))
+            return super().convert(value, param, ctx)
+
+    return VariantChoice(VARIANTS)
+
+
+#: The row with its own encoder (ResNet-50): train-all gives it ``--resnet-weights``.
+OFFICIAL_VARIANT = "official_resnet50"
+
+
+def train_all_model_overrides(
+    variants: tuple[str, ...], overrides: dict[str, Any], resnet_weights: str | None = None
+) -> dict[str, dict[str, Any]]:
+    """Each row's model overrides for train-all: ``model.weights`` is the DINOv3 rows'
+    encoder file, ``resnet_weights`` the official row's; other keys go to every row."""
+    out: dict[str, dict[str, Any]] = {}
+    for variant in variants:
+        require_variant(variant)
+        mine = dict(overrides)
+        if variant == OFFICIAL_VARIANT:
+            mine.pop("weights", None)
+            if resnet_weights is not None:
+                mine["weights"] = resnet_weights
+        out[variant] = mine
+    return out
+
+
+def check_variant_configs(scale: str, overrides: dict[str, dict[str, Any]]) -> None:
+    """Load every row's config with its overrides and apply the weights policy, so that
+    train-all refuses a missing weights file before the first row trains."""
+    from show3d_kit.models.weights import check_weights_policy
+
+    for variant, mine in overrides.items():
+        path = variant_config_path(variant, scale)
+        check_weights_policy(load_model_config(path, mine), path)
 
 
 def variant_config_path(variant: str, scale: str, root: str | Path | None = None) -> Path:

@@ -27,6 +27,7 @@ from typing import Any
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.constants import ABLATION_ROW_NAMES, ABLATION_VARIANTS
 from show3d_kit.errors import KitError
+from show3d_kit.models.registry import require_variant
 from show3d_kit.provenance import file_sha256, git_commit
 from show3d_kit.training.checkpoint import CHECKPOINT_NAME
 from show3d_kit.training.config import load_train_config
@@ -130,16 +131,15 @@ def train_all(
     train_config: str | Path | None = None,
     workers: int | None = None,
     overrides: dict[str, Any] | None = None,
+    model_overrides: dict[str, dict[str, Any]] | None = None,
     progress: bool = True,
 ) -> Path:
-    """Train, predict and score every variant; returns ``RESULTS_DIR/ablation.md``."""
+    """Train, predict and score every variant; returns ``RESULTS_DIR/ablation.md``.
+    ``model_overrides``: each variant's model-config overrides (registry.train_all_model_overrides)."""
     if scale not in SCALES:
         raise KitError(f"unknown scale {scale!r}; expected one of {', '.join(SCALES)}")
-    unknown = [v for v in variants if v not in ABLATION_VARIANTS]
-    if unknown:
-        raise KitError(
-            f"unknown variant {unknown[0]!r}; expected some of {', '.join(ABLATION_VARIANTS)}"
-        )
+    for variant in variants:
+        require_variant(variant)
     train_manifest, eval_manifest, store, out = (
         Path(train_manifest),
         Path(eval_manifest),
@@ -163,6 +163,7 @@ def train_all(
             config_path=config_path,
             workers=workers,
             overrides=overrides,
+            model_overrides=model_overrides or {},
             progress=progress,
             is_main=is_main,
         )
@@ -181,6 +182,7 @@ def _train_all(
     config_path: Path,
     workers: int | None,
     overrides: dict[str, Any] | None,
+    model_overrides: dict[str, dict[str, Any]],
     progress: bool,
     is_main: bool,
 ) -> Path:
@@ -211,6 +213,7 @@ def _train_all(
                 resume=True,
                 workers=workers,
                 overrides=overrides,
+                model_overrides=model_overrides.get(variant),
             )
         if not is_main:
             continue

@@ -17,7 +17,6 @@ from typing import Any
 
 import torch
 
-from show3d_kit.constants import ABLATION_VARIANTS
 from show3d_kit.errors import KitError
 
 #: The repository's ``pipelines/`` folder (configs named by default).
@@ -50,11 +49,14 @@ def registry_factory() -> ModelFactory:
     from show3d_kit.models import registry
 
     def resolve(path: Path, overrides: dict[str, Any]) -> dict[str, Any]:
+        from show3d_kit.models.weights import check_weights_policy
+
         config = registry.load_model_config(path)
         if overrides:
             data = to_dict(config)
             data.update(overrides)
             config = from_dict(registry.ModelConfig, data, path=Path(path))
+        check_weights_policy(config, path)  # full scale: weights, or allow_random_init
         return to_dict(config)
 
     def build(variant: str, config: dict[str, Any]) -> torch.nn.Module:
@@ -63,5 +65,5 @@ def registry_factory() -> ModelFactory:
     return ModelFactory(
         resolve=resolve,
         build=build,
-        variants=tuple(getattr(registry, "VARIANTS", ABLATION_VARIANTS)),
+        variants=registry.VARIANTS,
     )

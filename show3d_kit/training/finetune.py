@@ -42,9 +42,11 @@ def finetune(
     *,
     config_path: str | Path = DEFAULT_FINETUNE_CONFIG,
     overrides: dict[str, Any] | None = None,
+    model_overrides: dict[str, Any] | None = None,
     workers: int | None = None,
 ) -> Path:
     """Fine-tune ``base_checkpoint`` on ``object_alias``'s targets; returns ``out/checkpoint.pt``.
+    ``model_overrides`` go on top of the base's model config (e.g. ``weights``).
 
     A complete expert is kept as it is; an interrupted one is resumed at its step.
     """
@@ -77,7 +79,7 @@ def finetune(
         store,
         out,
         model_config_path=default_model_config_path(variant),
-        model_overrides=dict(base["model_config"]),
+        model_overrides={**base["model_config"], **(model_overrides or {})},
         weights=None if resume else base_checkpoint,
         resume=resume,
         workers=workers,
@@ -94,6 +96,7 @@ def finetune_all(
     min_targets: int,
     config_path: str | Path = DEFAULT_FINETUNE_CONFIG,
     overrides: dict[str, Any] | None = None,
+    model_overrides: dict[str, Any] | None = None,
     workers: int | None = None,
 ) -> dict[str, Path]:
     """One expert per object with at least ``min_targets`` targets: ``out/<alias>/checkpoint.pt``."""
@@ -109,6 +112,7 @@ def finetune_all(
             Path(out) / alias,
             config_path=config_path,
             overrides=overrides,
+            model_overrides=model_overrides,
             workers=workers,
         )
     return experts
