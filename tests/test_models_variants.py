@@ -286,3 +286,29 @@ def test_pruned_cnn_encoder_uses_every_tensor() -> None:
         assert all(p.grad is not None for p in backbone.parameters()), name
     with pytest.raises(KitError, match="strides"):
         Backbone("resnet18", (64, 64), feature_stride_px=64)
+
+
+def test_grad_checkpointing_gives_the_same_outputs_and_gradients() -> None:
+    """``grad_checkpointing = true`` recomputes the encoder blocks in backward (each block runs
+    twice per step) and changes no number."""
+    batch = synthetic_batch(1, 7, load_variant_config("temporal7", "smoke").input_size_px, seed=3)
+    results = []
+    for on in (False, True):
+        model = smoke_model("temporal7", grad_checkpointing=on)
+        calls: list[int] = []
+        # the block's first layer (a recomputation stops once it has what backward needs)
+        model.backbone.net.blocks[0].norm1.register_forward_hook(
+            lambda *_, seen=calls: seen.append(1)
+        )
+        out = model(batch)
+        total, _ = model.loss(batch, out)
+        total.backward()
+        grads = {n: p.grad.clone() for n, p in model.named_parameters()}
+        results.append((out["field_cam0_mm"].detach(), total.detach(), grads, len(calls)))
+    (f0, t0, g0, c0), (f1, t1, g1, c1) = results
+    assert (c0, c1) == (1, 2)
+    assert torch.allclose(f0, f1, atol=1e-5) and torch.allclose(t0, t1, rtol=1e-6)
+    for name, grad in g0.items():
+        assert torch.allclose(grad, g1[name], rtol=1e-4, atol=1e-7), name
+    for variant in ("temporal7", "twoview_endpoints", "full_jssr"):
+        assert load_variant_config(variant, "full").grad_checkpointing

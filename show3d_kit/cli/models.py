@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from show3d_kit.errors import KitError
+from show3d_kit.models.registry import SCALES
 
 COMMANDS: list[click.Command] = []
 
@@ -12,7 +13,7 @@ COMMANDS: list[click.Command] = []
 @click.command("models")
 @click.option(
     "--scale",
-    type=click.Choice(["smoke", "full"]),
+    type=click.Choice(SCALES),
     default="smoke",
     show_default=True,
     help="Which config of each variant: pipelines/variants/<variant>.<scale>.toml.",
