@@ -28,7 +28,7 @@ COMMANDS: list[click.Command] = []
     "--weights",
     type=click.Path(dir_okay=False),
     default=None,
-    help="Local backbone checkpoint (.safetensors/.pth/.pt) to load into each variant (reports missing/unexpected keys).",
+    help="Local backbone checkpoint (.safetensors/.pth/.pt) to load into the four DINO rows (all tensors, or refused).",
 )
 def models_command(scale: str, config_dir: str | None, weights: str | None) -> None:
     """List the five model variants of the paper's Table 1 with their parameter counts.

@@ -148,7 +148,7 @@ def describe_variants(
     ]
     for variant in VARIANTS:
         cfg = load_variant_config(variant, scale, root)
-        if weights is not None:
+        if weights is not None and variant != OFFICIAL_VARIANT:
             cfg = replace(cfg, weights=weights)
         model = build_model(variant, cfg)
         n = count_parameters(model)
