@@ -54,6 +54,10 @@ class ModelConfig:
     #: The official baseline's MLP and dropout (FORMAT.md "Reference numbers").
     official_mlp: tuple[int, ...] = OFFICIAL_BASELINE_MLP
     official_dropout: float = OFFICIAL_BASELINE_DROPOUT
+    #: The main loss terms (fields, joints, endpoints: mm) are divided by this before the
+    #: weighted L_surf is added, the scale on which the paper's surface weights (0.02 / 0.05 /
+    #: 0.05, its ADE "/100") are written: 100 mm = 1 (docs/training.md, "Loss scale").
+    main_loss_scale_mm: float = 100.0
     #: Loss weights (fields and joints in mm; see docs/models.md).
     joint_loss_weight: float = 1.0
     aux_field_loss_weight: float = 1.0
@@ -68,6 +72,8 @@ class ModelConfig:
             raise ValueError(
                 f"unknown variant {self.variant!r}; expected one of {', '.join(ABLATION_VARIANTS)}"
             )
+        if not self.main_loss_scale_mm > 0:  # also refuses NaN
+            raise ValueError(f"main_loss_scale_mm must be positive, got {self.main_loss_scale_mm}")
         if self.embed_dim % 4 or self.embed_dim % self.decoder_heads:
             raise ValueError(
                 f"embed_dim {self.embed_dim} must be a multiple of 4 and of decoder_heads {self.decoder_heads}"

@@ -245,11 +245,13 @@ class StereoJointNet(nn.Module):
                 has_target=has_t,
             )
             parts.update(surf)
-            total = (
-                total
-                + cfg.aux_field_loss_weight * (parts["field_par_mm"] + parts["field_coarse_mm"])
-                + cfg.surface_loss_weight * surf["surf"]
+            total = total + cfg.aux_field_loss_weight * (
+                parts["field_par_mm"] + parts["field_coarse_mm"]
             )
+            parts["main"] = total / cfg.main_loss_scale_mm
+            total = parts["main"] + cfg.surface_loss_weight * surf["surf"]
+        else:
+            parts["main"] = total = total / cfg.main_loss_scale_mm
         parts["total"] = total
         return total, parts
 

@@ -6,7 +6,7 @@ by the dataset, grayscale repeated to 3 channels and ImageNet-normalised
 (:class:`~show3d_kit.models.backbones.Backbone`); global-average-pooled ResNet-50
 features, an MLP (512, 512, ReLU, dropout 0.5) and a linear layer regressing
 (2, 21, 3) in the camera-0 frame, in units of 100 mm (a fixed output scale).
-Loss: the masked mean joint L2 of the field, in mm.
+Loss: the masked mean joint L2 of the field, in mm, divided by ``main_loss_scale_mm``.
 """
 
 from __future__ import annotations
@@ -72,4 +72,5 @@ class OfficialResNet(nn.Module):
                 batch["field_cam0_mm"].float(),
                 batch["has_target"].bool(),
             )
-        return field, {"field_mm": field, "total": field}
+        total = field / self.config.main_loss_scale_mm
+        return total, {"field_mm": field, "main": total, "total": total}
