@@ -83,10 +83,27 @@ def test_finetune_all_respects_min_targets_and_predict_routes(base):
         ckpt, manifest, store, tmp / "experts", min_targets=threshold, overrides=dict(TINY)
     )
     assert set(experts) == {a for a, n in counts.items() if n >= threshold}
-    plain = read_predictions(predict(ckpt, manifest, store, tmp / "plain.npz"))
-    routed = read_predictions(
-        predict(ckpt, manifest, store, tmp / "routed.npz", experts=tmp / "experts")
+    # the base and the experts stop at max_steps: unfinished runs, refused unless allowed
+    with pytest.raises(KitError, match="unfinished run .*--allow-incomplete"):
+        predict(ckpt, manifest, store, tmp / "plain.npz")
+    plain = read_predictions(
+        predict(ckpt, manifest, store, tmp / "plain.npz", allow_incomplete=True)
     )
+    routed = read_predictions(
+        predict(
+            ckpt,
+            manifest,
+            store,
+            tmp / "routed.npz",
+            experts=tmp / "experts",
+            allow_incomplete=True,
+        )
+    )
+    used = routed.metadata["checkpoints"]
+    assert set(used) == {str(ckpt)} | {str(p) for p in experts.values()}
+    assert all(len(u["sha256"]) == 64 for u in used.values())
+    base_sha = routed.metadata["checkpoint_sha256"]
+    assert all(used[str(p)]["base_checkpoint_sha256"] == base_sha for p in experts.values())
     assert list(plain.sample_ids) == list(routed.sample_ids)
     alias_of = dict(zip(df["sample_id"], df["object_alias"]))
     is_expert = np.array([alias_of[s] in experts for s in plain.sample_ids])
@@ -98,3 +115,51 @@ def test_unknown_object_is_one_clear_error(base):
     manifest, store, _, ckpt, tmp = base
     with pytest.raises(KitError, match="no training rows of object 'nosuchthing'"):
         finetune(ckpt, "nosuchthing", manifest, store, tmp / "x", overrides=dict(TINY))
+
+
+def test_stale_experts_are_refused_or_redone(base):
+    """An expert is reused only for its own base; predict refuses an expert of another base."""
+    from show3d_kit.training.predict import predict
+
+    manifest, store, df, ckpt, tmp = base
+    alias = max(object_targets(manifest), key=object_targets(manifest).get)
+    out = tmp / "expert_stale"
+    first = finetune(ckpt, alias, manifest, store, out, overrides=dict(TINY))
+    other = train(
+        "dino_direct",
+        REPO / "pipelines/train/smoke.toml",
+        manifest,
+        store,
+        tmp / "other_base",
+        overrides=dict(TINY, seed=7),
+    )
+    # the same folder, another base: refused with the difference in one line, redone with force
+    with pytest.raises(KitError, match="base_checkpoint_sha256: .* pass --force") as err:
+        finetune(other, alias, manifest, store, out, overrides=dict(TINY))
+    assert "\n" not in str(err.value)
+    # other settings: refused too
+    with pytest.raises(KitError, match="train_config.lr_head"):
+        finetune(ckpt, alias, manifest, store, out, overrides=dict(TINY, lr_head=1e-5))
+    experts = tmp / "experts_of_first"
+    experts.mkdir()
+    (experts / f"{alias}.pt").write_bytes(first.read_bytes())
+    with pytest.raises(KitError, match="fine-tuned from another checkpoint"):
+        predict(other, manifest, store, tmp / "bad.npz", experts=experts, allow_incomplete=True)
+    redone = finetune(other, alias, manifest, store, out, overrides=dict(TINY), force=True)
+    payload = load_checkpoint(redone)
+    from show3d_kit.provenance import file_sha256
+
+    assert payload["provenance"]["base_checkpoint_sha256"] == file_sha256(other)
+    assert len((out / "log.jsonl").read_text().splitlines()) == 2
+
+
+def test_scale_picks_the_finetune_settings() -> None:
+    from show3d_kit.training.config import load_train_config
+    from show3d_kit.training.finetune import finetune_config
+
+    assert finetune_config("smoke").name == "finetune_smoke.toml"
+    assert finetune_config("full").name == "finetune_full.toml"
+    full = load_train_config(finetune_config("full"))
+    assert full.lr_backbone == 5e-6 and full.device == "cuda"
+    with pytest.raises(KitError, match="unknown scale"):
+        finetune_config("huge")

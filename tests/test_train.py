@@ -319,7 +319,7 @@ def test_bad_input_is_refused(tmp_path: Path) -> None:
         factory=FACTORY,
         overrides={"epochs": 1},
     )
-    with pytest.raises(KitError, match="variant 'dino_direct', not 'temporal7'"):
+    with pytest.raises(KitError, match='variant: "dino_direct" -> "temporal7"'):
         train(
             "temporal7",
             cfg,
@@ -342,7 +342,9 @@ def test_bad_input_is_refused(tmp_path: Path) -> None:
             factory=FACTORY,
             weights=out / "checkpoint.pt",
         )
-    with pytest.raises(KitError, match="config differs from the checkpoint's in epochs"):
+    with pytest.raises(
+        KitError, match=r"made for another request \(train_config.epochs: 1 -> 2\); pass --force"
+    ):
         train(
             "dino_direct",
             cfg,
@@ -466,6 +468,7 @@ def test_predict_rotates_to_world_for_every_row_without_labels(tmp_path: Path) -
         tmp_path / "run2",
         model_config_path=model_cfg,
         factory=FACTORY,
+        weights=ck,  # an expert is fine-tuned from the main checkpoint (predict checks it)
         overrides={"epochs": 1, "seed": 5},
     )
     (experts / "obj1.pt").write_bytes(ck2.read_bytes())
@@ -538,6 +541,7 @@ def test_cli_real_models_and_bad_input(tmp_path: Path) -> None:
         str(store),
         "--out",
         str(tmp_path / "p.npz"),
+        "--allow-incomplete",  # the run stopped at max_steps = 2
     )
     assert res.exit_code == 0, res.output
     assert read_predictions(tmp_path / "p.npz").metadata["variant"] == "dino_direct"
@@ -545,6 +549,38 @@ def test_cli_real_models_and_bad_input(tmp_path: Path) -> None:
         (
             ["train", "--variant", "dino_indirect", *common, "--out", str(tmp_path / "x")],
             "unknown variant",
+        ),
+        (
+            [
+                "predict",
+                "--checkpoint",
+                str(ck),
+                "--manifest",
+                str(manifest),
+                "--store",
+                str(store),
+                "--out",
+                str(tmp_path / "q.npz"),
+            ],
+            "checkpoint of an unfinished run (step 2 of",
+        ),
+        (
+            [
+                "train",
+                "--variant",
+                "dino_direct",
+                *common,
+                "--out",
+                str(tmp_path / "run"),
+                "--resume",
+                "--set",
+                "max_steps=2",
+                "--set",
+                "global_batch=8",
+                "--set",
+                "micro_batch=2",
+            ],
+            "train_config.global_batch: 4 -> 8",
         ),
         (
             [
@@ -604,6 +640,7 @@ def test_cli_real_models_and_bad_input(tmp_path: Path) -> None:
                 str(tmp_path),
                 "--out",
                 str(tmp_path / "q.npz"),
+                "--allow-incomplete",
             ],
             "not a frame store",
         ),
@@ -660,3 +697,74 @@ def test_train_all_writes_the_table_and_resumes(tmp_path: Path) -> None:
         progress=False,
     )
     assert ck.stat().st_mtime_ns == stamp  # complete runs are not trained again
+    pred = tmp_path / "results" / "predictions" / "dino_direct.npz"
+    pred_stamp = pred.stat().st_mtime_ns
+    # a request with other settings is refused with the difference, and redone with force
+    with pytest.raises(KitError, match=r"train_config.lr_head: .*; pass --force"):
+        train_all(
+            manifest, eval_manifest, store, tmp_path / "results", variants=variants,
+            overrides=dict(over, lr_head=1e-5), progress=False,
+        )  # fmt: skip
+    assert ck.stat().st_mtime_ns == stamp
+    train_all(
+        manifest, eval_manifest, store, tmp_path / "results", variants=("dino_direct",),
+        overrides=dict(over, lr_head=1e-5), progress=False, force=True,
+    )  # fmt: skip
+    run = json.loads((ck.parent / "run.json").read_text())
+    assert run["provenance"]["train_config"]["lr_head"] == 1e-5 and run["status"] == "complete"
+    assert run["provenance"]["scale"] == "smoke"
+    assert pred.stat().st_mtime_ns != pred_stamp  # the prediction of the old checkpoint is redone
+
+
+def test_a_run_is_reused_only_for_its_own_request(tmp_path: Path) -> None:
+    """Scale, configs, manifest and store settings are compared; a difference is one line, --force redoes."""
+    from show3d_kit.training.staleness import differences
+
+    manifest, store, _ = make_split(tmp_path)
+    cfg, model_cfg = _configs(tmp_path)
+    out = tmp_path / "run"
+    kw = dict(model_config_path=model_cfg, factory=FACTORY, overrides={"epochs": 1})
+    ck = train("dino_direct", cfg, manifest, store, out, scale="smoke", **kw)
+    stamp = ck.stat().st_mtime_ns
+    run_json = (out / "run.json").read_text()
+    # the same request: reused without a write (run.json untouched too)
+    train("dino_direct", cfg, manifest, store, out, scale="smoke", resume=True, **kw)
+    assert ck.stat().st_mtime_ns == stamp and (out / "run.json").read_text() == run_json
+    with pytest.raises(KitError, match='scale: "smoke" -> "full"') as err:
+        train("dino_direct", cfg, manifest, store, out, scale="full", resume=True, **kw)
+    assert "\n" not in str(err.value)
+    model2 = tmp_path / "model2.toml"
+    model2.write_text("window = 1\ndropout = 0.0\n")
+    with pytest.raises(KitError, match="model_config.dropout"):
+        train(
+            "dino_direct",
+            cfg,
+            manifest,
+            store,
+            out,
+            resume=True,
+            **dict(kw, model_config_path=model2),
+        )
+    # a replaced checkpoint is not the complete run's any more
+    other = train(
+        "dino_direct",
+        cfg,
+        manifest,
+        store,
+        tmp_path / "other",
+        **dict(kw, overrides={"epochs": 1, "seed": 3}),
+    )
+    ck.write_bytes(other.read_bytes())
+    with pytest.raises(KitError, match="replaced since the run finished"):
+        train("dino_direct", cfg, manifest, store, out, resume=True, **kw)
+    # --force redoes it from scratch
+    train("dino_direct", cfg, manifest, store, out, scale="full", resume=True, force=True, **kw)
+    assert json.loads((out / "run.json").read_text())["provenance"]["scale"] == "full"
+    # store settings and manifest hashes are part of the provenance
+    recorded = json.loads((out / "run.json").read_text())["provenance"]
+    assert recorded["store_settings"] == json.loads((store / "store.json").read_text())
+    changed = dict(recorded, store_settings=dict(recorded["store_settings"], width_px=999))
+    assert differences(recorded, changed) == [
+        f"store_settings.width_px: {recorded['store_settings']['width_px']} -> 999"
+    ]
+    assert differences(recorded, dict(recorded, scale=None)) == []  # no scale asked: not compared

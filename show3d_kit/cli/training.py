@@ -49,6 +49,9 @@ def _check_variant(variant: str) -> None:
 )
 @click.option("--resume", is_flag=True, help="Continue RUN_DIR/checkpoint.pt at its step.")
 @click.option(
+    "--force", is_flag=True, help="Redo a run made for another request (instead of refusing)."
+)
+@click.option(
     "--weights", type=_PATH, default=None, help="Initialise from a checkpoint of the same variant."
 )
 @click.option(
@@ -69,6 +72,7 @@ def train_cmd(
     store: Path,
     out: Path,
     resume: bool,
+    force: bool,
     weights: Path | None,
     workers: int | None,
     sets: tuple[str, ...],
@@ -90,6 +94,7 @@ def train_cmd(
         out,
         model_config_path=model_config,
         resume=resume,
+        force=force,
         weights=weights,
         workers=workers,
         overrides=overrides,
@@ -115,6 +120,11 @@ def train_cmd(
     help="Folder of object experts: DIR/<alias>.pt or DIR/<alias>/checkpoint.pt.",
 )
 @click.option("--variant", default=None, help="Refuse a checkpoint of another variant.")
+@click.option(
+    "--allow-incomplete",
+    is_flag=True,
+    help="Predict with a checkpoint of an unfinished run (refused by default).",
+)
 @click.option("--batch-size", type=int, default=16, show_default=True)
 @click.option("--workers", type=int, default=0, show_default=True)
 @click.option(
@@ -127,6 +137,7 @@ def predict_cmd(
     out: Path,
     experts: Path | None,
     variant: str | None,
+    allow_incomplete: bool,
     batch_size: int,
     workers: int,
     device: str,
@@ -146,6 +157,7 @@ def predict_cmd(
                 out,
                 experts=experts,
                 variant=variant,
+                allow_incomplete=allow_incomplete,
                 batch_size=batch_size,
                 workers=workers,
                 device=device,
@@ -198,6 +210,9 @@ def predict_cmd(
 @click.option(
     "--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a train config key."
 )
+@click.option(
+    "--force", is_flag=True, help="Redo a run made for another request (instead of refusing)."
+)
 def train_all_cmd(
     train_manifest: Path,
     eval_manifest: Path,
@@ -208,10 +223,12 @@ def train_all_cmd(
     variants: tuple[str, ...],
     workers: int | None,
     sets: tuple[str, ...],
+    force: bool,
 ) -> None:
     """Train the five variants of the paper's Table 1 on TRAIN, predict and score EVAL, and write the
-    ablation table (Left, Right, Mean ADE in mm, Acc@10 in %; zeros and training-mean reference rows)
-    to RESULTS_DIR/ablation.md and ablation.csv. Complete runs are skipped (resumable)."""
+        ablation table (Left, Right, Mean ADE in mm, Acc@10 in %; zeros and training-mean reference rows)
+        to RESULTS_DIR/ablation.md and ablation.csv. Complete runs of the same request are reused
+    (resumable); a run made for another request is refused with the difference, or redone with --force."""
     from show3d_kit.training.ablation import train_all
     from show3d_kit.training.config import parse_overrides
 
@@ -232,6 +249,7 @@ def train_all_cmd(
         train_config=config_path,
         workers=workers,
         overrides=overrides,
+        force=force,
     )
     click.echo(path.read_text(encoding="utf-8"))
 
@@ -280,12 +298,22 @@ def train_all_cmd(
     "config_path",
     type=click.Path(path_type=Path),
     default=None,
-    help="Train config [default: pipelines/train/finetune_smoke.toml].",
+    help="Train config [default: pipelines/train/finetune_<SCALE>.toml].",
+)
+@click.option(
+    "--scale",
+    type=click.Choice(["smoke", "full"]),
+    default="smoke",
+    show_default=True,
+    help="Picks the fine-tuning settings pipelines/train/finetune_<SCALE>.toml.",
 )
 @click.option(
     "--workers", type=int, default=None, help="DataLoader workers (overrides the config)."
 )
 @click.option("--set", "sets", multiple=True, help="Override a train config key (KEY=VALUE).")
+@click.option(
+    "--force", is_flag=True, help="Redo a run made for another request (instead of refusing)."
+)
 def finetune_cmd(
     base: Path,
     object_alias: str | None,
@@ -295,20 +323,22 @@ def finetune_cmd(
     store: Path,
     out: Path,
     config_path: Path | None,
+    scale: str,
     workers: int | None,
     sets: tuple[str, ...],
+    force: bool,
 ) -> None:
     """Object-specific fine-tuning: continue BASE on one object's training targets (or every
     object's, one expert each). Writes OUT/checkpoint.pt, run.json, log.jsonl (per expert);
     `predict --experts DIR` then routes each sample to its object's expert."""
     from show3d_kit.errors import KitError
     from show3d_kit.training.config import parse_overrides
-    from show3d_kit.training.finetune import DEFAULT_FINETUNE_CONFIG, finetune, finetune_all
+    from show3d_kit.training.finetune import finetune, finetune_all
 
     if all_objects == (object_alias is not None):
         raise KitError("give exactly one of --object ALIAS and --all-objects")
     overrides, _ = parse_overrides(sets)
-    cfg = config_path or DEFAULT_FINETUNE_CONFIG
+    cfg = config_path
     if object_alias is not None:
         path = finetune(
             base,
@@ -317,8 +347,10 @@ def finetune_cmd(
             store,
             out,
             config_path=cfg,
+            scale=scale,
             overrides=overrides,
             workers=workers,
+            force=force,
         )
         click.echo(f"expert {object_alias}: {path}")
         return
@@ -329,8 +361,10 @@ def finetune_cmd(
         out,
         min_targets=min_targets,
         config_path=cfg,
+        scale=scale,
         overrides=overrides,
         workers=workers,
+        force=force,
     )
     click.echo(
         f"{len(experts)} experts in {out}: {', '.join(sorted(experts)) or 'none (no object has enough targets)'}"

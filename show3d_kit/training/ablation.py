@@ -10,8 +10,12 @@ as reference rows::
     RESULTS_DIR/metrics/<name>.json       the evaluate() result of each row
     RESULTS_DIR/ablation.md, ablation.csv the table
 
-A variant whose run is complete is not trained again, and a prediction newer
-than its checkpoint is not made again: an interrupted ``train-all`` resumes.
+A variant whose run is complete and was made for this request (variant, scale,
+resolved configs, train manifest, store settings: training/staleness.py) is not
+trained again, and a prediction of exactly its checkpoint and the eval manifest
+(their sha256 in the prediction's metadata) is not made again: an interrupted
+``train-all`` resumes. A run made for another request is refused with the
+difference, or redone with ``force``.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from show3d_kit.training.checkpoint import CHECKPOINT_NAME
 from show3d_kit.training.config import load_train_config
 from show3d_kit.training.distributed import setup, teardown
 from show3d_kit.training.factory import PIPELINES_DIR, default_model_config_path
-from show3d_kit.training.loop import read_run, run_complete, train
+from show3d_kit.training.loop import read_run, train
 
 SCALES = ("smoke", "full")
 #: The train config of each scale (the full scale names the one-GPU file; 8 GPUs: see docs/training.md).
@@ -111,6 +115,21 @@ def format_csv(rows: list[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
+def prediction_current(pred: Path, checkpoint: Path, manifest: Path) -> bool:
+    """Whether ``pred`` is a prediction of exactly ``checkpoint`` on exactly ``manifest`` (sha256)."""
+    from show3d_kit.submission.predfile import read_predictions
+
+    if not pred.is_file():
+        return False
+    try:
+        meta = read_predictions(pred).metadata
+    except KitError:
+        return False
+    return meta.get("checkpoint_sha256") == file_sha256(checkpoint) and (
+        meta.get("manifest", {}).get("sha256") == file_sha256(manifest)
+    )
+
+
 def _evaluate(pred: Path, eval_manifest: Path, metrics_path: Path) -> dict[str, Any]:
     from show3d_kit.evaluation.evaluate import evaluate
 
@@ -131,6 +150,7 @@ def train_all(
     workers: int | None = None,
     overrides: dict[str, Any] | None = None,
     progress: bool = True,
+    force: bool = False,
 ) -> Path:
     """Train, predict and score every variant; returns ``RESULTS_DIR/ablation.md``."""
     if scale not in SCALES:
@@ -165,6 +185,7 @@ def train_all(
             overrides=overrides,
             progress=progress,
             is_main=is_main,
+            force=force,
         )
     finally:
         teardown(world)
@@ -183,12 +204,15 @@ def _train_all(
     overrides: dict[str, Any] | None,
     progress: bool,
     is_main: bool,
+    force: bool,
 ) -> Path:
     from show3d_kit.evaluation.baselines import write_baseline
     from show3d_kit.training.predict import predict
 
     rows: list[dict[str, Any]] = []
     timings: dict[str, Any] = {}
+    # a request that stops the runs early (max_steps) predicts with their last checkpoints
+    stopped_early = load_train_config(config_path, overrides).max_steps > 0
     for kind, name in REFERENCE_ROWS.items() if is_main else ():
         key = kind.replace("-", "_")
         pred = out / "predictions" / f"{key}.npz"
@@ -200,24 +224,33 @@ def _train_all(
         run_dir = out / "runs" / variant
         checkpoint = run_dir / CHECKPOINT_NAME
         started = time.perf_counter()
-        if not run_complete(run_dir):
-            train(
-                variant,
-                config_path,
-                train_manifest,
-                store,
-                run_dir,
-                model_config_path=default_model_config_path(variant, scale),
-                resume=True,
-                workers=workers,
-                overrides=overrides,
-            )
+        train(
+            variant,
+            config_path,
+            train_manifest,
+            store,
+            run_dir,
+            model_config_path=default_model_config_path(variant, scale),
+            resume=True,
+            force=force,
+            workers=workers,
+            scale=scale,
+            overrides=overrides,
+        )
         if not is_main:
             continue
         pred = out / "predictions" / f"{variant}.npz"
         t_pred = time.perf_counter()
-        if not (pred.is_file() and pred.stat().st_mtime >= checkpoint.stat().st_mtime):
-            predict(checkpoint, eval_manifest, store, pred, workers=workers or 0, progress=progress)
+        if not prediction_current(pred, checkpoint, eval_manifest):
+            predict(
+                checkpoint,
+                eval_manifest,
+                store,
+                pred,
+                workers=workers or 0,
+                progress=progress,
+                allow_incomplete=stopped_early,
+            )
         done = time.perf_counter()
         info = read_run(run_dir) or {}
         timings[variant] = {
@@ -239,27 +272,27 @@ def _train_all(
     caption = (
         f"Ablation (tab:block-ablation) on {eval_manifest.name}, scale {scale}, last epoch without "
         f"selection. ADE in mm; Acc@10 in %. Train: {train_manifest.name}."
+        + (" Runs stopped early (max_steps): not the protocol's 8 epochs." if stopped_early else "")
     )
+    summary = {
+        "rows": rows,
+        "timings": timings,
+        "scale": scale,
+        "train_config": str(config_path),
+        "git_commit": git_commit(),
+        "inputs": {
+            "train": {"path": str(train_manifest), "sha256": file_sha256(train_manifest)},
+            "eval": {"path": str(eval_manifest), "sha256": file_sha256(eval_manifest)},
+            "store": str(store),
+        },
+    }
+    _write_outputs(out, rows, caption, summary)
+    return out / "ablation.md"
+
+
+def _write_outputs(
+    out: Path, rows: list[dict[str, Any]], caption: str, summary: dict[str, Any]
+) -> None:
     write_text_atomic(out / "ablation.md", format_markdown(rows, caption))
     write_text_atomic(out / "ablation.csv", format_csv(rows))
-    write_text_atomic(
-        out / "ablation.json",
-        json.dumps(
-            {
-                "rows": rows,
-                "timings": timings,
-                "scale": scale,
-                "train_config": str(config_path),
-                "git_commit": git_commit(),
-                "inputs": {
-                    "train": {"path": str(train_manifest), "sha256": file_sha256(train_manifest)},
-                    "eval": {"path": str(eval_manifest), "sha256": file_sha256(eval_manifest)},
-                    "store": str(store),
-                },
-            },
-            indent=2,
-            default=str,
-        )
-        + "\n",
-    )
-    return out / "ablation.md"
+    write_text_atomic(out / "ablation.json", json.dumps(summary, indent=2, default=str) + "\n")

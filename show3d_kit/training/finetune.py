@@ -8,22 +8,39 @@ training loop runs from the base weights. ``finetune_all`` does it for every
 object with at least ``min_targets`` training targets; ``predict --experts DIR``
 then sends each sample to ``DIR/<alias>/checkpoint.pt`` and falls back to the
 base model for the other objects.
+
+The scale picks the settings: ``pipelines/train/finetune_<scale>.toml``. An expert
+records the sha256 of its base checkpoint; a complete expert is reused only for
+the same request (base, object rows, configs, store), otherwise refused, or redone
+with ``force``; an interrupted one is resumed at its step.
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
 from show3d_kit.constants import HANDS
 from show3d_kit.data.schema import label_column, read_manifest, write_manifest
 from show3d_kit.errors import KitError
+from show3d_kit.provenance import file_sha256
 from show3d_kit.training import checkpoint as ckpt
 from show3d_kit.training.factory import PIPELINES_DIR, default_model_config_path
-from show3d_kit.training.loop import run_complete, train
+from show3d_kit.training.loop import train
 
-DEFAULT_FINETUNE_CONFIG = PIPELINES_DIR / "train" / "finetune_smoke.toml"
+SCALES = ("smoke", "full")
 OBJECT_MANIFEST = "train_object.parquet"
+
+
+def finetune_config(scale: str) -> Path:
+    """The fine-tuning settings of ``scale``: ``pipelines/train/finetune_<scale>.toml``."""
+    if scale not in SCALES:
+        raise KitError(f"unknown scale {scale!r}; expected one of {', '.join(SCALES)}")
+    return PIPELINES_DIR / "train" / f"finetune_{scale}.toml"
+
+
+DEFAULT_FINETUNE_CONFIG = finetune_config("smoke")
 
 
 def object_targets(train_manifest: str | Path) -> dict[str, int]:
@@ -40,14 +57,16 @@ def finetune(
     store: str | Path,
     out: str | Path,
     *,
-    config_path: str | Path = DEFAULT_FINETUNE_CONFIG,
+    config_path: str | Path | None = None,
+    scale: str = "smoke",
     overrides: dict[str, Any] | None = None,
     workers: int | None = None,
+    force: bool = False,
 ) -> Path:
     """Fine-tune ``base_checkpoint`` on ``object_alias``'s targets; returns ``out/checkpoint.pt``.
 
-    A complete expert is kept as it is; an interrupted one is resumed at its step.
-    """
+    ``config_path`` defaults to the scale's ``finetune_<scale>.toml``. A complete expert of
+    the same request is kept as it is; an interrupted one is resumed at its step."""
     base = ckpt.load_checkpoint(base_checkpoint)
     variant = str(base["variant"])
     df = read_manifest(train_manifest, ("train", "clean", "raw"))
@@ -58,29 +77,20 @@ def finetune(
             f"no training rows of object {object_alias!r} (objects: {known})", path=train_manifest
         )
     out = Path(out)
-    if run_complete(out):
-        return out / ckpt.CHECKPOINT_NAME
-    resume = (out / ckpt.CHECKPOINT_NAME).is_file()
-    manifest = out / OBJECT_MANIFEST
-    write_manifest(
-        subset,
-        manifest,
-        df.attrs["kind"],
-        view_rule=df.attrs["view_rule"],
-        mirror_root=df.attrs.get("mirror_root"),
-        provenance={"finetune_of": str(train_manifest), "object_alias": object_alias},
-    )
+    manifest = _object_manifest(subset, df, train_manifest, object_alias, out, force)
     return train(
         variant,
-        config_path,
+        config_path or finetune_config(scale),
         manifest,
         store,
         out,
         model_config_path=default_model_config_path(variant),
         model_overrides=dict(base["model_config"]),
-        weights=None if resume else base_checkpoint,
-        resume=resume,
+        weights=base_checkpoint,
+        resume=True,
+        force=force,
         workers=workers,
+        scale=scale,
         overrides=overrides,
     )
 
@@ -92,9 +102,11 @@ def finetune_all(
     out: str | Path,
     *,
     min_targets: int,
-    config_path: str | Path = DEFAULT_FINETUNE_CONFIG,
+    config_path: str | Path | None = None,
+    scale: str = "smoke",
     overrides: dict[str, Any] | None = None,
     workers: int | None = None,
+    force: bool = False,
 ) -> dict[str, Path]:
     """One expert per object with at least ``min_targets`` targets: ``out/<alias>/checkpoint.pt``."""
     experts: dict[str, Path] = {}
@@ -108,7 +120,39 @@ def finetune_all(
             store,
             Path(out) / alias,
             config_path=config_path,
+            scale=scale,
             overrides=overrides,
             workers=workers,
+            force=force,
         )
     return experts
+
+
+def _object_manifest(
+    subset: Any, df: Any, train_manifest: str | Path, alias: str, out: Path, force: bool
+) -> Path:
+    """``out/train_object.parquet``: the object's rows. An expert that saw other rows is not
+    given new ones under its checkpoint (refused; ``force`` redoes it)."""
+    manifest = out / OBJECT_MANIFEST
+    request = out / f".{OBJECT_MANIFEST}.request"
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        write_manifest(
+            subset,
+            request,
+            df.attrs["kind"],
+            view_rule=df.attrs["view_rule"],
+            mirror_root=df.attrs.get("mirror_root"),
+            provenance={"finetune_of": str(train_manifest), "object_alias": alias},
+        )
+        if not manifest.is_file() or file_sha256(manifest) != file_sha256(request):
+            if (out / ckpt.CHECKPOINT_NAME).is_file() and not force:
+                raise KitError(
+                    f"the expert was trained on other rows of {alias!r} ({OBJECT_MANIFEST} differs);"
+                    " pass --force to redo it",
+                    path=out,
+                )
+            os.replace(request, manifest)
+    finally:
+        request.unlink(missing_ok=True)
+    return manifest

@@ -9,6 +9,9 @@ camera 0's ``T_WorldFromCamera`` (a vector: the translation cancels; FORMAT.md
 Object-specific experts (the paper's "Challenge result"): with ``experts`` a
 folder, :func:`expert_checkpoint` picks the checkpoint of each row's object alias
 (``DIR/<alias>.pt`` or ``DIR/<alias>/checkpoint.pt``), falling back to the main one.
+Every checkpoint used must be of a finished run (``allow_incomplete`` to override)
+and every expert fine-tuned from the main checkpoint (its recorded base sha256);
+the prediction's metadata lists every checkpoint used with its sha256.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ from show3d_kit.training import checkpoint as ckpt
 from show3d_kit.training.dataset import FieldDataset, load_manifest, make_loader
 from show3d_kit.training.distributed import pick_device
 from show3d_kit.training.factory import ModelFactory, registry_factory
+from show3d_kit.training.run_record import read_run
+from show3d_kit.training.staleness import check_expert_base, refuse_incomplete
 
 
 def expert_checkpoint(default: Path, experts: Path | None, object_alias: str) -> Path:
@@ -42,18 +47,14 @@ def expert_checkpoint(default: Path, experts: Path | None, object_alias: str) ->
     return default
 
 
-def load_predictor(
-    path: Path, factory: ModelFactory, device: torch.device, variant: str | None = None
-) -> tuple[torch.nn.Module, dict[str, Any]]:
-    """The model of a checkpoint, in eval mode on ``device``; refuses a checkpoint of another variant."""
-    payload = ckpt.load_checkpoint(path)
-    if variant is not None:
-        ckpt.check_variant(payload, variant, path)
+def predictor(
+    payload: dict[str, Any], path: Path, factory: ModelFactory, device: torch.device
+) -> torch.nn.Module:
+    """The model of a loaded checkpoint, in eval mode on ``device``."""
     factory.check_variant(payload["variant"])
     model = factory.build(payload["variant"], payload["model_config"])
     ckpt.load_model_state(model, payload["model"], path)
-    model.to(device).eval()
-    return model, payload
+    return model.to(device).eval()
 
 
 @torch.no_grad()
@@ -112,9 +113,13 @@ def predict(
     workers: int = 0,
     device: str = "auto",
     progress: bool = True,
+    allow_incomplete: bool = False,
     factory: ModelFactory | None = None,
 ) -> Path:
-    """Write ``out`` (.npz): both hands of every row of ``manifest``, world mm. Returns ``out``."""
+    """Write ``out`` (.npz): both hands of every row of ``manifest``, world mm. Returns ``out``.
+
+    A checkpoint of an unfinished run is refused unless ``allow_incomplete``; an expert
+    must be of the main checkpoint's variant and fine-tuned from exactly that checkpoint."""
     from show3d_kit.submission.predfile import write_predictions
 
     checkpoint, out = Path(checkpoint), Path(out)
@@ -129,13 +134,19 @@ def predict(
     )
     fields = np.zeros((len(df), 2, NUM_JOINTS, 3))
     used: dict[str, Any] = {}
-    main_payload: dict[str, Any] | None = None
+    main_payload = ckpt.load_checkpoint(checkpoint)
+    if variant is not None:
+        ckpt.check_variant(main_payload, variant, checkpoint)
+    main_sha = file_sha256(checkpoint)
+    refuse_incomplete(main_payload, _run_beside(checkpoint), checkpoint, allow_incomplete)
     for path_str in sorted(set(chosen), key=lambda p: (p != str(checkpoint), p)):
         path = Path(path_str)
         rows = np.flatnonzero(chosen == path_str)
-        model, payload = load_predictor(path, factory, dev, variant)
-        if path == checkpoint:
-            main_payload = payload
+        payload = main_payload if path == checkpoint else ckpt.load_checkpoint(path)
+        refuse_incomplete(payload, _run_beside(path), path, allow_incomplete)
+        if path != checkpoint:
+            check_expert_base(payload, path, main_payload, main_sha)
+        model = predictor(payload, path, factory, dev)
         ds = FieldDataset(
             df.iloc[rows],
             store,
@@ -148,28 +159,19 @@ def predict(
         )
         used[path_str] = {
             "variant": payload["variant"],
-            "sha256": file_sha256(path),
+            "sha256": main_sha if path == checkpoint else file_sha256(path),
             "rows": int(len(rows)),
             "step": int(payload["step"]),
+            "total_steps": payload.get("total_steps"),
+            "base_checkpoint_sha256": (payload.get("provenance") or {}).get(
+                "base_checkpoint_sha256"
+            ),
         }
         del model
-    if main_payload is None:  # every row went to an expert: still record the main checkpoint
-        main_payload = ckpt.load_checkpoint(checkpoint)
-    metadata = {
-        "made_by": "show3d-kit predict",
-        "frame": "world",
-        "units": "mm",
-        "variant": main_payload["variant"],
-        "checkpoint": str(checkpoint),
-        "checkpoint_sha256": file_sha256(checkpoint),
-        "step": int(main_payload["step"]),
-        "train_config": main_payload["train_config"],
-        "model_config": main_payload["model_config"],
-        "git_commit_train": main_payload.get("git_commit"),
-        "manifest": {"path": str(manifest), "sha256": file_sha256(manifest)},
-        "store": str(store),
-        "checkpoints": used,
-    }
+    if str(checkpoint) not in used:  # every row went to an expert: still record the main one
+        used[str(checkpoint)] = {"variant": main_payload["variant"], "sha256": main_sha, "rows": 0}
+    metadata = _metadata(main_payload, checkpoint, main_sha, manifest, store, used)
+    metadata["allow_incomplete"] = bool(allow_incomplete)
     if experts is not None:
         metadata["experts"] = str(experts)
     write_predictions(
@@ -180,3 +182,34 @@ def predict(
         metadata,
     )
     return out
+
+
+def _run_beside(path: Path) -> dict[str, Any] | None:
+    """The ``run.json`` of the run folder a ``checkpoint.pt`` lies in (None for a lone file)."""
+    return read_run(path.parent) if path.name == ckpt.CHECKPOINT_NAME else None
+
+
+def _metadata(
+    main: dict[str, Any],
+    checkpoint: Path,
+    sha256: str,
+    manifest: str | Path,
+    store: str | Path,
+    used: dict[str, Any],
+) -> dict[str, Any]:
+    return {
+        "made_by": "show3d-kit predict",
+        "frame": "world",
+        "units": "mm",
+        "variant": main["variant"],
+        "checkpoint": str(checkpoint),
+        "checkpoint_sha256": sha256,
+        "step": int(main["step"]),
+        "total_steps": main.get("total_steps"),
+        "train_config": main["train_config"],
+        "model_config": main["model_config"],
+        "git_commit_train": main.get("git_commit"),
+        "manifest": {"path": str(manifest), "sha256": file_sha256(manifest)},
+        "store": str(store),
+        "checkpoints": used,
+    }
