@@ -28,6 +28,8 @@ SUBMISSION ?= submissions/jssr_ensemble.zip
 SYSTEM_A  ?= full_jssr
 SYSTEM_B  ?= twoview_endpoints
 MIN_OBJECT_TARGETS ?= 40
+# FORCE=1: redo runs made for another request (other SCALE, configs, data) instead of refusing.
+FORCE     ?=
 VIEW_MODE ?= multi-view
 
 STAMP     := $(VENV)/.installed
@@ -39,9 +41,12 @@ TRAINALL  := $(OUT)/results/ablation.md
 TEST_RAW  := $(OUT)/test.parquet
 TEST_STORE := $(OUT)/store/.test_extracted
 EXPERTS   := $(OUT)/experts/.complete
+# The request of the training stages; rewritten only when it changes, so that a new SCALE
+# reaches train-all/finetune (which then reuse, refuse or, with FORCE=1, redo each run).
+REQUEST   := $(OUT)/.train_request
 ENS       := $(OUT)/ensemble
 
-.PHONY: help venv demo test data clean-data split train-all finetune ensemble package report all distclean
+.PHONY: help venv demo test data clean-data split train-all finetune ensemble package report all distclean .FORCE
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-12s %s\n", $$1, $$2}'
@@ -81,8 +86,11 @@ $(SPLIT): $(CLEAN) pipelines/split.toml
 
 split: $(SPLIT) ## clip-held-out split (split/train.parquet, split/eval.parquet, split/split_report.json)
 
-$(TRAINALL): $(SPLIT) $(STORE)
-	$(KIT) train-all --train $(OUT)/split/train.parquet --eval $(OUT)/split/eval.parquet --store $(OUT)/store --out $(OUT)/results --scale $(SCALE)
+$(REQUEST): .FORCE
+	@mkdir -p $(OUT); echo "SCALE=$(SCALE)" > $@.new; if cmp -s $@.new $@; then rm $@.new; else mv $@.new $@; fi
+
+$(TRAINALL): $(SPLIT) $(STORE) $(REQUEST) $(wildcard pipelines/train/*.toml pipelines/variants/*.toml)
+	$(KIT) train-all --train $(OUT)/split/train.parquet --eval $(OUT)/split/eval.parquet --store $(OUT)/store --out $(OUT)/results --scale $(SCALE) $(if $(FORCE),--force)
 
 train-all: $(TRAINALL) ## train the five ablation variants, predict, evaluate, write results/ablation.md
 
@@ -93,10 +101,10 @@ $(TEST_STORE): $(TEST_RAW) $(STORE)
 	$(KIT) extract --manifest $(TEST_RAW) --out $(OUT)/store --max-side $(MAX_SIDE) --workers $(WORKERS)
 	touch $@
 
-$(EXPERTS): $(TRAINALL)
+$(EXPERTS): $(TRAINALL) $(REQUEST)
 	for s in $(SYSTEM_A) $(SYSTEM_B); do \
 	  $(KIT) finetune --base $(OUT)/results/runs/$$s/checkpoint.pt --all-objects --min-targets $(MIN_OBJECT_TARGETS) \
-	    --train $(OUT)/split/train.parquet --store $(OUT)/store --out $(OUT)/experts/$$s || exit 1; \
+	    --train $(OUT)/split/train.parquet --store $(OUT)/store --out $(OUT)/experts/$$s --scale $(SCALE) $(if $(FORCE),--force) || exit 1; \
 	done
 	touch $@
 
