@@ -1,7 +1,7 @@
 """Nothing stale: a finished run is reused only for the request that made it.
 
 A run's *provenance* is what decides its result: the variant, the scale (when the
-request names one), the resolved train config (less the keys that do not change
+run and the request both name one), the resolved train config (less the keys that do not change
 the result, ``RESUME_FREE_KEYS``), the resolved model config, the sha256 of the
 train manifest, the frame store's settings (``store.json``) and the sha256 of the
 checkpoint it started from (the base of an expert, ``--weights``). It is
@@ -83,10 +83,13 @@ def legacy_provenance(payload: dict[str, Any], store: str | Path) -> dict[str, A
 
 
 def differences(recorded: dict[str, Any], request: dict[str, Any]) -> list[str]:
-    """``key: recorded -> requested`` for every leaf that differs (``scale`` only when requested)."""
+    """``key: recorded -> requested`` for every leaf that differs.
+
+    The scale is compared only when both name one: a run of ``train`` (no scale) is
+    judged by its resolved configs, which the scale only chooses."""
     out: list[str] = []
     _diff(_plain(recorded), _plain(request), "", out)
-    if request.get("scale") is None:
+    if recorded.get("scale") is None or request.get("scale") is None:
         out = [d for d in out if not d.startswith("scale:")]
     return out
 
