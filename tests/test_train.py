@@ -768,3 +768,27 @@ def test_a_run_is_reused_only_for_its_own_request(tmp_path: Path) -> None:
         f"store_settings.width_px: {recorded['store_settings']['width_px']} -> 999"
     ]
     assert differences(recorded, dict(recorded, scale=None)) == []  # no scale asked: not compared
+
+
+def test_the_loop_syncs_once_per_optimizer_step(tmp_path: Path, monkeypatch) -> None:
+    """Loss parts stay on the device: no float()/item() in the loop, one tolist() per step
+    (calls made by the loop's own code, training/loop.py and flip.py; the optimizer's
+    step counters are host tensors)."""
+    manifest, store, _ = make_split(tmp_path)
+    cfg, model_cfg = _configs(tmp_path)
+    calls = {"__float__": 0, "item": 0, "tolist": 0}
+    ours = (os.path.join("training", "loop.py"), os.path.join("training", "flip.py"))
+    for name in calls:
+        original = getattr(torch.Tensor, name)
+
+        def counted(self, *a, _name=name, _original=original, **k):
+            if sys._getframe(1).f_code.co_filename.endswith(ours):
+                calls[_name] += 1
+            return _original(self, *a, **k)
+
+        monkeypatch.setattr(torch.Tensor, name, counted)
+    out = tmp_path / "run"
+    train("dino_direct", cfg, manifest, store, out, model_config_path=model_cfg, factory=FACTORY)
+    monkeypatch.undo()
+    steps = json.loads((out / "run.json").read_text())["total_steps"]
+    assert steps > 2 and calls == {"__float__": 0, "item": 0, "tolist": steps}, calls

@@ -118,16 +118,22 @@ def flip_batch(batch: dict[str, Any], flip: torch.Tensor) -> dict[str, Any]:
     """A new batch in which the samples where ``flip`` (bool ``(B,)``) holds are flipped.
 
     ``batch`` follows the model batch contract; images ``(B, T, 2, H, W)``.
-    Other keys are passed through unchanged.
+    Other keys are passed through unchanged. Give ``flip`` on the host (as the loop
+    does): whether any sample flips is then decided without a device sync, and the
+    mask goes to the batch's device without one (pinned, non-blocking).
     """
-    if "candidate_logits_aux" in batch and bool(flip.any()):
+    flip = flip.to(torch.bool)
+    any_flip = bool(flip.any())
+    if "candidate_logits_aux" in batch and any_flip:
         raise KitError(
             "paired flipping of precomputed candidate logits is not supported; set flip_probability = 0"
         )
-    flip = flip.to(torch.bool)
     out = dict(batch)
-    if not bool(flip.any()):
+    if not any_flip:
         return out
+    device = batch["images"].device
+    if flip.device != device:
+        flip = (flip.pin_memory() if device.type == "cuda" else flip).to(device, non_blocking=True)
     for key, flipped in _flip_all(batch).items():
         value = batch[key]
         shape = (-1,) + (1,) * (value.dim() - 1)

@@ -290,9 +290,7 @@ def _step(run: Run, batches: Iterator[dict[str, Any]], step: int) -> dict[str, t
     totals: dict[str, torch.Tensor] = {}
     for m in range(run.accumulation):
         batch = _to_device(next(batches), device)
-        batch = flip_batch(
-            batch, flips[m * config.micro_batch : (m + 1) * config.micro_batch].to(device)
-        )
+        batch = flip_batch(batch, flips[m * config.micro_batch : (m + 1) * config.micro_batch])
         last = m == run.accumulation - 1
         with contextlib.nullcontext() if last or not world.distributed else run.net.no_sync():
             with torch.autocast(device_type="cuda", dtype=torch.bfloat16, enabled=use_bf16):
