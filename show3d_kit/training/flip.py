@@ -37,6 +37,7 @@ import torch
 
 from show3d_kit.constants import MM_PER_M
 from show3d_kit.errors import KitError
+from show3d_kit.geometry.camera import inverse_transform
 
 #: Keys whose hand axis (axis 1) is exchanged by a flip.
 HAND_KEYS = ("field_cam0_mm", "has_target", "joints_cam0_mm", "has_joints")
@@ -47,20 +48,11 @@ def mirror_matrix(dtype: torch.dtype = torch.float32) -> torch.Tensor:
     return torch.diag(torch.tensor([-1.0, 1.0, 1.0, 1.0], dtype=dtype))
 
 
-def _rigid_inverse(T: torch.Tensor) -> torch.Tensor:
-    R, t = T[..., :3, :3], T[..., :3, 3]
-    out = torch.zeros_like(T)
-    out[..., :3, :3] = R.mT
-    out[..., :3, 3] = -(R.mT @ t[..., None])[..., 0]
-    out[..., 3, 3] = 1
-    return out
-
-
 def flipped_rig(T_cam0_from_cam_m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """``(T', A)`` for a rig ``(B, 2, 4, 4)``: the flipped rig ``T'_v = M T_1^-1 T_(1-v) M`` and
     ``A = M T_1^-1`` (``(B, 4, 4)``, metres), which takes old camera-0 points to the new camera 0."""
     M = mirror_matrix(T_cam0_from_cam_m.dtype).to(T_cam0_from_cam_m.device)
-    A = M @ _rigid_inverse(T_cam0_from_cam_m[:, 1])
+    A = M @ inverse_transform(T_cam0_from_cam_m[:, 1])
     new = torch.stack([A @ T_cam0_from_cam_m[:, 1] @ M, A @ T_cam0_from_cam_m[:, 0] @ M], dim=1)
     return new, A
 
