@@ -64,6 +64,9 @@ def _with_flags(model: dict, allow_random_init: bool, allow_partial_weights: boo
 )
 @click.option("--resume", is_flag=True, help="Continue RUN_DIR/checkpoint.pt at its step.")
 @click.option(
+    "--force", is_flag=True, help="Redo a run made for another request (instead of refusing)."
+)
+@click.option(
     "--weights", type=_PATH, default=None, help="Initialise from a checkpoint of the same variant."
 )
 @click.option(
@@ -85,6 +88,7 @@ def train_cmd(
     store: Path,
     out: Path,
     resume: bool,
+    force: bool,
     weights: Path | None,
     workers: int | None,
     sets: tuple[str, ...],
@@ -108,6 +112,7 @@ def train_cmd(
         out,
         model_config_path=model_config,
         resume=resume,
+        force=force,
         weights=weights,
         workers=workers,
         overrides=overrides,
@@ -135,6 +140,11 @@ def train_cmd(
 @click.option(
     "--variant", default=None, type=variant_choice(), help="Refuse a checkpoint of another variant."
 )
+@click.option(
+    "--allow-incomplete",
+    is_flag=True,
+    help="Predict with a checkpoint of an unfinished run (refused by default).",
+)
 @click.option("--batch-size", type=int, default=16, show_default=True)
 @click.option("--workers", type=int, default=0, show_default=True)
 @click.option(
@@ -147,6 +157,7 @@ def predict_cmd(
     out: Path,
     experts: Path | None,
     variant: str | None,
+    allow_incomplete: bool,
     batch_size: int,
     workers: int,
     device: str,
@@ -164,6 +175,7 @@ def predict_cmd(
                 out,
                 experts=experts,
                 variant=variant,
+                allow_incomplete=allow_incomplete,
                 batch_size=batch_size,
                 workers=workers,
                 device=device,
@@ -229,6 +241,9 @@ def predict_cmd(
     help="Backbone weights file of the official ResNet-50 row.",
 )
 @_weights_flags
+@click.option(
+    "--force", is_flag=True, help="Redo a run made for another request (instead of refusing)."
+)
 def train_all_cmd(
     train_manifest: Path,
     eval_manifest: Path,
@@ -242,10 +257,12 @@ def train_all_cmd(
     resnet_weights: Path | None,
     allow_random_init: bool,
     allow_partial_weights: bool,
+    force: bool,
 ) -> None:
     """Train the five variants of the paper's Table 1 on TRAIN, predict and score EVAL, and write the
     ablation table (Left, Right, Mean ADE in mm, Acc@10 in %; zeros and training-mean reference rows)
-    to RESULTS_DIR/ablation.md and ablation.csv. Complete runs are skipped (resumable)."""
+    to RESULTS_DIR/ablation.md and ablation.csv. Complete runs of the same request are reused
+    (resumable); a run made for another request is refused with the difference, or redone with --force."""
     from show3d_kit.models.registry import check_variant_configs, train_all_model_overrides
     from show3d_kit.training.ablation import train_all
     from show3d_kit.training.config import parse_overrides
@@ -267,6 +284,7 @@ def train_all_cmd(
         workers=workers,
         overrides=overrides,
         model_overrides=per_variant,
+        force=force,
     )
     click.echo(path.read_text(encoding="utf-8"))
 
@@ -315,7 +333,14 @@ def train_all_cmd(
     "config_path",
     type=click.Path(path_type=Path),
     default=None,
-    help="Train config [default: pipelines/train/finetune_smoke.toml].",
+    help="Train config [default: pipelines/train/finetune_<SCALE>.toml].",
+)
+@click.option(
+    "--scale",
+    type=click.Choice(["smoke", "full"]),
+    default="smoke",
+    show_default=True,
+    help="Picks the fine-tuning settings pipelines/train/finetune_<SCALE>.toml.",
 )
 @click.option(
     "--workers", type=int, default=None, help="DataLoader workers (overrides the config)."
@@ -327,6 +352,9 @@ def train_all_cmd(
     help="Override a train config key (KEY=VALUE); model.KEY=VALUE a key of the base's model "
     "config (e.g. model.weights=PATH where the backbone file now lives).",
 )
+@click.option(
+    "--force", is_flag=True, help="Redo a run made for another request (instead of refusing)."
+)
 def finetune_cmd(
     base: Path,
     object_alias: str | None,
@@ -336,19 +364,21 @@ def finetune_cmd(
     store: Path,
     out: Path,
     config_path: Path | None,
+    scale: str,
     workers: int | None,
     sets: tuple[str, ...],
+    force: bool,
 ) -> None:
     """Object-specific fine-tuning: continue BASE on one object's training targets (or every
     object's, one expert each). Writes OUT/checkpoint.pt, run.json, log.jsonl (per expert);
     `predict --experts DIR` then routes each sample to its object's expert."""
     from show3d_kit.training.config import parse_overrides
-    from show3d_kit.training.finetune import DEFAULT_FINETUNE_CONFIG, finetune, finetune_all
+    from show3d_kit.training.finetune import finetune, finetune_all
 
     if all_objects == (object_alias is not None):
         raise KitError("give exactly one of --object ALIAS and --all-objects")
     overrides, model_overrides = parse_overrides(sets)
-    cfg = config_path or DEFAULT_FINETUNE_CONFIG
+    cfg = config_path
     if object_alias is not None:
         path = finetune(
             base,
@@ -357,9 +387,11 @@ def finetune_cmd(
             store,
             out,
             config_path=cfg,
+            scale=scale,
             overrides=overrides,
             model_overrides=model_overrides,
             workers=workers,
+            force=force,
         )
         click.echo(f"expert {object_alias}: {path}")
         return
@@ -370,9 +402,11 @@ def finetune_cmd(
         out,
         min_targets=min_targets,
         config_path=cfg,
+        scale=scale,
         overrides=overrides,
         model_overrides=model_overrides,
         workers=workers,
+        force=force,
     )
     click.echo(
         f"{len(experts)} experts in {out}: {', '.join(sorted(experts)) or 'none (no object has enough targets)'}"
