@@ -22,7 +22,17 @@ import click
 import show3d_kit
 from show3d_kit.errors import KitError
 
-AREAS = ("data", "synth", "cleaning", "evaluation", "models", "training", "submission", "report")
+AREAS = (
+    "data",
+    "synth",
+    "cleaning",
+    "evaluation",
+    "models",
+    "training",
+    "finetune",
+    "submission",
+    "report",
+)
 
 
 class _StderrHandler(logging.StreamHandler):

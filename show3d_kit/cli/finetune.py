@@ -1,0 +1,136 @@
+"""``show3d-kit finetune``: object-specific experts from a base checkpoint (training/finetune.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from show3d_kit.errors import KitError
+
+
+@click.command("finetune")
+@click.option(
+    "--base",
+    "base",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Base checkpoint.pt (any variant) to continue.",
+)
+@click.option(
+    "--object", "object_alias", default=None, help="Object alias to fine-tune on (one expert)."
+)
+@click.option(
+    "--all-objects", is_flag=True, help="One expert per object with at least --min-targets targets."
+)
+@click.option(
+    "--min-targets",
+    default=40,
+    show_default=True,
+    help="With --all-objects: fewest training targets for an expert.",
+)
+@click.option(
+    "--train",
+    "train_manifest",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="train.parquet of `show3d-kit split`.",
+)
+@click.option(
+    "--store",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Frame store written by `show3d-kit extract`.",
+)
+@click.option(
+    "--out",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Expert run folder (--object) or experts folder DIR/<alias>/ (--all-objects).",
+)
+@click.option(
+    "--config",
+    "config_path",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Train config [default: pipelines/train/finetune_<SCALE>.toml].",
+)
+@click.option(
+    "--scale",
+    type=click.Choice(["smoke", "full"]),
+    default="smoke",
+    show_default=True,
+    help="Picks the fine-tuning settings pipelines/train/finetune_<SCALE>.toml.",
+)
+@click.option(
+    "--workers", type=int, default=None, help="DataLoader workers (overrides the config)."
+)
+@click.option(
+    "--set",
+    "sets",
+    multiple=True,
+    help="Override a train config key (KEY=VALUE); model.KEY=VALUE a key of the base's model "
+    "config (e.g. model.weights=PATH where the backbone file now lives).",
+)
+@click.option(
+    "--force", is_flag=True, help="Redo a run made for another request (instead of refusing)."
+)
+def finetune_cmd(
+    base: Path,
+    object_alias: str | None,
+    all_objects: bool,
+    min_targets: int,
+    train_manifest: Path,
+    store: Path,
+    out: Path,
+    config_path: Path | None,
+    scale: str,
+    workers: int | None,
+    sets: tuple[str, ...],
+    force: bool,
+) -> None:
+    """Object-specific fine-tuning: continue BASE on one object's training targets (or every
+    object's, one expert each). Writes OUT/checkpoint.pt, run.json, log.jsonl (per expert);
+    `predict --experts DIR` then routes each sample to its object's expert."""
+    from show3d_kit.training.config import parse_overrides
+    from show3d_kit.training.finetune import finetune, finetune_all
+
+    if all_objects == (object_alias is not None):
+        raise KitError("give exactly one of --object ALIAS and --all-objects")
+    overrides, model_overrides = parse_overrides(sets)
+    cfg = config_path
+    if object_alias is not None:
+        path = finetune(
+            base,
+            object_alias,
+            train_manifest,
+            store,
+            out,
+            config_path=cfg,
+            scale=scale,
+            overrides=overrides,
+            model_overrides=model_overrides,
+            workers=workers,
+            force=force,
+        )
+        click.echo(f"expert {object_alias}: {path}")
+        return
+    experts = finetune_all(
+        base,
+        train_manifest,
+        store,
+        out,
+        min_targets=min_targets,
+        config_path=cfg,
+        scale=scale,
+        overrides=overrides,
+        model_overrides=model_overrides,
+        workers=workers,
+        force=force,
+    )
+    click.echo(
+        f"{len(experts)} experts in {out}: {', '.join(sorted(experts)) or 'none (no object has enough targets)'}"
+    )
+
+
+COMMANDS: list[click.Command] = [finetune_cmd]
