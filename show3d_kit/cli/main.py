@@ -1,8 +1,9 @@
 """The ``show3d-kit`` click group.
 
 Each area's commands live in ``show3d_kit/cli/<area>.py`` as a ``COMMANDS`` list;
-this module gathers them. A :class:`~show3d_kit.errors.KitError` becomes one line
-on stderr and exit status 2, never a traceback.
+this module gathers them and configures logging once (``-v`` / ``-q``). A
+:class:`~show3d_kit.errors.KitError` becomes one line on stderr and exit status 2,
+never a traceback (all exit statuses: :mod:`show3d_kit.exit_codes`).
 
 Every command module is imported for ``show3d-kit --help``, so at its top it imports
 only click and light kit modules (constants, errors, defaults); heavy libraries
@@ -29,7 +30,7 @@ class _StderrHandler(logging.StreamHandler):
     """Writes to whatever ``sys.stderr`` is when a line is logged (click's test runner swaps it)."""
 
     @property  # type: ignore[override]
-    def stream(self):  # noqa: D102
+    def stream(self):
         return sys.stderr
 
     @stream.setter
