@@ -119,3 +119,25 @@ def test_no_function_over_100_lines_no_module_over_400():
 def test_no_new_size_offenders():
     new = [o for o in size_offenders() if o.split(":")[0] not in KNOWN_OFFENDERS]
     assert new == []
+
+
+def test_the_report_leaves_matplotlib_global_state_alone(tmp_path):
+    """Plots draw on Figure objects: importing and drawing neither loads pyplot nor picks a backend."""
+    code = f"""
+import sys
+import matplotlib
+before = matplotlib.rcParams._get_backend_or_none()
+from pathlib import Path
+from show3d_kit.report.plots import plot_ade_per_joint
+from show3d_kit.constants import NUM_JOINTS
+plot_ade_per_joint({{"a": {{"both_mm": [1.0] * NUM_JOINTS}}}}, Path({str(tmp_path)!r}) / "x.png")
+assert (Path({str(tmp_path)!r}) / "x.png").stat().st_size > 0
+assert "matplotlib.pyplot" not in sys.modules
+assert matplotlib.rcParams._get_backend_or_none() == before
+"""
+    subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        env={"PYTHONPATH": str(ROOT), "PATH": "", "MPLCONFIGDIR": str(tmp_path)},
+        check=True,
+    )
