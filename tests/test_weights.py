@@ -153,9 +153,15 @@ def test_packaged_efficientnet_lite0_loads_every_tensor() -> None:
     raw = read_state_dict(EFFNET_FILE)
     assert torch.equal(backbone.net.conv_stem.weight, raw["_conv_stem.weight"])
     assert torch.equal(backbone.net.blocks[1][0].bn2.running_var, raw["_blocks.1._bn1.running_var"])
-    # timm's efficientnet_lite0 uses BatchNorm eps 1e-5: the file's statistics need 1e-3.
+    # timm's efficientnet_lite0 uses BatchNorm eps 1e-5 and symmetric padding: the file's
+    # statistics need TensorFlow's eps 1e-3 and "same" padding.
     with pytest.raises(KitError, match="eps"):
         load_encoder_weights(encoder_of(replace(cfg, backbone="efficientnet_lite0")), EFFNET_FILE)
+    from show3d_kit.models.backbones import Backbone
+
+    eps_only = Backbone("efficientnet_lite0", (64, 64), {"bn_eps": 1e-3}, feature_stride_px=8)
+    with pytest.raises(KitError, match="'same' padding"):
+        load_encoder_weights(eps_only, EFFNET_FILE)
 
 
 def test_full_scale_refuses_random_initialisation(tmp_path: Path) -> None:

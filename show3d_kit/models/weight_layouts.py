@@ -203,16 +203,30 @@ def convert_efficientnet_pytorch(
 
     The flat block index ``_blocks.N`` becomes timm's ``blocks.S.I`` in network order;
     a block with an ``_expand_conv`` is an inverted residual, one without the
-    depthwise-separable first block. The file's weights were trained with
-    TensorFlow's batch-norm epsilon (1e-3): a model with another epsilon is refused
-    (timm's ``tf_efficientnet_lite0`` has it, and TensorFlow's "same" padding).
+    depthwise-separable first block. The file's weights were trained in TensorFlow:
+    batch-norm epsilon 1e-3 and "same" padding (asymmetric at stride 2). A model with
+    another epsilon or symmetric strided padding is refused (timm's ``tf_*`` models
+    have both; the symmetric padding alone shifts the stride-8 features by 7 input
+    pixels and changes them by about 100 % in relative L2).
     """
     out = Conversion({})
     eps = {m.eps for m in net.modules() if isinstance(m, nn.BatchNorm2d)}
     if eps and eps != {EFFICIENTNET_PYTORCH_BN_EPS}:
         out.problems.append(
-            f"EfficientNet-PyTorch weights need BatchNorm eps {EFFICIENTNET_PYTORCH_BN_EPS:g} and TF padding; "
+            f"EfficientNet-PyTorch weights need BatchNorm eps {EFFICIENTNET_PYTORCH_BN_EPS:g}; "
             f"the model uses eps {sorted(eps)} (name the tf_ architecture, e.g. tf_efficientnet_lite0)"
+        )
+    from timm.layers import Conv2dSame
+
+    symmetric = [
+        n
+        for n, m in net.named_modules()
+        if isinstance(m, nn.Conv2d) and m.stride != (1, 1) and not isinstance(m, Conv2dSame)
+    ]
+    if symmetric:
+        out.problems.append(
+            f"EfficientNet-PyTorch weights need TF 'same' padding; {symmetric[0]} pads symmetrically "
+            "(a shift of several pixels; name the tf_ architecture, e.g. tf_efficientnet_lite0)"
         )
     blocks = _timm_blocks(unpruned_keys)
     expanded = {
