@@ -2,12 +2,43 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any, TypeVar
+
 import click
 
 from show3d_kit.errors import KitError
 from show3d_kit.models.registry import SCALES
 
 COMMANDS: list[click.Command] = []
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def weights_flags(fn: F) -> F:
+    """``--allow-random-init`` and ``--allow-partial-weights`` for the training commands:
+    the model-config switches ``allow_random_init`` / ``allow_partial_weights``."""
+    fn = click.option(
+        "--allow-partial-weights",
+        is_flag=True,
+        help="Load a backbone weights file that leaves encoder tensors unloaded (named in the log).",
+    )(fn)
+    return click.option(
+        "--allow-random-init",
+        is_flag=True,
+        help="Train a full-scale config without backbone weights (random initialisation).",
+    )(fn)
+
+
+def with_weights_flags(
+    model_overrides: dict[str, Any], allow_random_init: bool, allow_partial_weights: bool
+) -> dict[str, Any]:
+    """The model overrides with the two flags set (in place; returned)."""
+    if allow_random_init:
+        model_overrides["allow_random_init"] = True
+    if allow_partial_weights:
+        model_overrides["allow_partial_weights"] = True
+    return model_overrides
 
 
 @click.command("models")

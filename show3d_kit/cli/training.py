@@ -6,32 +6,11 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.cli.models import weights_flags, with_weights_flags
 from show3d_kit.errors import KitError
 from show3d_kit.models.registry import VARIANTS, variant_choice
 
 _PATH = click.Path(path_type=Path)
-
-
-def _weights_flags(fn):  # type: ignore[no-untyped-def]
-    """--allow-random-init / --allow-partial-weights: model-config switches (models/weights.py)."""
-    fn = click.option(
-        "--allow-partial-weights",
-        is_flag=True,
-        help="Load a backbone weights file that leaves encoder tensors unloaded (named in the log).",
-    )(fn)
-    return click.option(
-        "--allow-random-init",
-        is_flag=True,
-        help="Train a full-scale config without backbone weights (random initialisation).",
-    )(fn)
-
-
-def _with_flags(model: dict, allow_random_init: bool, allow_partial_weights: bool) -> dict:  # type: ignore[type-arg]
-    if allow_random_init:
-        model["allow_random_init"] = True
-    if allow_partial_weights:
-        model["allow_partial_weights"] = True
-    return model
 
 
 @click.command("train")
@@ -76,7 +55,7 @@ def _with_flags(model: dict, allow_random_init: bool, allow_partial_weights: boo
     metavar="KEY=VALUE",
     help="Override a config key (TOML value); model.KEY=VALUE for the model config.",
 )
-@_weights_flags
+@weights_flags
 def train_cmd(
     variant: str,
     config_path: Path,
@@ -99,7 +78,7 @@ def train_cmd(
     from show3d_kit.training.loop import train
 
     overrides, model_overrides = parse_overrides(sets)
-    _with_flags(model_overrides, allow_random_init, allow_partial_weights)
+    with_weights_flags(model_overrides, allow_random_init, allow_partial_weights)
     path = train(
         variant,
         config_path,
@@ -228,7 +207,7 @@ def predict_cmd(
     default=None,
     help="Backbone weights file of the official ResNet-50 row.",
 )
-@_weights_flags
+@weights_flags
 def train_all_cmd(
     train_manifest: Path,
     eval_manifest: Path,
@@ -251,7 +230,7 @@ def train_all_cmd(
     from show3d_kit.training.config import parse_overrides
 
     overrides, model_overrides = parse_overrides(sets)
-    _with_flags(model_overrides, allow_random_init, allow_partial_weights)
+    with_weights_flags(model_overrides, allow_random_init, allow_partial_weights)
     per_variant = train_all_model_overrides(
         variants or VARIANTS, model_overrides, str(resnet_weights) if resnet_weights else None
     )
