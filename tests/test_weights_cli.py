@@ -82,6 +82,13 @@ def test_weights_reach_train_and_finetune(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     payload = torch.load(tmp_path / "run" / "checkpoint.pt", map_location="cpu", weights_only=True)
     assert payload["model_config"]["weights"] == str(good)
+    good.rename(tmp_path / "moved.safetensors")  # predict reads the encoder from the checkpoint
+    res = kit(
+        "predict", "--checkpoint", str(tmp_path / "run" / "checkpoint.pt"), "--manifest",
+        str(manifest), "--store", str(store), "--out", str(tmp_path / "p.npz"),
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    (tmp_path / "moved.safetensors").rename(good)
     alias = str(df["object_alias"].iloc[0])
     finetune = [
         "finetune", "--base", str(tmp_path / "run" / "checkpoint.pt"), "--object", alias,

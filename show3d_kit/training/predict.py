@@ -50,7 +50,10 @@ def load_predictor(
     if variant is not None:
         ckpt.check_variant(payload, variant, path)
     factory.check_variant(payload["variant"])
-    model = factory.build(payload["variant"], payload["model_config"])
+    config = dict(payload["model_config"])
+    if config.get("weights"):  # the checkpoint holds the trained encoder: no backbone file read
+        config["weights"] = None
+    model = factory.build(payload["variant"], config)
     ckpt.load_model_state(model, payload["model"], path)
     model.to(device).eval()
     return model, payload
