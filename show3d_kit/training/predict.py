@@ -52,7 +52,10 @@ def predictor(
 ) -> torch.nn.Module:
     """The model of a loaded checkpoint, in eval mode on ``device``."""
     factory.check_variant(payload["variant"])
-    model = factory.build(payload["variant"], payload["model_config"])
+    config = dict(payload["model_config"])
+    if config.get("weights"):  # the checkpoint holds the trained encoder: no backbone file read
+        config["weights"] = None
+    model = factory.build(payload["variant"], config)
     ckpt.load_model_state(model, payload["model"], path)
     return model.to(device).eval()
 
