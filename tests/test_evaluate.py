@@ -263,8 +263,8 @@ def _row(sid: str, left="ok", right=None) -> str:
     return json.dumps(d)
 
 
-def _run_eval(pred: Path, labels: Path) -> tuple[int, str]:
-    r = CliRunner().invoke(cli, ["evaluate", str(pred), "--labels", str(labels)])
+def _run_eval(pred: Path, labels: Path, *extra: str) -> tuple[int, str]:
+    r = CliRunner().invoke(cli, ["evaluate", str(pred), "--labels", str(labels), *extra])
     return r.exit_code, r.output
 
 
@@ -298,7 +298,9 @@ def _assert_clean_failure(code: int, output: str, name: str, *needles: str) -> N
 def test_bad_jsonl(data: dict, content, needle: str) -> None:
     bad = data["tmp"] / "bad.jsonl"
     bad.write_text(content(data["ids"].tolist()))
-    code, out = _run_eval(bad, data["labels"])
+    code, out = _run_eval(
+        bad, data["labels"], *(["--strict"] if needle == "unknown sample_id" else [])
+    )
     _assert_clean_failure(code, out, str(bad), needle)
 
 
@@ -344,6 +346,9 @@ def test_prediction_for_manifest_frame_without_target_is_fine(data: dict) -> Non
     res = evaluate(data["npz"], data["manifest"])
     assert res["num_samples"] == len(data["ids"])
     with pytest.raises(Exception, match="unknown sample_id"):
-        evaluate(data["npz"], data["labels"])
-    res2 = evaluate(data["npz"], data["labels"], manifest=data["manifest"])
+        evaluate(data["npz"], data["labels"], strict=True)
+    res2 = evaluate(data["npz"], data["labels"], manifest=data["manifest"], strict=True)
     assert res2["fields"] == res["fields"]
+    res3 = evaluate(data["npz"], data["labels"])  # the official rule: ignored, counted
+    assert res3["fields"] == res["fields"]
+    assert res3["ignored_predictions"] == 1 and res["ignored_predictions"] == 0

@@ -37,7 +37,17 @@ def _parse_by(text: str) -> tuple[str, ...]:
     "--manifest",
     type=click.Path(path_type=Path),
     default=None,
-    help="Optional test manifest (.jsonl or parquet): frames known without a target (labels.jsonl lists only frames with one).",
+    help="With --strict: test manifest (.jsonl or parquet) of frames known without a target (labels.jsonl lists only frames with one).",
+)
+@click.option(
+    "--strict",
+    is_flag=True,
+    help="Refuse a prediction whose sample_id has no label (default: ignore it, as the official evaluator does).",
+)
+@click.option(
+    "--subjects",
+    default=None,
+    help="Comma-separated subjects: score only their labels (the official script's --subjects).",
 )
 @click.option(
     "--json",
@@ -54,15 +64,33 @@ def _parse_by(text: str) -> tuple[str, ...]:
     help="Breakdowns to compute and print: some of object,subject,joint, or none.",
 )
 def evaluate_cmd(
-    pred: Path, labels: Path, manifest: Path | None, json_out: Path | None, by: str
+    pred: Path,
+    labels: Path,
+    manifest: Path | None,
+    strict: bool,
+    subjects: str | None,
+    json_out: Path | None,
+    by: str,
 ) -> None:
     """Score PRED (prediction .npz, predictions.jsonl or submission .zip) against the labels
     with the official metrics (ADE, acc@10/50/100mm, recall per field; the paper's columns;
-    temporal ACC; breakdowns). Prints a table; --json writes the metrics."""
+    temporal ACC; breakdowns). Predictions without a label are ignored and counted, as the
+    official evaluator does. Prints a table; --json writes the metrics."""
     from show3d_kit.atomic import write_text_atomic
     from show3d_kit.evaluation.evaluate import evaluate, format_table
 
-    result = evaluate(pred, labels, by=_parse_by(by), manifest=manifest)
+    chosen = tuple(s.strip() for s in subjects.split(",") if s.strip()) if subjects else None
+    result = evaluate(
+        pred, labels, by=_parse_by(by), manifest=manifest, strict=strict, subjects=chosen
+    )
+    if result["ignored_predictions"]:
+        click.echo(
+            f"note: ignored {result['ignored_predictions']} of {result['num_samples']} predictions "
+            f"whose sample_id has no label to score in {labels} (frames without a target"
+            f"{' or of other subjects' if chosen else ''}; as the official evaluator does; "
+            "--strict refuses them)",
+            err=True,
+        )
     click.echo(format_table(result), nl=False)
     if json_out is not None:
         write_text_atomic(

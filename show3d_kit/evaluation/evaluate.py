@@ -2,13 +2,17 @@
 
 :func:`evaluate` is the one public function (the ``evaluate`` command calls it).
 
-Matching rules: predictions and labels are matched by ``sample_id``. A prediction
-for a hand without a target is ignored. A prediction for a frame that is not in
-the labels is an error (unknown sample_id), unless the frame is known without a
-target: a row of the parquet manifest whose hands have no target, or a frame of
-the optional ``manifest`` (e.g. the test manifest, since ``labels.jsonl`` only
-lists frames with a target). Predictions that match no label at all are
-reported as labels of another split.
+Matching rules, those of the official evaluator: it walks the reference labels
+and looks each one up among the predictions by ``sample_id``. A label without
+a prediction (or a hand without one) counts as missing; a prediction for a hand
+without a target is not scored; a prediction whose ``sample_id`` has no label
+is ignored (``labels.jsonl`` leaves out frames without a target, so a complete
+test submission always has such rows) and counted in ``ignored_predictions``.
+With ``strict`` such a prediction is an error instead, unless the frame is
+known without a target: a row of the parquet manifest whose hands have no
+target, or a frame of the optional ``manifest``. No prediction matching any
+label is always an error (labels of another split). ``subjects`` restricts the
+labels to those subjects (the official script's ``--subjects``).
 """
 
 from __future__ import annotations
@@ -17,7 +21,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 from show3d_kit.constants import FIELD_KEYS, HANDS, NUM_JOINTS
 from show3d_kit.errors import KitError
@@ -30,14 +33,48 @@ from show3d_kit.evaluation.metrics import (
     summary,
     temporal_acc_m_s2,
 )
-from show3d_kit.evaluation.reference_labels import LabelSet, read_labels, split_sample_ids
-from show3d_kit.submission.frames import read_frame_list
+from show3d_kit.evaluation.reference_labels import (
+    LabelSet,
+    read_labels,
+    split_sample_ids,
+    subset,
+)
+from show3d_kit.submission.ids import index_of
 from show3d_kit.submission.predfile import Predictions
-from show3d_kit.submission.readers import read_any_predictions
 
 
 def _recording(subject: np.ndarray, scene: np.ndarray) -> np.ndarray:
     return np.char.add(np.char.add(subject.astype(str), "/"), scene.astype(str))
+
+
+def _match(
+    preds: Predictions,
+    labels: LabelSet,
+    *,
+    strict: bool,
+    known_ids: np.ndarray | None,
+    pred_name: str,
+) -> np.ndarray:
+    """The label row of each prediction (``-1``: no label); refuses what the rules refuse."""
+    rows = index_of(labels.sample_ids, preds.sample_ids)
+    unmatched = rows < 0
+    if not (~unmatched).any():
+        raise KitError(
+            f"none of its {len(preds)} samples is in the labels {labels.path} (labels of another split?)",
+            path=pred_name,
+        )
+    if strict and unmatched.any():
+        extra = preds.sample_ids[unmatched]
+        if known_ids is not None:
+            extra = extra[index_of(known_ids, extra) < 0]
+        if extra.size:
+            raise KitError(
+                f"{extra.size} of its {len(preds)} sample_ids are not in the labels {labels.path} "
+                f"(unknown sample_id {str(extra[0])!r}; --strict refuses them: labels of another split? "
+                f"frames known without a target: pass the test manifest with --manifest)",
+                path=pred_name,
+            )
+    return rows
 
 
 def score(
@@ -47,32 +84,16 @@ def score(
     by: tuple[str, ...] = BREAKDOWNS,
     known_ids: np.ndarray | None = None,
     pred_name: str = "predictions",
+    strict: bool = False,
 ) -> dict[str, Any]:
     """The metrics dict of :func:`evaluate` for already loaded predictions and labels."""
     for b in by:
         if b not in BREAKDOWNS:
             raise KitError(f"unknown breakdown {b!r}; expected some of {', '.join(BREAKDOWNS)}")
-    rows = pd.Index(labels.sample_ids).get_indexer(preds.sample_ids)
-    unmatched = rows < 0
-    n_matched = int((~unmatched).sum())
-    if n_matched == 0:
-        raise KitError(
-            f"none of its {len(preds)} samples is in the labels {labels.path} (labels of another split?)",
-            path=pred_name,
-        )
-    if unmatched.any():
-        extra = preds.sample_ids[unmatched]
-        if known_ids is not None:
-            extra = extra[~np.isin(extra, known_ids)]
-        if extra.size:
-            raise KitError(
-                f"{extra.size} of its {len(preds)} sample_ids are not in the labels {labels.path} "
-                f"(unknown sample_id {str(extra[0])!r}; labels of another split? frames known without a target: "
-                f"pass the test manifest with --manifest)",
-                path=pred_name,
-            )
-    matched_pred = np.flatnonzero(~unmatched)
+    rows = _match(preds, labels, strict=strict, known_ids=known_ids, pred_name=pred_name)
+    matched_pred = np.flatnonzero(rows >= 0)
     matched_rows = rows[matched_pred]
+    n_matched = int(matched_pred.size)
 
     fields: dict[str, dict[str, Any]] = {}
     has_target: dict[str, np.ndarray] = {}
@@ -109,6 +130,8 @@ def score(
         "labels": labels.path,
         "num_samples": len(preds),
         "num_samples_matched": n_matched,
+        "ignored_predictions": len(preds) - n_matched,
+        "num_labels": len(labels),
         "fields": fields,
         **summary(fields),
         **{f"mean_{k}": _mean([f[k] for f in fields.values()]) for k in ACC_KEYS},
@@ -138,23 +161,38 @@ def evaluate(
     *,
     by: tuple[str, ...] = BREAKDOWNS,
     manifest: str | Path | None = None,
+    strict: bool = False,
+    subjects: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
     """Score ``pred_path`` (.npz, predictions.jsonl or submission .zip) against ``labels_path``.
 
     ``labels_path`` is a labelled parquet manifest (raw, clean, train, eval) or a
-    ``labels.jsonl``. ``manifest`` (optional, test manifest .jsonl or parquet)
-    lists further frames that are known but have no target. Returns the dict of
-    ``docs/evaluate.md``: ``fields`` (per field ``ade_mm``, ``acc@10mm``,
-    ``acc@50mm``, ``acc@100mm``, ``recall``, ``num_targets``, ``num_predicted``),
-    ``mean_ade_mm``, ``mean_recall``, ``paper``, ``acc_m_s2`` and the breakdowns
+    ``labels.jsonl``. Matching: the module docstring (``strict``, ``manifest``,
+    ``subjects``). Returns the dict of ``docs/evaluate.md``: ``fields`` (per
+    field ``ade_mm``, ``acc@10mm``, ``acc@50mm``, ``acc@100mm``, ``recall``,
+    ``num_targets``, ``num_predicted``), ``mean_ade_mm``, ``mean_recall``,
+    ``paper``, ``acc_m_s2``, ``ignored_predictions`` and the breakdowns
     ``by_object``, ``by_subject``, ``by_joint`` named in ``by``.
     """
+    from show3d_kit.submission.readers import read_any_predictions
+
     preds = read_any_predictions(pred_path)
     labels = read_labels(labels_path)
+    if subjects:
+        keep = np.isin(labels.subject_ids, np.asarray(subjects, dtype=str))
+        if not keep.any():
+            raise KitError(
+                f"no label of subject(s) {', '.join(subjects)} (the labels have "
+                f"{', '.join(np.unique(labels.subject_ids)[:5].tolist())}, ...)",
+                path=labels_path,
+            )
+        labels = subset(labels, keep)
     known = labels.sample_ids
     if manifest is not None:
+        from show3d_kit.submission.frames import read_frame_list
+
         known = np.concatenate([known, read_frame_list(manifest).sample_ids])
-    return score(preds, labels, by=by, known_ids=known, pred_name=str(pred_path))
+    return score(preds, labels, by=by, known_ids=known, pred_name=str(pred_path), strict=strict)
 
 
 # --------------------------------------------------------------------------
@@ -169,7 +207,8 @@ def _fmt(v: float | None, scale: float = 1.0, digits: int = 3) -> str:
 def format_table(result: dict[str, Any]) -> str:
     """A plain-text table of :func:`evaluate`'s result."""
     lines = [
-        f"predictions: {result['predictions']}  ({result['num_samples']} samples, {result['num_samples_matched']} in labels)",
+        f"predictions: {result['predictions']}  ({result['num_samples']} samples, {result['num_samples_matched']} in labels, "
+        f"{result['ignored_predictions']} without a label ignored)",
         f"labels:      {result['labels']}",
         "",
         f"{'field':<18}{'ADE mm':>9}{'acc@10':>8}{'acc@50':>8}{'acc@100':>9}{'recall':>8}  predicted/targets",

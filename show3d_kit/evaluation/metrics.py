@@ -26,7 +26,6 @@ import dataclasses
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 from show3d_kit.constants import ACC_THRESHOLDS_MM, FIELD_KEYS, HANDS, MM_PER_M, VIDEO_FPS
 
@@ -171,7 +170,7 @@ def temporal_acc_sums(
     idx = np.flatnonzero(np.asarray(mask, dtype=bool))
     if idx.size < 3:
         return 0.0, 0
-    rec = pd.factorize(np.asarray(recording)[idx])[0]
+    rec = np.unique(np.asarray(recording)[idx], return_inverse=True)[1]
     fr = np.asarray(frame_index, dtype=np.int64)[idx]
     order = np.lexsort((fr, rec))
     rec, fr, x = rec[order], fr[order], np.asarray(field_mm, dtype=np.float64)[idx][order]

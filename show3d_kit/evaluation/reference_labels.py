@@ -4,7 +4,9 @@
 target": label rows look like submission rows): one line per frame with at
 least one target, ``{"sample_id", "left_to_object": 21x3 or null,
 "right_to_object": 21x3 or null}``, ``null`` for a hand without a target,
-numbers written by ``repr`` (they read back as the same float64).
+numbers written as their shortest round-trip text (they read back as the same
+float64). Parsed ``labels.jsonl`` files are cached by content
+(:mod:`show3d_kit.evaluation.labels_cache`).
 """
 
 from __future__ import annotations
@@ -15,7 +17,6 @@ from pathlib import Path
 import numpy as np
 
 from show3d_kit.constants import HANDS, object_alias_of_scene
-from show3d_kit.data.schema import LABELLED_KINDS, labels_of, read_manifest
 from show3d_kit.errors import KitError
 from show3d_kit.submission.jsonl import parse_rows, write_rows
 
@@ -58,17 +59,33 @@ def split_sample_ids(
     return subject, scene, digits.astype(np.int64)
 
 
+def subset(labels: LabelSet, keep: np.ndarray) -> LabelSet:
+    """The labels of the rows where ``keep`` is True."""
+    return dataclasses.replace(
+        labels,
+        sample_ids=labels.sample_ids[keep],
+        subject_ids=labels.subject_ids[keep],
+        scene_ids=labels.scene_ids[keep],
+        frame_index=labels.frame_index[keep],
+        object_alias=labels.object_alias[keep],
+        fields_mm={h: v[keep] for h, v in labels.fields_mm.items()},
+        has_target={h: v[keep] for h, v in labels.has_target.items()},
+    )
+
+
 def _aliases(scenes: np.ndarray) -> np.ndarray:
     uniq, inv = np.unique(scenes, return_inverse=True)
     return np.asarray([object_alias_of_scene(s) for s in uniq.tolist()], dtype=str)[inv]
 
 
-def read_labels(path: str | Path) -> LabelSet:
+def read_labels(path: str | Path, *, use_cache: bool = True) -> LabelSet:
     """Labels of a parquet manifest with labels (raw, clean, train, eval) or of a ``labels.jsonl``."""
     path = Path(path)
     if not path.is_file():
         raise KitError("labels not found", path=path)
     if path.suffix.lower() == ".parquet":
+        from show3d_kit.data.schema import LABELLED_KINDS, labels_of, read_manifest
+
         df = read_manifest(path, LABELLED_KINDS)
         labels = labels_of(df)
         return LabelSet(
@@ -82,7 +99,14 @@ def read_labels(path: str | Path) -> LabelSet:
             path=str(path),
             source_kind="parquet",
         )
-    rows = parse_rows(path.read_bytes(), path)
+    from show3d_kit.evaluation.labels_cache import cached_rows
+
+    data = path.read_bytes()
+    rows = (
+        cached_rows(path, data, lambda b: parse_rows(b, path))
+        if use_cache
+        else parse_rows(data, path)
+    )
     subj, scene, frame = split_sample_ids(rows.sample_ids, path)
     return LabelSet(
         sample_ids=rows.sample_ids,
@@ -102,6 +126,8 @@ def write_labels(manifest_path: str | Path, out_path: str | Path) -> dict[str, i
 
     Returns counts: ``frames`` written and targets per hand.
     """
+    from show3d_kit.data.schema import LABELLED_KINDS, labels_of, read_manifest
+
     df = read_manifest(manifest_path, LABELLED_KINDS)
     labels = labels_of(df)
     keep = np.zeros(len(df), dtype=bool)

@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 
 from show3d_kit.constants import make_sample_id
-from show3d_kit.data.schema import SCHEMAS, read_manifest
 from show3d_kit.errors import KitError
 
 TEST_MANIFEST_KEYS = ("frame_index", "object_alias", "sample_id", "scene_id", "subject_id")
@@ -90,6 +89,8 @@ def read_frame_list(path: str | Path) -> FrameList:
     if not path.is_file():
         raise KitError("manifest not found", path=path)
     if path.suffix.lower() == ".parquet":
+        from show3d_kit.data.schema import SCHEMAS, read_manifest
+
         df = read_manifest(path, tuple(SCHEMAS))
         if len(df) == 0:
             raise KitError("empty manifest: no frames", path=path)

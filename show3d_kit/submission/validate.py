@@ -1,8 +1,13 @@
 """Check a submission (``.zip`` or ``predictions.jsonl``) against a manifest; list every problem.
 
 Rules (FORMAT.md "Submission"): ``predictions.jsonl`` at the root of the zip;
-one JSON object a line; a ``sample_id`` not in the manifest, a duplicate
-``sample_id``, a field whose shape is not (21, 3) and a non-finite number are
+the rows are read by the exact per-line reader
+(:mod:`show3d_kit.submission.jsonl_exact`: the official reader's rules, so a
+UTF-8 byte-order mark, two objects on one line and a row spread over several
+lines are invalid, as there), plus the kit's refusals of what the official
+reader accepts quietly (NaN, booleans or strings as numbers, a key twice; each
+problem says so); keys it ignores are warnings. A ``sample_id`` not in the
+manifest, a duplicate ``sample_id`` and a field whose shape is not (21, 3) are
 rejected. A frame of the manifest without a row, or a hand that is ``null`` or
 missing, is allowed by the challenge but lowers recall: the kit counts it as a
 problem unless ``require_complete=False``, where it is a warning.
@@ -21,7 +26,7 @@ import numpy as np
 from show3d_kit.constants import FIELD_KEYS, HANDS, SUBMISSION_MEMBER
 from show3d_kit.errors import KitError
 from show3d_kit.submission.frames import FrameList, read_frame_list
-from show3d_kit.submission.jsonl import parse_rows, scan_rows
+from show3d_kit.submission.jsonl_exact import scan_rows
 from show3d_kit.submission.problems import Problems
 from show3d_kit.submission.readers import kind_of
 from show3d_kit.submission.zipfile_safe import read_submission_member
@@ -83,11 +88,9 @@ def validate_submission(
     except KitError as err:
         problems.add("unreadable", str(err))
         return _finish(report, problems, warnings)
-    try:
-        rows = parse_rows(data, name)
-    except KitError:
-        rows, line_problems = scan_rows(data, name)
-        problems.extend("bad line", line_problems)
+    rows, line_problems, line_warnings = scan_rows(data, name)
+    problems.extend("bad line", line_problems)
+    warnings.extend("key not read", line_warnings)
     report["rows"] = len(rows)
     unknown, incomplete = check_rows_against_frames(rows.sample_ids, rows.present, frames)
     for kind_name, examples in unknown.by_kind.items():
