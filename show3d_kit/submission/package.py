@@ -11,28 +11,33 @@ the prediction file's metadata.
 Checks (all are listed at once, then nothing is written): every manifest frame
 has a prediction with both hands; no prediction for a frame outside the
 manifest; every number finite (the reader refuses non-finite values); an
-existing output is refused unless ``force``. Both files are written
-atomically; the zip member has a fixed timestamp so the same predictions give
-the same bytes.
+existing output is refused unless ``force``. The zip and its report are one
+unit (:mod:`show3d_kit.submission.file_unit`): both are written or neither,
+never a report beside another zip, temporaries removed on failure, SIGINT and
+SIGTERM, and what a SIGKILL left removed by the next run. The zip member has a
+fixed timestamp, so the same predictions give the same bytes.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
+import io
 import json
+import logging
 import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 from show3d_kit import __version__
-from show3d_kit.atomic import atomic_path, write_text_atomic
 from show3d_kit.constants import HANDS, SUBMISSION_MEMBER
 from show3d_kit.errors import KitError
 from show3d_kit.provenance import file_sha256, git_commit
+from show3d_kit.submission.file_unit import recover, write_unit
 from show3d_kit.submission.frames import read_frame_list
+from show3d_kit.submission.ids import index_of
 from show3d_kit.submission.jsonl import format_rows
 from show3d_kit.submission.problems import ProblemsError
 from show3d_kit.submission.readers import read_any_predictions
@@ -43,20 +48,23 @@ VIEW_MODES: tuple[str, ...] = ("multi-view", "single-view")
 COMPRESS_LEVEL = 1
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 
+log = logging.getLogger(__name__)
+
 
 def report_path_of(zip_path: str | Path) -> Path:
     """``NAME.json`` beside ``NAME.zip``."""
     return Path(zip_path).with_suffix(".json")
 
 
-def write_zip(out_path: str | Path, payload: bytes) -> None:
-    """Write ``payload`` as the zip's ``predictions.jsonl`` (at the root), atomically."""
-    with atomic_path(out_path, suffix=".tmp.zip") as tmp:
-        with zipfile.ZipFile(tmp, "w") as zf:
-            info = zipfile.ZipInfo(SUBMISSION_MEMBER, date_time=_ZIP_DATE)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            zf.writestr(info, payload, compresslevel=COMPRESS_LEVEL)
+def zip_bytes(payload: bytes) -> bytes:
+    """The submission zip holding ``payload`` as ``predictions.jsonl`` at its root (deterministic)."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        info = zipfile.ZipInfo(SUBMISSION_MEMBER, date_time=_ZIP_DATE)
+        info.compress_type = zipfile.ZIP_DEFLATED
+        info.external_attr = 0o644 << 16
+        zf.writestr(info, payload, compresslevel=COMPRESS_LEVEL)
+    return buf.getvalue()
 
 
 def package(
@@ -75,6 +83,8 @@ def package(
     if out_path.suffix.lower() != ".zip":
         raise KitError("the submission must be a .zip", path=out_path)
     report_path = report_path_of(out_path)
+    for note in recover([out_path, report_path]):
+        log.warning("package: %s", note)
     if not force:
         for p in (out_path, report_path):
             if p.exists():
@@ -93,19 +103,18 @@ def package(
         unknown.extend(kind, examples)
     if unknown:
         raise ProblemsError("refusing to package", unknown, path=str(predictions))
-    rows = pd.Index(preds.sample_ids).get_indexer(frames.sample_ids)
-    ordered = preds.take(rows)
+    ordered = preds.take(index_of(preds.sample_ids, frames.sample_ids))
     payload = format_rows(
         ordered.sample_ids,
         {h: ordered.field(h) for h in HANDS},
         {h: ordered.predicted(h) for h in HANDS},
     )
-    write_zip(out_path, payload)
+    archive = zip_bytes(payload)
     n = len(frames)
     hands = {h: int(ordered.predicted(h).sum()) for h in HANDS}
     report = {
         "zip": str(out_path),
-        "sha256": file_sha256(out_path),
+        "sha256": hashlib.sha256(archive).hexdigest(),
         "member": SUBMISSION_MEMBER,
         "member_bytes": len(payload),
         "frames": n,
@@ -124,7 +133,8 @@ def package(
         "git_commit": git_commit(),
         "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
-    write_text_atomic(report_path, json.dumps(report, indent=2, sort_keys=True, default=str) + "\n")
+    text = json.dumps(report, indent=2, sort_keys=True, default=str) + "\n"
+    write_unit({out_path: archive, report_path: text.encode("utf-8")})
     return report
 
 

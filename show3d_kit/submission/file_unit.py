@@ -1,0 +1,166 @@
+"""Write several files as one unit: all of them, or none (``package``'s zip and its report).
+
+:func:`write_unit` writes each payload to a temporary file beside its target,
+named ``.NAME.show3d-tmp.<pid>.<random>`` (recognisable, with the writer's
+pid), then commits: a marker ``.FIRST.show3d-pending`` records the pid and
+the sha256 of every payload, the temporaries are renamed onto their targets
+(the last one, the report, seals the unit), and the marker goes. SIGINT and
+SIGTERM are held back during the commit, so an interrupt there lands after
+it (all files new); before it, an interrupt, SIGTERM included, or any error
+removes the temporaries and leaves the targets as they were. Temporaries are
+created with mode 0666 less the umask (0644 under umask 022), like any file.
+
+A SIGKILL cannot be caught: what it leaves is cleaned by :func:`recover`,
+which every ``package`` run calls first: temporaries of a dead pid are
+removed; a marker of a dead pid means a commit was cut short, so the targets
+are kept only if every one holds its new payload (sha256 as recorded),
+otherwise all of them are removed (never a report beside another zip).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import secrets
+import signal
+from collections.abc import Iterator
+from pathlib import Path
+
+TMP_TAG = ".show3d-tmp"
+PENDING_TAG = ".show3d-pending"
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised inside :func:`write_unit` so that its cleanup runs."""
+
+
+def temp_path(target: Path) -> Path:
+    return target.parent / f".{target.name}{TMP_TAG}.{os.getpid()}.{secrets.token_hex(4)}"
+
+
+def pending_path(target: Path) -> Path:
+    return target.parent / f".{target.name}{PENDING_TAG}"
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _sha256(path: Path) -> str | None:
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def recover(targets: list[Path]) -> list[str]:
+    """Remove what a killed :func:`write_unit` of ``targets`` left; returns one note per removal."""
+    notes: list[str] = []
+    for target in targets:
+        for tmp in target.parent.glob(f".{target.name}{TMP_TAG}.*"):
+            pid = tmp.name[len(f".{target.name}{TMP_TAG}.") :].split(".")[0]
+            if pid.isdigit() and not _alive(int(pid)):
+                tmp.unlink(missing_ok=True)
+                notes.append(f"removed {tmp} (temporary file of an interrupted run)")
+    marker = pending_path(targets[0])
+    if not marker.is_file():
+        return notes
+    try:
+        record = json.loads(marker.read_text(encoding="utf-8"))
+        pid, sha = int(record["pid"]), dict(record["sha256"])
+    except (OSError, ValueError, KeyError, TypeError):
+        pid, sha = -1, {}
+    if pid > 0 and _alive(pid):
+        return notes
+    complete = all(_sha256(t) == sha.get(t.name) for t in targets)
+    if not complete:
+        for target in targets:
+            if target.exists():
+                target.unlink()
+                notes.append(f"removed {target} (its unit was cut short by an interrupted run)")
+    marker.unlink(missing_ok=True)
+    return notes
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    raise Terminated()
+
+
+@contextlib.contextmanager
+def _sigterm_raises() -> Iterator[None]:
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _write_new(path: Path, data: bytes) -> None:
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def _after_temps_written() -> None:
+    """Called once the temporaries exist (a seam for the signal tests; does nothing)."""
+
+
+def _during_commit(renamed: Path) -> None:
+    """Called after each rename of the commit (a seam for the SIGKILL test; does nothing)."""
+
+
+def _commit(files: dict[Path, bytes], tmps: dict[Path, Path]) -> None:
+    targets = list(files)
+    marker = pending_path(targets[0])
+    record = {
+        "pid": os.getpid(),
+        "sha256": {t.name: hashlib.sha256(data).hexdigest() for t, data in files.items()},
+    }
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+    try:
+        _write_new(marker, json.dumps(record).encode())
+        try:
+            for target in targets:
+                os.replace(tmps[target], target)
+                _during_commit(target)
+        except BaseException:
+            for target in targets:  # a failed commit: neither, never a mix
+                target.unlink(missing_ok=True)
+            raise
+        finally:
+            marker.unlink(missing_ok=True)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+
+
+def write_unit(files: dict[Path, bytes]) -> None:
+    """Write ``{target: payload}`` as one unit (module docstring); the last target seals it."""
+    tmps: dict[Path, Path] = {}
+    try:
+        with _sigterm_raises():
+            for target, data in files.items():
+                target.parent.mkdir(parents=True, exist_ok=True)
+                tmps[target] = temp_path(target)
+                _write_new(tmps[target], data)
+            _after_temps_written()
+            _commit(files, tmps)
+    except BaseException as err:
+        for tmp in tmps.values():
+            tmp.unlink(missing_ok=True)
+        if isinstance(err, Terminated):
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            os.kill(os.getpid(), signal.SIGTERM)
+        raise
