@@ -135,3 +135,22 @@ def test_reader_not_npz(tmp_path: Path) -> None:
         read_predictions(path)
     with pytest.raises(KitError, match="not found"):
         read_predictions(tmp_path / "nope.npz")
+
+
+def test_jsonl_suffix_writes_official_rows_and_others_are_refused(tmp_path: Path) -> None:
+    from show3d_kit.submission.readers import read_any_predictions
+
+    rng = np.random.default_rng(4)
+    fields = {h: rng.normal(0, 40, (len(IDS), 21, 3)) for h in ("left", "right")}
+    mask = {h: np.ones(len(IDS), bool) for h in ("left", "right")}
+    mask["right"][0] = False
+    out = tmp_path / "x.jsonl"
+    write_predictions(out, IDS, fields, mask, {"made_by": "t"})
+    first = out.read_text().splitlines()[0]
+    assert first.startswith('{"sample_id":') and '"right_to_object":null' in first
+    back = read_any_predictions(out)
+    assert np.array_equal(back.left_to_object_mm, fields["left"])
+    assert back.right_predicted.tolist() == mask["right"].tolist()
+    with pytest.raises(KitError, match="must end in .npz or .jsonl"):
+        write_predictions(tmp_path / "x.csv", IDS, fields, mask, {"made_by": "t"})
+    assert not (tmp_path / "x.csv").exists()

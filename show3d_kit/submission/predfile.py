@@ -171,6 +171,20 @@ def check_metadata(meta: dict[str, Any], path: str | Path | None) -> None:
         raise KitError("metadata has no 'made_by'", path=path)
 
 
+#: What the prediction writers write, by suffix: the kit's .npz, or the official rows (.jsonl).
+WRITABLE_SUFFIXES = (".npz", ".jsonl")
+
+
+def check_prediction_suffix(path: str | Path) -> None:
+    """Refuse an output path the prediction writers cannot write (before any work is done)."""
+    if Path(path).suffix.lower() not in WRITABLE_SUFFIXES:
+        raise KitError(
+            f"a prediction file must end in {' or '.join(WRITABLE_SUFFIXES)} "
+            "(.npz: the kit's file with metadata; .jsonl: the official rows, without metadata)",
+            path=path,
+        )
+
+
 def write_predictions(
     path: str | Path,
     sample_ids: Any,
@@ -178,14 +192,24 @@ def write_predictions(
     predicted: dict[str, np.ndarray],
     metadata: dict[str, Any] | None = None,
 ) -> Predictions:
-    """Write a prediction ``.npz`` atomically (the module docstring's format); returns what was written."""
+    """Write predictions atomically: a ``.npz`` (the module docstring's format) or, for a
+    ``.jsonl`` path, the official rows (FORMAT.md "Submission"; the metadata is not kept
+    there). Any other suffix is refused. Returns what was written."""
+    check_prediction_suffix(path)
     preds = make_predictions(sample_ids, fields_mm, predicted, metadata, path=path)
     save_predictions(path, preds)
     return preds
 
 
 def save_predictions(path: str | Path, preds: Predictions) -> None:
-    """Write an already checked :class:`Predictions` atomically."""
+    """Write an already checked :class:`Predictions` atomically (.npz, or .jsonl rows)."""
+    check_prediction_suffix(path)
+    if Path(path).suffix.lower() == ".jsonl":
+        from show3d_kit.submission.jsonl import write_rows
+
+        fields = {h: preds.field(h) for h in HANDS}
+        write_rows(path, preds.sample_ids, fields, {h: preds.predicted(h) for h in HANDS})
+        return
     arrays: dict[str, np.ndarray] = {
         "format": np.asarray(FORMAT_NAME),
         "format_version": np.asarray(FORMAT_VERSION, dtype=np.int64),
