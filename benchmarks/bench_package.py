@@ -1,16 +1,30 @@
-"""Benchmark: package 20,042 frames of the official test manifest; ratio against a json.dumps-per-line baseline.
+"""Benchmark: ``package`` of the 20,042-frame official test manifest, as processes.
 
 Random predictions for every frame of test_manifest_5fps_202607.jsonl, written
-as a .npz; times the kit's ``package`` (checks, repr numbers, deflate, report)
-and a straightforward packager (json.dumps of each row's .tolist(), zipfile
-with default deflate), and checks both zips hold the same rows.
+as a .npz; then, interleaved, best of ``--repeat``, whole processes:
 
-    .venv/bin/python benchmarks/bench_package.py
+- the kit's CLI, ``python -m show3d_kit.cli.main package --predictions P --manifest M --out Z --force``;
+- the package command alone (``python -c "from show3d_kit.cli.submission ..."``),
+  which shows the CLI's own import cost apart;
+- a straightforward packager: ``json.dumps`` of each row's ``.tolist()``
+  (the numbers formatted one at a time) and zipfile's default deflate.
+
+Checks: two kit runs give byte-identical zips; the kit's zip holds exactly the
+predicted float64 values (read back with ``json.loads``, the official reader's
+parser); wall and CPU (user + sys of the child) seconds and ratios are printed.
+
+    .venv/bin/python benchmarks/bench_package.py [--repeat R]
 """
 
 from __future__ import annotations
 
+import argparse
+import hashlib
 import json
+import os
+import resource
+import subprocess
+import sys
 import tempfile
 import time
 import zipfile
@@ -19,64 +33,103 @@ from pathlib import Path
 import numpy as np
 
 from show3d_kit.submission.frames import read_frame_list
-from show3d_kit.submission.jsonl import parse_rows
-from show3d_kit.submission.package import package
 from show3d_kit.submission.predfile import read_predictions, write_predictions
 
-TEST_MANIFEST = (
-    Path(__file__).resolve().parents[2]
-    / "shared"
-    / "show3d-official"
-    / "test_manifest_5fps_202607.jsonl"
-)
+REPO = Path(__file__).resolve().parents[1]
+TEST_MANIFEST = REPO.parent / "shared" / "show3d-official" / "test_manifest_5fps_202607.jsonl"
+if not TEST_MANIFEST.is_file():
+    TEST_MANIFEST = Path("/work/shared/show3d-official/test_manifest_5fps_202607.jsonl")
+
+BASELINE = """
+import json, sys, zipfile
+import numpy as np
+npz = np.load(sys.argv[1])
+ids, left, right = npz["sample_ids"], npz["left_to_object_mm"], npz["right_to_object_mm"]
+lines = [json.dumps({"sample_id": s, "left_to_object": left[i].tolist(),
+                     "right_to_object": right[i].tolist()}) for i, s in enumerate(ids.tolist())]
+with zipfile.ZipFile(sys.argv[2], "w", zipfile.ZIP_DEFLATED) as zf:
+    zf.writestr("predictions.jsonl", "\\n".join(lines) + "\\n")
+"""
 
 
-def straightforward(pred: Path, out: Path) -> None:
+def run(cmd: list[str], env: dict[str, str]) -> tuple[float, float]:
+    """``(wall s, CPU s)`` of one child process."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t = time.perf_counter()
+    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def check_zip(zip_path: Path, pred: Path) -> None:
+    """Every number of the zip reads back (json.loads) as the predicted float64."""
     p = read_predictions(pred)
-    lines = []
-    for i, sid in enumerate(p.sample_ids.tolist()):
-        lines.append(
-            json.dumps(
-                {
-                    "sample_id": sid,
-                    "left_to_object": p.left_to_object_mm[i].tolist(),
-                    "right_to_object": p.right_to_object_mm[i].tolist(),
-                }
-            )
-        )
-    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
-        zf.writestr("predictions.jsonl", "\n".join(lines) + "\n")
+    row = {s: i for i, s in enumerate(p.sample_ids.tolist())}
+    with zipfile.ZipFile(zip_path) as zf:
+        lines = zf.read("predictions.jsonl").decode().splitlines()
+    assert len(lines) == len(p)
+    for line in lines:
+        d = json.loads(line.strip())
+        i = row[d["sample_id"]]
+        assert np.array_equal(np.asarray(d["left_to_object"]), p.left_to_object_mm[i])
+        assert np.array_equal(np.asarray(d["right_to_object"]), p.right_to_object_mm[i])
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
     ids = read_frame_list(TEST_MANIFEST).sample_ids
-    rng = np.random.default_rng(0)
     n = len(ids)
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        write_predictions(
-            tmp / "p.npz",
-            ids,
-            {h: rng.normal(0, 60, (n, 21, 3)) for h in ("left", "right")},
-            {h: np.ones(n, bool) for h in ("left", "right")},
-            {"made_by": "bench"},
+    rng = np.random.default_rng(0)
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        pred = tmp / "p.npz"
+        fields = {h: rng.normal(0, 60, (n, 21, 3)) for h in ("left", "right")}
+        masks = {h: np.ones(n, bool) for h in ("left", "right")}
+        write_predictions(pred, ids, fields, masks, {"made_by": "bench"})
+        (tmp / "baseline.py").write_text(BASELINE)
+        env = {**os.environ, "PYTHONPATH": str(REPO)}
+        py = sys.executable
+        kit = ["package", "--predictions", str(pred), "--manifest", str(TEST_MANIFEST), "--force"]
+        cmds = {
+            "kit CLI": [py, "-m", "show3d_kit.cli.main", *kit, "--out", str(tmp / "kit.zip")],
+            "package command alone": [
+                py,
+                "-c",
+                "from show3d_kit.cli.submission import package_cmd; package_cmd()",
+                *kit[1:],
+                "--out",
+                str(tmp / "cmd.zip"),
+            ],
+            "json.dumps-per-row baseline": [
+                py,
+                str(tmp / "baseline.py"),
+                str(pred),
+                str(tmp / "b.zip"),
+            ],
+        }
+        best: dict[str, tuple[float, float]] = {}
+        for _ in range(args.repeat):
+            for name, cmd in cmds.items():
+                wall, cpu = run(cmd, env)
+                w0, c0 = best.get(name, (wall, cpu))
+                best[name] = (min(w0, wall), min(c0, cpu))
+        same = (
+            hashlib.sha256((tmp / "kit.zip").read_bytes()).digest()
+            == hashlib.sha256((tmp / "cmd.zip").read_bytes()).digest()
         )
-        t = time.perf_counter()
-        package(tmp / "p.npz", TEST_MANIFEST, tmp / "kit.zip")
-        t_kit = time.perf_counter() - t
-        t = time.perf_counter()
-        straightforward(tmp / "p.npz", tmp / "base.zip")
-        t_base = time.perf_counter() - t
-        with zipfile.ZipFile(tmp / "kit.zip") as a, zipfile.ZipFile(tmp / "base.zip") as b:
-            ra, rb = (
-                parse_rows(a.read("predictions.jsonl"), "kit"),
-                parse_rows(b.read("predictions.jsonl"), "base"),
+        assert same, "two package runs of the same predictions gave different zips"
+        check_zip(tmp / "kit.zip", pred)
+        base_wall, base_cpu = best["json.dumps-per-row baseline"]
+        for name, (wall, cpu) in best.items():
+            print(
+                f"{name:30s} wall {wall:6.2f} s ({base_wall / wall:4.1f}x)  CPU {cpu:6.2f} s ({base_cpu / cpu:4.1f}x)"
             )
-        assert ra.sample_ids.tolist() == rb.sample_ids.tolist()
-        assert all(np.array_equal(ra.fields_mm[h], rb.fields_mm[h]) for h in ("left", "right"))
+        size = (tmp / "kit.zip").stat().st_size / 1e6
         print(
-            f"{n} frames; kit package: {t_kit:.2f} s (goal < 5 s); json.dumps-per-line baseline: {t_base:.2f} s; "
-            f"ratio {t_base / t_kit:.2f}x; zip {Path(tmp / 'kit.zip').stat().st_size / 1e6:.1f} MB"
+            f"{n} frames; zip {size:.1f} MB, byte-identical across runs, every float64 read back exactly"
         )
 
 
