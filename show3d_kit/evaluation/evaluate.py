@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from show3d_kit.constants import FIELD_KEYS, HANDS, NUM_JOINTS
+from show3d_kit.constants import FIELD_KEYS, HANDS
 from show3d_kit.errors import KitError
 from show3d_kit.evaluation.breakdowns import BREAKDOWNS, by_group, by_joint
 from show3d_kit.evaluation.metrics import (
@@ -43,8 +43,11 @@ from show3d_kit.submission.ids import index_of
 from show3d_kit.submission.predfile import Predictions
 
 
-def _recording(subject: np.ndarray, scene: np.ndarray) -> np.ndarray:
-    return np.char.add(np.char.add(subject.astype(str), "/"), scene.astype(str))
+def _recording_codes(subject: np.ndarray, scene: np.ndarray) -> np.ndarray:
+    """An integer code per (subject, scene) pair: the recording of each frame."""
+    _, subj = np.unique(subject, return_inverse=True)
+    _, scn = np.unique(scene, return_inverse=True)
+    return subj.astype(np.int64) * (int(scn.max(initial=0)) + 1) + scn
 
 
 def _match(
@@ -95,32 +98,31 @@ def score(
     matched_rows = rows[matched_pred]
     n_matched = int(matched_pred.size)
 
+    pred_row = np.full(len(labels), -1, dtype=np.int64)  # the prediction of each label row
+    pred_row[matched_rows] = matched_pred
     fields: dict[str, dict[str, Any]] = {}
     has_target: dict[str, np.ndarray] = {}
     predicted_target: dict[str, np.ndarray] = {}
     errors: dict[str, np.ndarray] = {}
     for hand in HANDS:
-        pred_field = np.full((len(labels), NUM_JOINTS, 3), np.nan)
-        pred_mask = np.zeros(len(labels), dtype=bool)
-        pred_field[matched_rows] = preds.field(hand)[matched_pred]
-        pred_mask[matched_rows] = preds.predicted(hand)[matched_pred]
         has_target[hand] = labels.has_target[hand]
-        predicted_target[hand] = has_target[hand] & pred_mask
-        pt = predicted_target[hand]
-        errors[hand] = joint_errors_mm(pred_field[pt], labels.fields_mm[hand][pt])
+        pt = has_target[hand] & (pred_row >= 0)
+        pt[pt] = preds.predicted(hand)[pred_row[pt]]
+        predicted_target[hand] = pt
+        errors[hand] = joint_errors_mm(preds.field(hand)[pred_row[pt]], labels.fields_mm[hand][pt])
         fields[FIELD_KEYS[hand]] = field_metrics(errors[hand], int(has_target[hand].sum()))
     if not any(f["num_targets"] for f in fields.values()):
         raise KitError("the labels hold no target", path=labels.path)
 
     subj, scene, frame = split_sample_ids(preds.sample_ids, pred_name)
     acc = temporal_acc_m_s2(
-        _recording(subj, scene),
+        _recording_codes(subj, scene),
         frame,
         {h: preds.field(h) for h in HANDS},
         {h: preds.predicted(h) for h in HANDS},
     )
-    acc_labels = temporal_acc_m_s2(
-        _recording(labels.subject_ids, labels.scene_ids),
+    acc_labels = labels.acc_m_s2 or temporal_acc_m_s2(
+        _recording_codes(labels.subject_ids, labels.scene_ids),
         labels.frame_index,
         labels.fields_mm,
         labels.has_target,

@@ -4,7 +4,8 @@ Reference labels are read by every ``evaluate``; parsing 19,000 rows of JSON
 costs more than the scoring. The parsed rows are kept as a ``.npz`` under
 ``<user cache dir>/show3d-kit/labels/<sha256 of the file>-v<CACHE_VERSION>.npz``
 (``$SHOW3D_KIT_CACHE_DIR`` replaces ``<user cache dir>/show3d-kit``; set it to
-``off`` to disable the cache). The entry records the file's size, mtime and
+``off`` to disable the cache). An entry holds the arrays (and a small JSON of derived values) that
+``read_labels`` builds from the file. The entry records the file's size, mtime and
 sha256; it is used only when the sha256 of the bytes just read equals the one
 in its name and inside it, so an edited labels file can never be served from
 an old entry (the hash is computed on every read: about 40 ms for 43 MB).
@@ -24,11 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from show3d_kit.constants import HANDS
-from show3d_kit.submission.jsonl import Rows
-
 #: Bumped whenever the reading rules or the entry layout change.
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 ENV = "SHOW3D_KIT_CACHE_DIR"
 
 log = logging.getLogger(__name__)
@@ -47,24 +45,22 @@ def _entry_path(root: Path, sha256: str) -> Path:
     return root / f"{sha256}-v{CACHE_VERSION}.npz"
 
 
-def _load(entry: Path, sha256: str) -> Rows | None:
+Arrays = dict[str, np.ndarray]
+
+
+def _load(entry: Path, sha256: str) -> tuple[Arrays, dict] | None:
     try:
         with np.load(entry, allow_pickle=False) as npz:
             meta = json.loads(str(npz["meta"]))
             if meta.get("sha256") != sha256 or meta.get("version") != CACHE_VERSION:
                 return None
-            ids = npz["sample_ids"]
-            fields = {h: npz[f"{h}_mm"] for h in HANDS}
-            present = {h: npz[f"{h}_present"] for h in HANDS}
+            arrays = {k: npz[k] for k in npz.files if k != "meta"}
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
         return None
-    n = ids.shape[0]
-    if any(fields[h].shape != (n, 21, 3) or present[h].shape != (n,) for h in HANDS):
-        return None
-    return Rows(ids, fields, present, None)
+    return arrays, dict(meta.get("derived", {}))
 
 
-def _store(entry: Path, rows: Rows, sha256: str, source: Path) -> None:
+def _store(entry: Path, arrays: Arrays, derived: dict, sha256: str, source: Path) -> None:
     from show3d_kit.atomic import atomic_path
 
     stat = source.stat()
@@ -74,32 +70,29 @@ def _store(entry: Path, rows: Rows, sha256: str, source: Path) -> None:
         "size": stat.st_size,
         "mtime_ns": stat.st_mtime_ns,
         "source": str(source.resolve()),
+        "derived": derived,
     }
-    arrays: dict[str, np.ndarray] = {
-        "meta": np.asarray(json.dumps(meta)),
-        "sample_ids": rows.sample_ids,
-    }
-    for hand in HANDS:
-        arrays[f"{hand}_mm"] = rows.fields_mm[hand]
-        arrays[f"{hand}_present"] = rows.present[hand]
     try:
         with atomic_path(entry, suffix=".tmp.npz") as tmp:
-            np.savez(tmp, **arrays)
+            np.savez(tmp, meta=np.asarray(json.dumps(meta)), **arrays)
     except OSError as err:
         log.debug("labels cache not written (%s): %s", entry, err)
 
 
-def cached_rows(source: Path, data: bytes, parse: Callable[[bytes], Rows]) -> Rows:
-    """``parse(data)``, served from the cache when an entry for exactly these bytes exists."""
+def cached(
+    source: Path, data: bytes, build: Callable[[bytes], tuple[Arrays, dict]]
+) -> tuple[Arrays, dict]:
+    """``build(data)`` (arrays, JSON-able derived values), from the cache when an entry for
+    exactly these bytes exists."""
     root = cache_dir()
     if root is None:
-        return parse(data)
+        return build(data)
     sha256 = hashlib.sha256(data).hexdigest()
     entry = _entry_path(root, sha256)
     if entry.is_file():
-        rows = _load(entry, sha256)
-        if rows is not None:
-            return rows
-    rows = parse(data)
-    _store(entry, rows, sha256, source)
-    return rows
+        got = _load(entry, sha256)
+        if got is not None:
+            return got
+    arrays, derived = build(data)
+    _store(entry, arrays, derived, sha256, source)
+    return arrays, derived

@@ -165,15 +165,19 @@ def temporal_acc_sums(
     ``s = f1 - f0 = f2 - f1 > 0`` gives, per joint, the second difference
     ``a = (x2 - 2 x1 + x0) / (s / fps)^2`` (mm/s^2, divided by 1000 for m/s^2);
     ACC is the mean of ``|a|`` over joints and runs. ``count`` is the number of
-    joint terms, so hands (or groups) pool by summing.
+    joint terms, so hands (or groups) pool by summing. ``recording`` may be
+    names or integer codes (faster: no string sort).
     """
     idx = np.flatnonzero(np.asarray(mask, dtype=bool))
     if idx.size < 3:
         return 0.0, 0
-    rec = np.unique(np.asarray(recording)[idx], return_inverse=True)[1]
+    rec = np.asarray(recording)[idx]
+    if rec.dtype.kind not in "iu":
+        rec = np.unique(rec, return_inverse=True)[1]
     fr = np.asarray(frame_index, dtype=np.int64)[idx]
     order = np.lexsort((fr, rec))
-    rec, fr, x = rec[order], fr[order], np.asarray(field_mm, dtype=np.float64)[idx][order]
+    rec, fr = rec[order], fr[order]
+    x = np.asarray(field_mm, dtype=np.float64)[idx[order]]
     d1 = fr[1:-1] - fr[:-2]
     d2 = fr[2:] - fr[1:-1]
     ok = (rec[:-2] == rec[1:-1]) & (rec[1:-1] == rec[2:]) & (d1 == d2) & (d1 > 0)

@@ -34,6 +34,8 @@ class LabelSet:
     has_target: dict[str, np.ndarray]
     path: str
     source_kind: str  # "parquet" or "jsonl"
+    #: The labels' own temporal ACC (``temporal_acc_m_s2``), when already known (cached).
+    acc_m_s2: dict[str, float | None] | None = None
 
     def __len__(self) -> int:
         return int(self.sample_ids.shape[0])
@@ -70,6 +72,7 @@ def subset(labels: LabelSet, keep: np.ndarray) -> LabelSet:
         object_alias=labels.object_alias[keep],
         fields_mm={h: v[keep] for h, v in labels.fields_mm.items()},
         has_target={h: v[keep] for h, v in labels.has_target.items()},
+        acc_m_s2=None,
     )
 
 
@@ -99,26 +102,46 @@ def read_labels(path: str | Path, *, use_cache: bool = True) -> LabelSet:
             path=str(path),
             source_kind="parquet",
         )
-    from show3d_kit.evaluation.labels_cache import cached_rows
+    from show3d_kit.evaluation.labels_cache import cached
+
+    def build(raw: bytes) -> tuple[dict[str, np.ndarray], dict]:
+        return _jsonl_arrays(raw, path)
 
     data = path.read_bytes()
-    rows = (
-        cached_rows(path, data, lambda b: parse_rows(b, path))
-        if use_cache
-        else parse_rows(data, path)
-    )
-    subj, scene, frame = split_sample_ids(rows.sample_ids, path)
+    arrays, derived = cached(path, data, build) if use_cache else build(data)
     return LabelSet(
-        sample_ids=rows.sample_ids,
-        subject_ids=subj,
-        scene_ids=scene,
-        frame_index=frame,
-        object_alias=_aliases(scene),
-        fields_mm=rows.fields_mm,
-        has_target=rows.present,
+        sample_ids=arrays["sample_ids"],
+        subject_ids=arrays["subject_ids"],
+        scene_ids=arrays["scene_ids"],
+        frame_index=arrays["frame_index"],
+        object_alias=arrays["object_alias"],
+        fields_mm={h: arrays[f"{h}_mm"] for h in HANDS},
+        has_target={h: arrays[f"{h}_present"] for h in HANDS},
         path=str(path),
         source_kind="jsonl",
+        acc_m_s2=derived.get("acc_m_s2"),
     )
+
+
+def _jsonl_arrays(data: bytes, path: Path) -> tuple[dict[str, np.ndarray], dict]:
+    """The arrays of a ``labels.jsonl`` (what the cache keeps) and its derived values."""
+    from show3d_kit.evaluation.metrics import temporal_acc_m_s2
+
+    rows = parse_rows(data, path)
+    subj, scene, frame = split_sample_ids(rows.sample_ids, path)
+    arrays = {
+        "sample_ids": rows.sample_ids,
+        "subject_ids": subj,
+        "scene_ids": scene,
+        "frame_index": frame,
+        "object_alias": _aliases(scene),
+    }
+    for hand in HANDS:
+        arrays[f"{hand}_mm"] = rows.fields_mm[hand]
+        arrays[f"{hand}_present"] = rows.present[hand]
+    recording = np.char.add(np.char.add(subj, "/"), scene)
+    acc = temporal_acc_m_s2(recording, frame, rows.fields_mm, rows.present)
+    return arrays, {"acc_m_s2": acc}
 
 
 def write_labels(manifest_path: str | Path, out_path: str | Path) -> dict[str, int]:

@@ -178,7 +178,7 @@ def bulk_rows(
             for s in ids
         ]
     )
-    if data.translate(None, _NUMBER_CHARS).replace(b"\n", b"") != expected:
+    if data.translate(None, _NUMBER_CHARS + b"\n") != expected:
         return None
     if lenient_plus(data):
         return None

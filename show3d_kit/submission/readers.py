@@ -18,7 +18,7 @@ from pathlib import Path
 from show3d_kit.constants import SUBMISSION_MEMBER
 from show3d_kit.errors import KitError
 from show3d_kit.submission.jsonl import Rows, parse_rows
-from show3d_kit.submission.predfile import Predictions, make_predictions, read_predictions
+from show3d_kit.submission.predfile import Predictions, read_predictions
 from show3d_kit.submission.zipfile_safe import read_submission_member
 
 
@@ -54,12 +54,18 @@ def read_rows(path: str | Path) -> Rows:
 
 
 def rows_to_predictions(rows: Rows, source: str) -> Predictions:
-    return make_predictions(
-        rows.sample_ids,
-        rows.fields_mm,
-        rows.present,
-        {"frame": "world", "units": "mm", "made_by": "jsonl", "source": source},
-        path=source,
+    """:class:`Predictions` of rows from the readers of :mod:`show3d_kit.submission.jsonl`.
+
+    They hold what ``make_predictions`` checks already (unique non-empty ids, finite
+    (21, 3) fields where present, NaN elsewhere), so the arrays are taken as they are.
+    """
+    return Predictions(
+        sample_ids=rows.sample_ids,
+        left_to_object_mm=rows.fields_mm["left"],
+        right_to_object_mm=rows.fields_mm["right"],
+        left_predicted=rows.present["left"],
+        right_predicted=rows.present["right"],
+        metadata={"frame": "world", "units": "mm", "made_by": "jsonl", "source": source},
     )
 
 
