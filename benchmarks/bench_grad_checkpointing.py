@@ -28,9 +28,7 @@ def child(variant: str, size: tuple[int, int], batch: int, on: bool, device: str
     from show3d_kit.models.registry import build_model, load_variant_config
 
     torch.manual_seed(0)
-    cfg = replace(
-        load_variant_config(variant, "full"), input_size_px=size, grad_checkpointing=on
-    )
+    cfg = replace(load_variant_config(variant, "full"), input_size_px=size, grad_checkpointing=on)
     model = build_model(variant, cfg).to(device)
     data = synthetic_batch(batch, model.window, model.input_size_px, seed=0)
     data = {k: v.to(device) for k, v in data.items()}
