@@ -31,10 +31,17 @@ SCALE     ?= smoke
 MAX_SIDE  ?= $(if $(filter full,$(SCALE)),640,256)
 STORE_FORMAT ?= $(if $(filter full,$(SCALE)),jpeg,npy)
 STORE_DIR ?= $(OUT)/store$(if $(filter full,$(SCALE)),_full)
+# Backbone weights of train-all (local files): WEIGHTS for the four DINOv3 rows, RESNET_WEIGHTS
+# for the official row; SCALE=full refuses to train without them unless ALLOW_RANDOM_INIT=1.
+WEIGHTS   ?=
+RESNET_WEIGHTS ?=
+ALLOW_RANDOM_INIT ?=
 SUBMISSION ?= submissions/jssr_ensemble.zip
 SYSTEM_A  ?= full_jssr
 SYSTEM_B  ?= twoview_endpoints
 MIN_OBJECT_TARGETS ?= 40
+# FORCE=1: redo runs made for another request (other SCALE, configs, data) instead of refusing.
+FORCE     ?=
 VIEW_MODE ?= multi-view
 
 STAMP     := $(VENV)/.installed
@@ -46,20 +53,27 @@ TRAINALL  := $(OUT)/results/ablation.md
 TEST_RAW  := $(OUT)/test.parquet
 TEST_STORE := $(STORE_DIR)/.test_extracted
 EXPERTS   := $(OUT)/experts/.complete
+# The request of the training stages; rewritten only when it changes, so that a new SCALE
+# reaches train-all/finetune (which then reuse, refuse or, with FORCE=1, redo each run).
+REQUEST   := $(OUT)/.train_request
 ENS       := $(OUT)/ensemble
 
-.PHONY: help venv demo test data clean-data split train-all finetune ensemble package report all distclean
+.PHONY: help venv lint demo test data clean-data split train-all finetune ensemble package report all distclean .FORCE
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-12s %s\n", $$1, $$2}'
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
-	$(VENV)/bin/pip install -q -e '.[test]'
+	$(VENV)/bin/pip install -q -c constraints.txt -e '.[test,dev,science]'
 	touch $@
 
-venv: $(STAMP) ## create .venv and install the kit with its pinned dependencies
+venv: $(STAMP) ## create .venv: the kit with its test, dev and science extras, versions from constraints.txt
+
+lint: $(STAMP) ## ruff: lint and formatting check of the whole tree (config in pyproject.toml)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 test: $(STAMP) ## run the test suite
 	$(PY) -m pytest
@@ -88,8 +102,12 @@ $(SPLIT): $(CLEAN) pipelines/split.toml
 
 split: $(SPLIT) ## clip-held-out split (split/train.parquet, split/eval.parquet, split/split_report.json)
 
-$(TRAINALL): $(SPLIT) $(STORE)
-	$(KIT) train-all --train $(OUT)/split/train.parquet --eval $(OUT)/split/eval.parquet --store $(STORE_DIR) --out $(OUT)/results --scale $(SCALE)
+$(REQUEST): .FORCE
+	@mkdir -p $(OUT); echo "SCALE=$(SCALE)" > $@.new; if cmp -s $@.new $@; then rm $@.new; else mv $@.new $@; fi
+
+$(TRAINALL): $(SPLIT) $(STORE) $(REQUEST) $(wildcard pipelines/train/*.toml pipelines/variants/*.toml)
+	$(KIT) train-all --train $(OUT)/split/train.parquet --eval $(OUT)/split/eval.parquet --store $(STORE_DIR) --out $(OUT)/results --scale $(SCALE) $(if $(FORCE),--force) \
+	  $(if $(WEIGHTS),--set model.weights=$(WEIGHTS)) $(if $(RESNET_WEIGHTS),--resnet-weights $(RESNET_WEIGHTS)) $(if $(ALLOW_RANDOM_INIT),--allow-random-init)
 
 train-all: $(TRAINALL) ## train the five ablation variants, predict, evaluate, write results/ablation.md
 
@@ -100,10 +118,10 @@ $(TEST_STORE): $(TEST_RAW) $(STORE)
 	$(KIT) extract --manifest $(TEST_RAW) --out $(STORE_DIR) --max-side $(MAX_SIDE) --format $(STORE_FORMAT) --workers $(WORKERS)
 	touch $@
 
-$(EXPERTS): $(TRAINALL)
+$(EXPERTS): $(TRAINALL) $(REQUEST)
 	for s in $(SYSTEM_A) $(SYSTEM_B); do \
 	  $(KIT) finetune --base $(OUT)/results/runs/$$s/checkpoint.pt --all-objects --min-targets $(MIN_OBJECT_TARGETS) \
-	    --train $(OUT)/split/train.parquet --store $(STORE_DIR) --out $(OUT)/experts/$$s || exit 1; \
+	    --train $(OUT)/split/train.parquet --store $(STORE_DIR) --out $(OUT)/experts/$$s --scale $(SCALE) $(if $(FORCE),--force) || exit 1; \
 	done
 	touch $@
 

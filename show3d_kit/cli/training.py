@@ -6,21 +6,14 @@ from pathlib import Path
 
 import click
 
-from show3d_kit.constants import ABLATION_VARIANTS
-from show3d_kit.errors import KitError
+from show3d_kit.cli.models import weights_flags, with_weights_flags
+from show3d_kit.models.registry import VARIANTS, variant_choice
 
 _PATH = click.Path(path_type=Path)
 
 
-def _check_variant(variant: str) -> None:
-    if variant not in ABLATION_VARIANTS:
-        raise KitError(
-            f"unknown variant {variant!r}; expected one of {', '.join(ABLATION_VARIANTS)}"
-        )
-
-
 @click.command("train")
-@click.option("--variant", required=True, help=f"One of {', '.join(ABLATION_VARIANTS)}.")
+@click.option("--variant", required=True, type=variant_choice(), help="The Table 1 row.")
 @click.option(
     "--config",
     "config_path",
@@ -49,6 +42,9 @@ def _check_variant(variant: str) -> None:
 )
 @click.option("--resume", is_flag=True, help="Continue RUN_DIR/checkpoint.pt at its step.")
 @click.option(
+    "--force", is_flag=True, help="Redo a run made for another request (instead of refusing)."
+)
+@click.option(
     "--weights", type=_PATH, default=None, help="Initialise from a checkpoint of the same variant."
 )
 @click.option(
@@ -61,6 +57,7 @@ def _check_variant(variant: str) -> None:
     metavar="KEY=VALUE",
     help="Override a config key (TOML value); model.KEY=VALUE for the model config.",
 )
+@weights_flags
 def train_cmd(
     variant: str,
     config_path: Path,
@@ -69,9 +66,12 @@ def train_cmd(
     store: Path,
     out: Path,
     resume: bool,
+    force: bool,
     weights: Path | None,
     workers: int | None,
     sets: tuple[str, ...],
+    allow_random_init: bool,
+    allow_partial_weights: bool,
 ) -> None:
     """Train VARIANT on TRAIN with frames from STORE (the paper's protocol: AdamW, lr 1e-5/1e-4,
     global batch 16, 8 epochs, paired flipping, epoch 8 kept). Writes RUN_DIR/checkpoint.pt (every N
@@ -80,8 +80,8 @@ def train_cmd(
     from show3d_kit.training.config import parse_overrides
     from show3d_kit.training.loop import train
 
-    _check_variant(variant)
     overrides, model_overrides = parse_overrides(sets)
+    with_weights_flags(model_overrides, allow_random_init, allow_partial_weights)
     path = train(
         variant,
         config_path,
@@ -90,6 +90,7 @@ def train_cmd(
         out,
         model_config_path=model_config,
         resume=resume,
+        force=force,
         weights=weights,
         workers=workers,
         overrides=overrides,
@@ -114,7 +115,14 @@ def train_cmd(
     default=None,
     help="Folder of object experts: DIR/<alias>.pt or DIR/<alias>/checkpoint.pt.",
 )
-@click.option("--variant", default=None, help="Refuse a checkpoint of another variant.")
+@click.option(
+    "--variant", default=None, type=variant_choice(), help="Refuse a checkpoint of another variant."
+)
+@click.option(
+    "--allow-incomplete",
+    is_flag=True,
+    help="Predict with a checkpoint of an unfinished run (refused by default).",
+)
 @click.option("--batch-size", type=int, default=16, show_default=True)
 @click.option("--workers", type=int, default=0, show_default=True)
 @click.option(
@@ -127,6 +135,7 @@ def predict_cmd(
     out: Path,
     experts: Path | None,
     variant: str | None,
+    allow_incomplete: bool,
     batch_size: int,
     workers: int,
     device: str,
@@ -135,8 +144,6 @@ def predict_cmd(
     the kit's prediction format) with the variant, checkpoint sha256 and configs as metadata."""
     from show3d_kit.training.predict import predict
 
-    if variant is not None:
-        _check_variant(variant)
     click.echo(
         str(
             predict(
@@ -146,6 +153,7 @@ def predict_cmd(
                 out,
                 experts=experts,
                 variant=variant,
+                allow_incomplete=allow_incomplete,
                 batch_size=batch_size,
                 workers=workers,
                 device=device,
@@ -190,13 +198,29 @@ def predict_cmd(
     "--variant",
     "variants",
     multiple=True,
+    type=variant_choice(),
     help="Only these variants (repeatable); default all five.",
 )
 @click.option(
     "--workers", type=int, default=None, help="DataLoader workers (overrides the config)."
 )
 @click.option(
-    "--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a train config key."
+    "--set",
+    "sets",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Override a train config key; model.KEY=VALUE a model-config key of every row "
+    "(model.weights: the four DINOv3 rows' encoder file).",
+)
+@click.option(
+    "--resnet-weights",
+    type=_PATH,
+    default=None,
+    help="Backbone weights file of the official ResNet-50 row.",
+)
+@weights_flags
+@click.option(
+    "--force", is_flag=True, help="Redo a run made for another request (instead of refusing)."
 )
 def train_all_cmd(
     train_manifest: Path,
@@ -208,133 +232,39 @@ def train_all_cmd(
     variants: tuple[str, ...],
     workers: int | None,
     sets: tuple[str, ...],
+    resnet_weights: Path | None,
+    allow_random_init: bool,
+    allow_partial_weights: bool,
+    force: bool,
 ) -> None:
     """Train the five variants of the paper's Table 1 on TRAIN, predict and score EVAL, and write the
     ablation table (Left, Right, Mean ADE in mm, Acc@10 in %; zeros and training-mean reference rows)
-    to RESULTS_DIR/ablation.md and ablation.csv. Complete runs are skipped (resumable)."""
+    to RESULTS_DIR/ablation.md and ablation.csv. Complete runs of the same request are reused
+    (resumable); a run made for another request is refused with the difference, or redone with --force."""
+    from show3d_kit.models.registry import check_variant_configs, train_all_model_overrides
     from show3d_kit.training.ablation import train_all
     from show3d_kit.training.config import parse_overrides
 
-    for v in variants:
-        _check_variant(v)
     overrides, model_overrides = parse_overrides(sets)
-    if model_overrides:
-        raise KitError(
-            "train-all takes no model.* overrides; edit pipelines/variants/<V>.<scale>.toml"
-        )
+    with_weights_flags(model_overrides, allow_random_init, allow_partial_weights)
+    per_variant = train_all_model_overrides(
+        variants or VARIANTS, model_overrides, str(resnet_weights) if resnet_weights else None
+    )
+    check_variant_configs(scale, per_variant)  # refuse before the first row trains
     path = train_all(
         train_manifest,
         eval_manifest,
         store,
         out,
         scale=scale,
-        variants=variants or ABLATION_VARIANTS,
+        variants=variants or VARIANTS,
         train_config=config_path,
         workers=workers,
         overrides=overrides,
+        model_overrides=per_variant,
+        force=force,
     )
     click.echo(path.read_text(encoding="utf-8"))
 
 
-@click.command("finetune")
-@click.option(
-    "--base",
-    "base",
-    required=True,
-    type=click.Path(path_type=Path),
-    help="Base checkpoint.pt (any variant) to continue.",
-)
-@click.option(
-    "--object", "object_alias", default=None, help="Object alias to fine-tune on (one expert)."
-)
-@click.option(
-    "--all-objects", is_flag=True, help="One expert per object with at least --min-targets targets."
-)
-@click.option(
-    "--min-targets",
-    default=40,
-    show_default=True,
-    help="With --all-objects: fewest training targets for an expert.",
-)
-@click.option(
-    "--train",
-    "train_manifest",
-    required=True,
-    type=click.Path(path_type=Path),
-    help="train.parquet of `show3d-kit split`.",
-)
-@click.option(
-    "--store",
-    required=True,
-    type=click.Path(path_type=Path),
-    help="Frame store written by `show3d-kit extract`.",
-)
-@click.option(
-    "--out",
-    required=True,
-    type=click.Path(path_type=Path),
-    help="Expert run folder (--object) or experts folder DIR/<alias>/ (--all-objects).",
-)
-@click.option(
-    "--config",
-    "config_path",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="Train config [default: pipelines/train/finetune_smoke.toml].",
-)
-@click.option(
-    "--workers", type=int, default=None, help="DataLoader workers (overrides the config)."
-)
-@click.option("--set", "sets", multiple=True, help="Override a train config key (KEY=VALUE).")
-def finetune_cmd(
-    base: Path,
-    object_alias: str | None,
-    all_objects: bool,
-    min_targets: int,
-    train_manifest: Path,
-    store: Path,
-    out: Path,
-    config_path: Path | None,
-    workers: int | None,
-    sets: tuple[str, ...],
-) -> None:
-    """Object-specific fine-tuning: continue BASE on one object's training targets (or every
-    object's, one expert each). Writes OUT/checkpoint.pt, run.json, log.jsonl (per expert);
-    `predict --experts DIR` then routes each sample to its object's expert."""
-    from show3d_kit.errors import KitError
-    from show3d_kit.training.config import parse_overrides
-    from show3d_kit.training.finetune import DEFAULT_FINETUNE_CONFIG, finetune, finetune_all
-
-    if all_objects == (object_alias is not None):
-        raise KitError("give exactly one of --object ALIAS and --all-objects")
-    overrides, _ = parse_overrides(sets)
-    cfg = config_path or DEFAULT_FINETUNE_CONFIG
-    if object_alias is not None:
-        path = finetune(
-            base,
-            object_alias,
-            train_manifest,
-            store,
-            out,
-            config_path=cfg,
-            overrides=overrides,
-            workers=workers,
-        )
-        click.echo(f"expert {object_alias}: {path}")
-        return
-    experts = finetune_all(
-        base,
-        train_manifest,
-        store,
-        out,
-        min_targets=min_targets,
-        config_path=cfg,
-        overrides=overrides,
-        workers=workers,
-    )
-    click.echo(
-        f"{len(experts)} experts in {out}: {', '.join(sorted(experts)) or 'none (no object has enough targets)'}"
-    )
-
-
-COMMANDS: list[click.Command] = [train_cmd, predict_cmd, train_all_cmd, finetune_cmd]
+COMMANDS: list[click.Command] = [train_cmd, predict_cmd, train_all_cmd]

@@ -32,7 +32,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pandas as pd
-from tqdm import tqdm
 
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.constants import TEMPORAL_WINDOW, VIEWS, WINDOW_STRIDE_FRAMES
@@ -47,6 +46,7 @@ from show3d_kit.data.frame_store import (
 from show3d_kit.data.mirror import RecordingPaths, read_calibration
 from show3d_kit.data.schema import read_manifest
 from show3d_kit.errors import KitError
+from show3d_kit.progress import progress_bar
 
 DEFAULT_MAX_SIDE = 256
 TMP_SUFFIX = ".extract-tmp"
@@ -299,7 +299,7 @@ def extract(
     _check_space(store, meta, jobs, announce)
     _open_store(store, meta)
     done_frames = 0
-    bar = tqdm(total=len(jobs), desc="extract", unit="rec", disable=not progress)
+    bar = progress_bar(total=len(jobs), desc="extract", unit="rec", disable=not progress)
     if workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(max_workers=min(workers, os.cpu_count() or 1)) as pool:
             for n in pool.map(_extract_recording, jobs):
