@@ -211,3 +211,15 @@ def test_extract_cli_prints_the_projection_first(mirror, tmp_path) -> None:
     assert "2 recordings extracted (0 of them redone), 0 already there" in res.output
     again = CliRunner().invoke(cli, [*args, "--max-side", "0", "--format", "npy"])
     assert again.exit_code == 2 and "format png (requested npy)" in again.output
+
+
+def test_recording_folders_get_the_users_mode(mirror, tmp_path) -> None:
+    root, raw = mirror
+    old = os.umask(0o022)
+    try:
+        E.extract(raw, tmp_path / "s", root=root, max_side=0, progress=False)
+    finally:
+        os.umask(old)
+    folder = tmp_path / "s" / hm.SUBJECT / hm.SCENES[0]
+    assert folder.stat().st_mode & 0o777 == 0o755
+    assert (folder / "headset0.npy").stat().st_mode & 0o777 == 0o644

@@ -112,6 +112,12 @@ def _remove_leftovers(parent: Path, scene_id: str) -> None:
             shutil.rmtree(leftover, ignore_errors=True)
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def _swap_in(new: Path, target: Path) -> None:
     """Put the complete folder ``new`` at ``target``: the old version aside, the new in, the old gone."""
     if target.exists():
@@ -131,6 +137,7 @@ def _extract_recording(job: _Job) -> int:
     wanted = list(job.frames)
     tmp = Path(tempfile.mkdtemp(prefix=f".{job.scene_id}.", suffix=TMP_SUFFIX, dir=parent))
     try:
+        tmp.chmod(0o777 & ~_umask())  # mkdtemp makes 0700; the store gets the user's mode
         for view in VIEWS:
             video = paths.video(view)
             if not video.is_file():
