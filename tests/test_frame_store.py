@@ -223,3 +223,14 @@ def test_recording_folders_get_the_users_mode(mirror, tmp_path) -> None:
     folder = tmp_path / "s" / hm.SUBJECT / hm.SCENES[0]
     assert folder.stat().st_mode & 0o777 == 0o755
     assert (folder / "headset0.npy").stat().st_mode & 0o777 == 0o644
+
+
+def test_a_store_of_a_smaller_window_is_refused(mirror, tmp_path) -> None:
+    from show3d_kit.training.dataset import FieldDataset, load_manifest
+
+    root, raw = mirror
+    E.extract(raw, tmp_path / "s", root=root, window=1, max_side=0, progress=False)
+    df = load_manifest(raw)
+    with pytest.raises(KitError, match="extracted with window 1, the model needs 7"):
+        FieldDataset(df, tmp_path / "s", window=7, input_size_px=(hm.W, hm.H))
+    assert len(FieldDataset(df, tmp_path / "s", window=1, input_size_px=(hm.W, hm.H))) > 0

@@ -166,6 +166,12 @@ class FieldDataset(Dataset):
         self.recordings = list(zip(sub["subject_id"].astype(str), sub["scene_id"].astype(str)))
         self.frame_index = sub["frame_index"].to_numpy().astype(np.int64)
         check_not_upsampled(self.store, self.input_size_px)
+        if self.store.meta.window < self.window:
+            raise KitError(
+                f"the store was extracted with window {self.store.meta.window}, the model needs"
+                f" {self.window} (its neighbours are not stored); extract with --window {self.window}",
+                path=self.store_path,
+            )
         check_extracted(sub, self.store)
         self.arrays = camera_targets(sub, self.input_size_px)
 
