@@ -200,7 +200,7 @@ def test_validate_refuses_what_the_official_reader_refuses(tmp_path: Path) -> No
                 if s.strip():
                     json.loads(s.strip())
         code, out = _validate(tmp_path, text, ids)
-        assert code == 2 and "INVALID" in out and needles[name] in out, (name, out)
+        assert code == 1 and "INVALID" in out and needles[name] in out, (name, out)  # a check that ran and failed
 
 
 @pytest.mark.parametrize(
@@ -224,7 +224,7 @@ def test_validate_refuses_what_the_official_reader_takes_quietly(
     else:
         lines[0] = lines[0].replace(old, new)
     code, out = _validate(tmp_path, ("\n".join(lines) + "\n").encode(), ids)
-    assert code == 2 and needle in out, out
+    assert code == 1 and needle in out, out
 
 
 def test_validate_warns_of_keys_it_does_not_read(tmp_path: Path) -> None:

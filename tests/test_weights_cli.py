@@ -86,6 +86,7 @@ def test_weights_reach_train_and_finetune(tmp_path: Path) -> None:
     res = kit(
         "predict", "--checkpoint", str(tmp_path / "run" / "checkpoint.pt"), "--manifest",
         str(manifest), "--store", str(store), "--out", str(tmp_path / "p.npz"),
+        "--allow-incomplete",  # max_steps=1 stops the run early
     )  # fmt: skip
     assert res.exit_code == 0, res.output
     (tmp_path / "moved.safetensors").rename(good)
