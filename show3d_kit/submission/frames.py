@@ -9,7 +9,6 @@ one JSON object a line with ``sample_id``, ``subject_id``, ``scene_id``,
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +35,8 @@ class FrameList:
 
 
 def _read_test_jsonl(path: Path) -> FrameList:
+    import orjson
+
     cols: dict[str, list] = {k: [] for k in TEST_MANIFEST_KEYS}
     seen: dict[str, int] = {}
     with open(path, "rb") as fh:
@@ -43,8 +44,8 @@ def _read_test_jsonl(path: Path) -> FrameList:
             if not raw.strip():
                 continue
             try:
-                obj = json.loads(raw)
-            except ValueError as err:
+                obj = orjson.loads(raw)
+            except orjson.JSONDecodeError as err:
                 raise KitError(
                     f"is not valid JSON ({err})", path=path, where=f"line {lineno}"
                 ) from None

@@ -29,8 +29,6 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from show3d_kit import __version__
 from show3d_kit.constants import HANDS, SUBMISSION_MEMBER
 from show3d_kit.errors import KitError
@@ -91,7 +89,7 @@ def package(
                 raise KitError("already exists; pass --force to replace it", path=p)
     preds = read_any_predictions(predictions)
     frames = read_frame_list(manifest)
-    if not np.isin(preds.sample_ids, frames.sample_ids).any():
+    if not (index_of(frames.sample_ids, preds.sample_ids) >= 0).any():
         raise KitError(
             f"none of its {len(preds)} samples is in the manifest {manifest} (predictions of another manifest?)",
             path=predictions,

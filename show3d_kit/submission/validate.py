@@ -26,6 +26,7 @@ import numpy as np
 from show3d_kit.constants import FIELD_KEYS, HANDS, SUBMISSION_MEMBER
 from show3d_kit.errors import KitError
 from show3d_kit.submission.frames import FrameList, read_frame_list
+from show3d_kit.submission.ids import index_of
 from show3d_kit.submission.jsonl_exact import scan_rows
 from show3d_kit.submission.problems import Problems
 from show3d_kit.submission.readers import kind_of
@@ -38,12 +39,12 @@ def check_rows_against_frames(
     """``(unknown ids, incompleteness)``: rows not in the manifest; frames or hands not predicted."""
     unknown = Problems()
     incomplete = Problems()
-    known = np.isin(sample_ids, frames.sample_ids)
+    known = index_of(frames.sample_ids, sample_ids) >= 0
     unknown.extend(
         f"sample_id not in the manifest {frames.path}",
         [repr(s) for s in sample_ids[~known].tolist()],
     )
-    have = np.isin(frames.sample_ids, sample_ids)
+    have = index_of(sample_ids, frames.sample_ids) >= 0
     incomplete.extend(
         "frame of the manifest without a prediction",
         [repr(s) for s in frames.sample_ids[~have].tolist()],
