@@ -302,3 +302,16 @@ def test_fast_readers_never_accept_what_the_exact_one_refuses(old: str, new: str
     assert fast_rows(data) is None
     with pytest.raises(KitError, match="line 1"):
         parse_rows(data, "x")
+
+
+def test_a_number_cannot_move_from_one_field_to_another() -> None:
+    """One field with a number too many and another with one too few: each field is checked alone."""
+    ids = [f"AAA001/mug_x_00:{k:06d}" for k in range(3)]
+    field = [[12.5, 12.5, 12.5]] * 21
+    rows = [{"sample_id": s, "left_to_object": field, "right_to_object": None} for s in ids]
+    lines = [json.dumps(r) for r in rows]
+    lines[0] = lines[0].replace("], [", "]7, [", 1)  # a 64th number in the first field
+    lines[1] = lines[1].replace("[[12.5, ", "[[, ", 1)  # a 62nd in the second
+    data = ("\n".join(lines) + "\n").encode()
+    assert scan_rows(data, "x")[1]
+    assert bulk_rows(data) is None and fast_rows(data) is None

@@ -31,17 +31,20 @@ spellings ``.5``, ``1.``, ``01`` are read by value here (see
 from __future__ import annotations
 
 import dataclasses
-import io
 from typing import Any
 
 import numpy as np
 import orjson
 
 from show3d_kit.constants import FIELD_KEYS, HANDS, NUM_JOINTS
-from show3d_kit.submission.jsonl_fast import column_values, lenient_plus
+from show3d_kit.submission.jsonl_fast import FIELD_DELIMS as _DELIMS
+from show3d_kit.submission.jsonl_fast import (
+    column_values,
+    lenient_plus,
+    read_typed_csv,
+)
 
 _NUMBER_CHARS = b"0123456789+-.eE"
-_DELIMS = bytes.maketrans(b"[]", b",,")
 _PER_FIELD = NUM_JOINTS * 3
 
 
@@ -111,34 +114,6 @@ def _template(line: bytes) -> _Template | None:
     return _Template(kinds, consts, sid_at[0], sid_at[1], sid_at[2], numbers, pre, post)
 
 
-def _read_table(text: bytes, tpl: _Template) -> Any:
-    import pyarrow as pa
-    import pyarrow.csv as pcsv
-
-    names = [f"c{i}" for i in range(len(tpl.kinds))]
-    types = {
-        "gap": pa.null(),
-        "number": pa.float64(),
-        "const": pa.string(),
-        "sid": pa.string(),
-    }
-    try:
-        return pcsv.read_csv(
-            io.BytesIO(text),
-            read_options=pcsv.ReadOptions(
-                column_names=names, block_size=1 << 20, use_threads=False
-            ),
-            parse_options=pcsv.ParseOptions(quote_char=False, escape_char=False),
-            convert_options=pcsv.ConvertOptions(
-                column_types={n: types[k] for n, k in zip(names, tpl.kinds)},
-                null_values=["", " "],
-                strings_can_be_null=False,
-            ),
-        )
-    except (pa.ArrowInvalid, pa.ArrowNotImplementedError, pa.ArrowTypeError):
-        return None
-
-
 def _sample_ids(table: Any, tpl: _Template) -> list[str] | None:
     """The ``sample_id`` of each row, or None when a constant piece differs from the template's.
 
@@ -166,7 +141,7 @@ def bulk_rows(
     tpl = _template(data[: data.find(b"\n")])
     if tpl is None:
         return None
-    table = _read_table(data.translate(_DELIMS), tpl)
+    table = read_typed_csv(data.translate(_DELIMS), tpl.kinds)
     if table is None or table.num_rows == 0:
         return None
     ids = _sample_ids(table, tpl)

@@ -10,9 +10,10 @@ spends most of its time making a Python float of each. This reader never does:
    (21, 3) array as ``repr``/``json.dumps`` (``[[x, y, z], ...]``) or orjson
    (``[[x,y,z],...]``) write it, with only number characters in between;
 3. all numbers are then parsed at once by pyarrow's CSV reader (correctly
-   rounded float64, as ``float()``), one number a line: every bracket, comma
-   and space becomes a line break, so a number cannot merge with another, and
-   the count must be 63 per field.
+   rounded float64, as ``float()``), one field a row and one column per piece
+   of the layout (brackets become commas): each number must stand in its own
+   slot, gaps must stay empty, and the parser refuses a number with a space
+   inside (``1 2``), so numbers cannot merge or move between fields.
 
 Anything else returns ``None`` and the caller reads the file with the exact
 per-line reader (:mod:`show3d_kit.submission.jsonl_exact`), which is the
@@ -83,8 +84,11 @@ def _field_span(line: bytes, key: bytes) -> tuple[int, int] | None | bool:
     return i, end + 2
 
 
-def _parse_line(line: bytes, spans: dict[str, list[bytes]]) -> tuple[str, dict[str, bool]] | None:
-    """``(sample_id, present per hand)`` of one line, its field spans appended to ``spans``."""
+def _parse_line(
+    line: bytes, spans: dict[str, list[bytes]], layouts: set[bytes]
+) -> tuple[str, dict[str, bool]] | None:
+    """``(sample_id, present per hand)`` of one line, its field spans appended to ``spans``
+    and their layouts to ``layouts``."""
     k = line.find(_KEY_SAMPLE)
     if k < 0 or line.find(_KEY_SAMPLE, k + 1) >= 0:
         return None
@@ -102,8 +106,10 @@ def _parse_line(line: bytes, spans: dict[str, list[bytes]]) -> tuple[str, dict[s
     last = 0
     for start, end, hand in cuts:
         field = line[start:end]
-        if field.translate(None, _NUMBER_CHARS) not in SKELETONS:
+        skeleton = field.translate(None, _NUMBER_CHARS)
+        if skeleton not in SKELETONS:
             return None
+        layouts.add(skeleton)
         spans[hand].append(field)
         pieces += [line[last:start], b"[]"]
         last = end
@@ -129,40 +135,58 @@ def lenient_plus(blob: bytes) -> bool:
     return b"+" in blob and blob.count(b"+") != blob.count(b"e+") + blob.count(b"E+")
 
 
-#: Every character of a field that is not part of a number becomes a line break,
-#: so that a number can never merge with a neighbour across a bracket or a space.
-_TOKENS = bytes.maketrans(b"[], ", b"\n\n\n\n")
-
-
+#: Brackets become commas: a field's pieces are then its numbers (with the spaces
+#: of its layout around them, which the CSV parser trims; it refuses ``1 2``) and
+#: gaps (empty or one space), which must stay empty.
+FIELD_DELIMS = bytes.maketrans(b"[]", b",,")
 _PER_FIELD = NUM_JOINTS * 3
 
 
-def _parse_numbers(blob: bytes, count: int) -> np.ndarray | None:
-    """``(count, 63)`` float64 numbers of ``blob`` (one number a line, blank lines skipped), or None."""
-    if count == 0:
-        return np.zeros((0, _PER_FIELD))
+def read_typed_csv(text: bytes, kinds: list[str]) -> Any:
+    """pyarrow table of ``text``, one column per piece: ``gap`` must be empty (or one space),
+    ``number`` float64, ``const``/``sid`` strings; None when a line does not fit."""
     import pyarrow as pa
     import pyarrow.csv as pcsv
 
+    names = [f"c{i}" for i in range(len(kinds))]
+    types = {"gap": pa.null(), "number": pa.float64(), "const": pa.string(), "sid": pa.string()}
     try:
-        table = pcsv.read_csv(
-            io.BytesIO(blob),
+        return pcsv.read_csv(
+            io.BytesIO(text),
             read_options=pcsv.ReadOptions(
-                column_names=["x"], block_size=1 << 20, use_threads=False
+                column_names=names, block_size=1 << 20, use_threads=False
             ),
             parse_options=pcsv.ParseOptions(quote_char=False, escape_char=False),
             convert_options=pcsv.ConvertOptions(
-                column_types={"x": pa.float64()},
-                null_values=[],
-                quoted_strings_can_be_null=False,
+                column_types={n: types[k] for n, k in zip(names, kinds)},
+                null_values=["", " "],
+                strings_can_be_null=False,
             ),
         )
-    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError, pa.ArrowTypeError):
         return None
-    col = table.column("x")
-    if table.num_rows != count * _PER_FIELD or col.null_count:
+
+
+def _parse_numbers(spans: list[bytes]) -> np.ndarray | None:
+    """``(len(spans), 63)`` float64 of field spans that share one layout, or None.
+
+    One CSV row per field, one column per piece of the layout, so every field
+    must have its 63 numbers in its own slots (a count over all fields could
+    let one field's extra number make up for another's missing one).
+    """
+    if not spans:
+        return np.zeros((0, _PER_FIELD))
+    pieces = spans[0].translate(FIELD_DELIMS).split(b",")
+    kinds = ["gap" if not p.strip(b" ") else "number" for p in pieces]
+    slots = [i for i, k in enumerate(kinds) if k == "number"]
+    if len(slots) != _PER_FIELD:
         return None
-    values = column_values(col).reshape(count, _PER_FIELD)
+    table = read_typed_csv(b"\n".join(spans).translate(FIELD_DELIMS), kinds)
+    if table is None or table.num_rows != len(spans):
+        return None
+    if any(table.column(i).null_count for i in slots):
+        return None  # an empty slot: "[[, 1, 2], ...]"
+    values = np.stack([column_values(table.column(i)) for i in slots], axis=1)
     if not np.isfinite(values).all():
         return None
     return values
@@ -191,22 +215,23 @@ def fast_rows(
     ids: list[str] = []
     present: dict[str, list[bool]] = {h: [] for h in HANDS}
     spans: dict[str, list[bytes]] = {h: [] for h in HANDS}
+    layouts: set[bytes] = set()
     for raw in data.split(b"\n"):
         line = raw.strip()
         if not line:
             continue
-        got = _parse_line(line, spans)
+        got = _parse_line(line, spans, layouts)
         if got is None:
             return None
         ids.append(got[0])
         for hand in HANDS:
             present[hand].append(got[1][hand])
-    if not ids or len(set(ids)) != len(ids):
+    if not ids or len(set(ids)) != len(ids) or len(layouts) > 1:
+        return None  # (two layouts in one file: left to the exact reader)
+    every = [s for h in HANDS for s in spans[h]]
+    if any(lenient_plus(s) for s in every):
         return None
-    blob = b"\n".join(s for h in HANDS for s in spans[h]).translate(_TOKENS)
-    if lenient_plus(blob):
-        return None
-    values = _parse_numbers(blob, sum(len(spans[h]) for h in HANDS))
+    values = _parse_numbers(every)
     if values is None:
         return None
     return _assemble(ids, present, spans, values)
