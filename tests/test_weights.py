@@ -88,6 +88,30 @@ def test_missing_tensors_are_named_and_refused(tmp_path: Path) -> None:
     assert torch.equal(backbone.net.blocks[0].attn.qkv.weight, sd["blocks.0.attn.qkv.weight"])
 
 
+def test_meta_checks_that_timm_would_pass_silently(tmp_path: Path) -> None:
+    """Meta's bfloat16 RoPE periods are accepted; periods of another schedule, a non-zero
+    QKV bias for a model without one, and another patch size are refused."""
+    sd, net = smoke_vit_state()
+    meta = to_meta_dinov3(sd, net)
+    cases = {
+        "bf16": ({"rope_embed.periods": meta["rope_embed.periods"].bfloat16()}, None),
+        "base": ({"rope_embed.periods": meta["rope_embed.periods"] * 3.0}, "RoPE periods"),
+        "qkvb": (
+            {"blocks.1.attn.qkv.bias": torch.ones_like(meta["blocks.1.attn.qkv.bias"])},
+            "QKV",
+        ),
+        "patch": ({"patch_embed.proj.weight": torch.zeros(64, 3, 8, 8)}, "patch_embed"),
+    }
+    for name, (change, refusal) in cases.items():
+        path = tmp_path / f"{name}.pth"
+        torch.save({**meta, **change}, path)
+        code, out = run_weights(path, SMOKE_DINO)
+        if refusal is None:
+            assert code == 0, out
+        else:
+            assert code == 2 and refusal in out and len(out.strip().splitlines()) == 1, out
+
+
 def test_wrong_architecture_is_one_line(tmp_path: Path) -> None:
     from safetensors.torch import save_file
 

@@ -105,7 +105,9 @@ def convert_meta_dinov3(sd: dict[str, torch.Tensor], net: nn.Module) -> Conversi
     rope = getattr(net, "rope", None)
     if periods is not None and isinstance(getattr(rope, "periods", None), torch.Tensor):
         mine = rope.periods.float().cpu()
-        if periods.shape != mine.shape or not torch.allclose(periods.float(), mine, rtol=1e-4):
+        # Meta keeps the periods in the RoPE dtype (often bfloat16): compare at its precision.
+        rtol = max(2 * torch.finfo(periods.dtype).eps, 1e-4) if periods.is_floating_point() else 0
+        if periods.shape != mine.shape or not torch.allclose(periods.float(), mine, rtol=rtol):
             out.problems.append(
                 f"rope_embed.periods {tuple(periods.shape)} differ from the model's RoPE periods {tuple(mine.shape)}"
             )
@@ -116,13 +118,17 @@ def convert_meta_dinov3(sd: dict[str, torch.Tensor], net: nn.Module) -> Conversi
         )
         return out
     has_q_bias = any(k.endswith("attn.q_bias") for k in own)
+    nonzero = []
     for k, v in sd.items():
         if k.endswith("attn.qkv.bias") and not has_q_bias:
             if torch.count_nonzero(v):
-                out.problems.append(
-                    f"{k} is non-zero but the model has no QKV bias (use the *_qkvb architecture)"
-                )
+                nonzero.append(k)
             out.dropped[k] = "all-zero QKV bias (the model has none)"
+    if nonzero:
+        out.problems.append(
+            f"{len(nonzero)} non-zero QKV biases ({nonzero[0]} ...) but the model has none "
+            "(name the *_qkvb architecture)"
+        )
     kept = {k: v for k, v in sd.items() if k not in out.dropped}
     # timm takes its DINOv3 branch only when ``storage_tokens`` is present: a file that
     # lacks it must still be renamed (and then be refused for the missing registers).
