@@ -13,19 +13,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation, Slerp
 
-from show3d_kit.constants import NUM_JOINTS, PALM_CENTER, WRIST
+from show3d_kit.constants import NUM_JOINTS, WRIST
 from show3d_kit.data.glb import Mesh
 from show3d_kit.data.synth.config import SynthConfig
+from show3d_kit.data.synth.grasp import UP, Grasp, frame_from_x, plan_grasp
 from show3d_kit.data.synth.hands import HandModel, joints_local, joints_world
 from show3d_kit.data.synth.headset import camera_poses
 from show3d_kit.data.synth.objects import rest_rotation
 
 LEFT, RIGHT = 0, 1
-#: Objects grasped from above (flat or lying), the others from the side.
-_TOP_GRASP = ("keyboard", "dumbbell")
+#: Frame rate of the motion (its smooth noise is in Hz).
+_FPS = 60.0
 
 
 @dataclass(frozen=True)
@@ -59,14 +59,6 @@ def smooth_noise(
     return amplitude * out
 
 
-def _frame(x_axis: np.ndarray, z_hint: np.ndarray) -> np.ndarray:
-    """Rotation with columns (x, y, z): ``x`` given, ``z`` as close to ``z_hint`` as orthogonality allows."""
-    x = x_axis / np.linalg.norm(x_axis)
-    z = z_hint - (z_hint @ x) * x
-    z /= np.linalg.norm(z)
-    return np.stack([x, np.cross(z, x), z], axis=-1)
-
-
 def _rot_z(angle: float) -> np.ndarray:
     return Rotation.from_rotvec([0.0, 0.0, angle]).as_matrix()
 
@@ -94,48 +86,47 @@ def _rest_height(vertices_mm: np.ndarray, R: np.ndarray) -> float:
     return float(-(vertices_mm @ R.T)[:, 2].min())
 
 
-def _fit_grasp(
-    model: HandModel,
-    left: bool,
-    flex: np.ndarray,
-    R_hand: np.ndarray,
-    palm_start: np.ndarray,
-    approach: np.ndarray,
-    tree: cKDTree,
-    gap_mm: float,
-) -> np.ndarray:
-    """Wrist position: slide the hand along ``approach`` until its nearest joint is ``gap_mm`` from a vertex."""
-    local = joints_local(model, flex[None], left)[0]
-    wrist = palm_start - R_hand @ local[PALM_CENTER]
-    for _ in range(6):
-        pts = local @ R_hand.T + wrist
-        d, _ = tree.query(pts)
-        step = float(d.min()) - gap_mm
-        if abs(step) < 0.5:
-            break
-        wrist = wrist + step * approach
-    return wrist
+@dataclass(frozen=True)
+class _Phases:
+    """Frame times (fractional) of the interaction's keyframes, in order."""
+
+    approach: float  # the active hand reaches its grasp pose
+    close: float  # fingers closed: from here the hand moves with the object
+    up: float  # the object is lifted
+    hold: float  # the object is held, turned
+    down: float  # the object is back on the table
+    open: float  # fingers open: the hand leaves
+    away: float  # the hand is back at rest
 
 
-def make_recording(
-    config: SynthConfig,
-    alias: str,
-    action: str,
-    mesh: Mesh,
-    hands: tuple[HandModel, HandModel],
-    rng: np.random.Generator,
-) -> RecordingTruth:
-    """Draw the motion of one recording (see the module docstring)."""
-    n = config.frames_per_recording
-    fps = 60.0
-    v = mesh.vertices_mm
-    # --- object at rest, then lifted, turned and put down -------------------
-    R0 = _rot_z(rng.uniform(-np.pi, np.pi)) @ rest_rotation(alias)
-    t0 = np.array([rng.uniform(-50.0, 50.0), rng.uniform(300.0, 360.0), _rest_height(v, R0)])
+def _draw_phases(rng: np.random.Generator, n: int) -> _Phases:
+    """Keyframe times at fixed fractions of the recording, each jittered by up to 2.5 %."""
     jitter = rng.uniform(-0.025, 0.025, size=7) * n
-    k_app, k_close, k_up, k_hold, k_down, k_open, k_away = np.array(
-        [0.20, 0.28, 0.42, 0.58, 0.72, 0.78, 0.95]
-    ) * n + np.sort(jitter)
+    times = np.array([0.20, 0.28, 0.42, 0.58, 0.72, 0.78, 0.95]) * n + np.sort(jitter)
+    return _Phases(*times)
+
+
+def _object_rest_pose(
+    rng: np.random.Generator, alias: str, vertices_mm: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(R0, t0_mm): the object standing on the table, turned about z, in front of the head."""
+    R0 = _rot_z(rng.uniform(-np.pi, np.pi)) @ rest_rotation(alias)
+    t0 = np.array(
+        [rng.uniform(-50.0, 50.0), rng.uniform(300.0, 360.0), _rest_height(vertices_mm, R0)]
+    )
+    return R0, t0
+
+
+def _object_path(
+    rng: np.random.Generator,
+    action: str,
+    vertices_mm: np.ndarray,
+    R0: np.ndarray,
+    t0: np.ndarray,
+    ph: _Phases,
+    n: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame (R_obj, t_obj_mm): at rest, lifted and turned, put down (moved for "moving-around")."""
     lift = np.array([rng.uniform(-30, 30), rng.uniform(-50, 0), rng.uniform(80.0, 140.0)])
     turn1 = Rotation.from_rotvec(rng.normal(size=3) * np.deg2rad(12.0)).as_matrix()
     turn2 = np.eye(3)
@@ -157,24 +148,25 @@ def make_recording(
     c_up = t0 + lift
     R_up = turn1 @ R0
     R_hold = turn2 @ R_up
-    t_end[2] = _rest_height(v, R_end)
-    R_obj, t_obj = _keyframes(
-        [k_close, k_up, k_hold, k_down],
+    t_end[2] = _rest_height(vertices_mm, R_end)
+    return _keyframes(
+        [ph.close, ph.up, ph.hold, ph.down],
         [R0, R_up, R_hold, R_end],
         [t0, c_up, c_up + rng.uniform(-25, 25, size=3), t_end],
         n,
     )
-    tree0 = cKDTree(v @ R0.T + t0)
 
-    # --- hands: rest poses ---------------------------------------------------
-    active = int(rng.integers(0, 2))
-    up = np.array([0.0, 0.0, 1.0])
+
+def _rest_poses(
+    rng: np.random.Generator, t0: np.ndarray
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Both hands' rest (rotation, wrist position mm), left then right: beside and before the object."""
     rest_R, rest_p = [], []
     for h in (LEFT, RIGHT):
         side = -1.0 if h == LEFT else 1.0
         psi = np.deg2rad(rng.uniform(10.0, 35.0))
         fwd = np.array([-side * np.sin(psi), np.cos(psi), -0.15])
-        rest_R.append(_frame(fwd, up))
+        rest_R.append(frame_from_x(fwd, UP))
         rest_p.append(
             np.array(
                 [
@@ -184,106 +176,158 @@ def make_recording(
                 ]
             )
         )
-    # --- the active hand's grasp, in the object's rest pose -------------------
-    left = active == LEFT
-    model = hands[active]
-    grasp_flex = np.concatenate([[rng.uniform(0.4, 0.7)], rng.uniform(0.45, 0.8, size=4)])
-    side = -1.0 if left else 1.0
-    if alias in _TOP_GRASP:
-        approach = np.array([0.0, 0.0, -1.0])
-        if alias == "dumbbell":
-            axis_w = R0[:, 2]
-            fingers = np.cross(up, axis_w)
-            fingers *= np.sign(fingers[1]) or 1.0
-            along = axis_w * rng.uniform(-25, 25)
-        else:
-            long_w = R0[:, 0]
-            along = long_w * np.sign(long_w[0] * side or 1.0) * rng.uniform(40, 80)
-            fingers = np.array([-side * 0.4, 1.0, 0.0])
-        R_g = _frame(fingers, up)
-        palm_start = t0 + along + np.array([0.0, 0.0, 120.0])
-    else:
-        to_obj = t0[:2] - rest_p[active][:2]
-        ang = np.arctan2(to_obj[1], to_obj[0]) + np.deg2rad(rng.uniform(-25, 25))
-        approach = np.array([np.cos(ang), np.sin(ang), 0.0])
-        thumb_w = up * (1.0 if not left else -1.0) + rng.normal(size=3) * 0.15
-        z_h = -approach
-        y_h = thumb_w - (thumb_w @ z_h) * z_h
-        y_h /= np.linalg.norm(y_h)
-        R_g = np.stack([np.cross(y_h, z_h), y_h, z_h], axis=-1)
-        height = t0[2] + rng.uniform(-0.15, 0.2) * 2 * t0[2]
-        palm_start = np.array([t0[0], t0[1], height]) - approach * 150.0
-    wrist_g = _fit_grasp(
-        model, left, grasp_flex, R_g, palm_start, approach, tree0, rng.uniform(5.0, 11.0)
-    )
-    T_obj_hand = np.eye(4)
-    T_obj_hand[:3, :3] = R0.T @ R_g
-    T_obj_hand[:3, 3] = R0.T @ (wrist_g - t0)
+    return rest_R, rest_p
 
+
+def _active_hand_pose(
+    rng: np.random.Generator,
+    ph: _Phases,
+    rest_R: np.ndarray,
+    rest_p: np.ndarray,
+    grasp: Grasp,
+    R0: np.ndarray,
+    t0: np.ndarray,
+    R_obj: np.ndarray,
+    t_obj: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame (R, wrist mm): rest -> grasp, attached to the object, -> a new rest pose."""
+    n = len(R_obj)
+    T_obj_hand = np.eye(4)
+    T_obj_hand[:3, :3] = R0.T @ grasp.R_world_hand
+    T_obj_hand[:3, 3] = R0.T @ (grasp.wrist_mm - t0)
     f = np.arange(n, dtype=np.float64)
-    hand_R = np.zeros((2, n, 3, 3))
-    hand_p = np.zeros((2, n, 3))
-    flex = np.zeros((2, n, 5))
-    # the active hand: rest -> grasp, attached to the object, -> a new rest pose
     attached_R = R_obj @ T_obj_hand[:3, :3]
     attached_p = np.einsum("tij,j->ti", R_obj, T_obj_hand[:3, 3]) + t_obj
-    rest2_p = rest_p[active] + rng.uniform(-40, 40, size=3) * np.array([1, 1, 0.3])
-    R_a, p_a = _keyframes([0.0, k_app], [rest_R[active], R_g], [rest_p[active], wrist_g], n)
+    rest2_p = rest_p + rng.uniform(-40, 40, size=3) * np.array([1, 1, 0.3])
+    R_a, p_a = _keyframes(
+        [0.0, ph.approach], [rest_R, grasp.R_world_hand], [rest_p, grasp.wrist_mm], n
+    )
     R_b, p_b = _keyframes(
-        [k_open, k_away], [attached_R[-1], rest_R[active]], [attached_p[-1], rest2_p], n
+        [ph.open, ph.away], [attached_R[-1], rest_R], [attached_p[-1], rest2_p], n
     )
-    arc_a = 45.0 * np.sin(np.pi * np.clip(f / k_app, 0, 1))
-    arc_b = 45.0 * np.sin(np.pi * np.clip((f - k_open) / (k_away - k_open), 0, 1))
-    p_a[:, 2] += arc_a
-    p_b[:, 2] += arc_b
-    phase_a = f < k_close
-    phase_b = f >= k_open
-    hand_R[active] = np.where(
-        phase_a[:, None, None], R_a, np.where(phase_b[:, None, None], R_b, attached_R)
+    # lift over the table on the way there and back
+    p_a[:, 2] += 45.0 * np.sin(np.pi * np.clip(f / ph.approach, 0, 1))
+    p_b[:, 2] += 45.0 * np.sin(np.pi * np.clip((f - ph.open) / (ph.away - ph.open), 0, 1))
+    phase_a = f < ph.close
+    phase_b = f >= ph.open
+    R = np.where(phase_a[:, None, None], R_a, np.where(phase_b[:, None, None], R_b, attached_R))
+    p = np.where(phase_a[:, None], p_a, np.where(phase_b[:, None], p_b, attached_p))
+    return R, p
+
+
+def _active_hand_flex(
+    ph: _Phases, n: int, idle_flex: np.ndarray, grasp_flex: np.ndarray
+) -> np.ndarray:
+    """(n, 5) flexion: idle, opens on the approach, closes to the grasp, opens again and relaxes."""
+    f = np.arange(n, dtype=np.float64)
+    open_w = ease((f - 0.5 * ph.approach) / (0.5 * ph.approach)) * (
+        1.0 - ease((f - ph.approach) / (ph.close - ph.approach))
     )
-    hand_p[active] = np.where(phase_a[:, None], p_a, np.where(phase_b[:, None], p_b, attached_p))
-    idle_flex = rng.uniform(0.15, 0.35, size=5)
-    open_w = ease((f - 0.5 * k_app) / (0.5 * k_app)) * (1.0 - ease((f - k_app) / (k_close - k_app)))
-    close_w = ease((f - k_app) / (k_close - k_app)) * (
-        1.0 - ease((f - k_open) / (0.5 * (k_away - k_open)))
+    close_w = ease((f - ph.approach) / (ph.close - ph.approach)) * (
+        1.0 - ease((f - ph.open) / (0.5 * (ph.away - ph.open)))
     )
-    flex[active] = (
+    return (
         idle_flex[None] * (1.0 - open_w - close_w)[:, None]
         + 0.05 * open_w[:, None]
         + grasp_flex[None] * close_w[:, None]
     )
-    # the idle hand: drifts, sometimes reaches towards the object and back
-    other = 1 - active
-    reach = rng.uniform(0.1, 0.5) if action != "pick-up-put-down" else rng.uniform(0.0, 0.25)
-    toward = (t0 - rest_p[other]) * np.array([1.0, 1.0, 0.0]) * reach
-    w_reach = ease((f - k_up) / (k_hold - k_up)) * (1.0 - ease((f - k_down) / (k_away - k_down)))
-    hand_R[other] = rest_R[other]
-    hand_p[other] = rest_p[other] + w_reach[:, None] * toward + smooth_noise(rng, n, 3, 25.0, fps)
-    flex[other] = idle_flex[None] + smooth_noise(rng, n, 5, 0.12, fps) + 0.2 * w_reach[:, None]
-    # small tremor on both hands
-    hand_p += np.stack([smooth_noise(rng, n, 3, 3.0, fps) for _ in range(2)])
-    flex[active] += smooth_noise(rng, n, 5, 0.04, fps)
-    flex = np.clip(flex, 0.0, 1.0)
 
-    joints = np.zeros((2, n, NUM_JOINTS, 3))
+
+def _idle_hand_motion(
+    rng: np.random.Generator,
+    ph: _Phases,
+    n: int,
+    action: str,
+    t0: np.ndarray,
+    rest_p: np.ndarray,
+    idle_flex: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame (wrist mm, flexion) of the idle hand: drifts, sometimes reaches towards the object and back."""
+    f = np.arange(n, dtype=np.float64)
+    reach = rng.uniform(0.1, 0.5) if action != "pick-up-put-down" else rng.uniform(0.0, 0.25)
+    toward = (t0 - rest_p) * np.array([1.0, 1.0, 0.0]) * reach
+    w_reach = ease((f - ph.up) / (ph.hold - ph.up)) * (
+        1.0 - ease((f - ph.down) / (ph.away - ph.down))
+    )
+    p = rest_p + w_reach[:, None] * toward + smooth_noise(rng, n, 3, 25.0, _FPS)
+    flex = idle_flex[None] + smooth_noise(rng, n, 5, 0.12, _FPS) + 0.2 * w_reach[:, None]
+    return p, flex
+
+
+def _joints_above_table(
+    hands: tuple[HandModel, HandModel], flex: np.ndarray, hand_R: np.ndarray, hand_p: np.ndarray
+) -> np.ndarray:
+    """(2, T, 21, 3) world joints, each frame's hand raised so that its skin stays above the table."""
+    joints = np.zeros((2, hand_R.shape[1], NUM_JOINTS, 3))
     for h in (LEFT, RIGHT):
         joints[h] = joints_world(joints_local(hands[h], flex[h], h == LEFT), hand_R[h], hand_p[h])
         # keep the skin above the table (about a finger radius)
         deficit = np.maximum(0.0, 9.0 - joints[h][..., 2].min(axis=1))
         joints[h][..., 2] += deficit[:, None]
+    return joints
 
-    # --- the head -------------------------------------------------------------
+
+def _head_cameras(
+    rng: np.random.Generator,
+    config: SynthConfig,
+    t0: np.ndarray,
+    t_obj: np.ndarray,
+    wrist_active: np.ndarray,
+) -> np.ndarray:
+    """(2, T, 4, 4) camera poses: the head sways and looks at the object and the active hand."""
+    n = len(t_obj)
     head = np.array([0.3 * t0[0], t0[1] - rng.uniform(260.0, 310.0), rng.uniform(360.0, 410.0)])
-    head = head[None] + smooth_noise(rng, n, 3, 1.0, fps) * np.array([22.0, 15.0, 10.0])
-    wrist_active = joints[active][:, WRIST]
-    gaze = 0.7 * t_obj + 0.3 * wrist_active + smooth_noise(rng, n, 3, 30.0, fps)
+    head = head[None] + smooth_noise(rng, n, 3, 1.0, _FPS) * np.array([22.0, 15.0, 10.0])
+    gaze = 0.7 * t_obj + 0.3 * wrist_active + smooth_noise(rng, n, 3, 30.0, _FPS)
     # follow the gaze with a lag of about 0.1 s (a causal exponential filter)
     lagged = np.empty_like(gaze)
     lagged[0] = gaze[0]
     for i in range(1, n):
         lagged[i] = 0.88 * lagged[i - 1] + 0.12 * gaze[i]
-    roll = np.deg2rad(smooth_noise(rng, n, 1, 3.0, fps)[:, 0])
-    T_cam = camera_poses(config, head, lagged, roll)
+    roll = np.deg2rad(smooth_noise(rng, n, 1, 3.0, _FPS)[:, 0])
+    return camera_poses(config, head, lagged, roll)
+
+
+def make_recording(
+    config: SynthConfig,
+    alias: str,
+    action: str,
+    mesh: Mesh,
+    hands: tuple[HandModel, HandModel],
+    rng: np.random.Generator,
+) -> RecordingTruth:
+    """Draw the motion of one recording (see the module docstring).
+
+    The draws from ``rng`` happen in a fixed order (object, phases, hands, head):
+    a seed gives the same recording.
+    """
+    n = config.frames_per_recording
+    v = mesh.vertices_mm
+    R0, t0 = _object_rest_pose(rng, alias, v)
+    ph = _draw_phases(rng, n)
+    R_obj, t_obj = _object_path(rng, action, v, R0, t0, ph, n)
+
+    active = int(rng.integers(0, 2))
+    other = 1 - active
+    rest_R, rest_p = _rest_poses(rng, t0)
+    grasp = plan_grasp(rng, alias, hands[active], active == LEFT, R0, t0, rest_p[active], v)
+    hand_R = np.zeros((2, n, 3, 3))
+    hand_p = np.zeros((2, n, 3))
+    flex = np.zeros((2, n, 5))
+    hand_R[active], hand_p[active] = _active_hand_pose(
+        rng, ph, rest_R[active], rest_p[active], grasp, R0, t0, R_obj, t_obj
+    )
+    idle_flex = rng.uniform(0.15, 0.35, size=5)
+    flex[active] = _active_hand_flex(ph, n, idle_flex, grasp.flex)
+    hand_R[other] = rest_R[other]
+    hand_p[other], flex[other] = _idle_hand_motion(rng, ph, n, action, t0, rest_p[other], idle_flex)
+    # small tremor on both hands
+    hand_p += np.stack([smooth_noise(rng, n, 3, 3.0, _FPS) for _ in range(2)])
+    flex[active] += smooth_noise(rng, n, 5, 0.04, _FPS)
+    flex = np.clip(flex, 0.0, 1.0)
+    joints = _joints_above_table(hands, flex, hand_R, hand_p)
+
+    T_cam = _head_cameras(rng, config, t0, t_obj, joints[active][:, WRIST])
     return RecordingTruth(
         n_frames=n,
         R_obj=R_obj,
