@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -155,6 +156,13 @@ def _env() -> dict[str, str]:
     return env
 
 
+def _free_port() -> int:
+    """A TCP port free right now (the OS picks it), so that parallel runs do not collide."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def _assert_same_state(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> None:
     assert a.keys() == b.keys()
     for key in a:
@@ -245,7 +253,7 @@ def test_torchrun_two_processes_agree(tmp_path: Path) -> None:
             "--nproc_per_node",
             "2",
             "--master_port",
-            "29517",
+            str(_free_port()),
             str(script),
             str(out),
         ],
