@@ -7,8 +7,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 
 #: Libraries that cost tenths of a second to import: only the commands that use them load them.
@@ -84,12 +82,9 @@ def test_logging_levels_of_v_and_q(capsys):
 MAX_FUNCTION_LINES = 100
 MAX_MODULE_LINES = 400
 
-#: Over a limit today, being split on another branch; the lead empties this after the merge
-#: (and removes the xfail mark below).
-KNOWN_OFFENDERS = {
-    "show3d_kit/training/loop.py",  # h-train: the module (500 lines) and _train (254)
-    "show3d_kit/data/synth/motion.py",  # make_recording (176): nobody's on this round
-}
+#: Paths allowed over a limit while they are being split on another branch (none today:
+#: training/loop.py and synth/motion.py were split, issue 12).
+KNOWN_OFFENDERS: set[str] = set()
 
 
 def size_offenders() -> list[str]:
@@ -111,7 +106,6 @@ def size_offenders() -> list[str]:
     return out
 
 
-@pytest.mark.xfail(reason="over the limits: see KNOWN_OFFENDERS; enable after the merge")
 def test_no_function_over_100_lines_no_module_over_400():
     assert size_offenders() == []
 
