@@ -211,3 +211,26 @@ def test_extract_cli_prints_the_projection_first(mirror, tmp_path) -> None:
     assert "2 recordings extracted (0 of them redone), 0 already there" in res.output
     again = CliRunner().invoke(cli, [*args, "--max-side", "0", "--format", "npy"])
     assert again.exit_code == 2 and "format png (requested npy)" in again.output
+
+
+def test_recording_folders_get_the_users_mode(mirror, tmp_path) -> None:
+    root, raw = mirror
+    old = os.umask(0o022)
+    try:
+        E.extract(raw, tmp_path / "s", root=root, max_side=0, progress=False)
+    finally:
+        os.umask(old)
+    folder = tmp_path / "s" / hm.SUBJECT / hm.SCENES[0]
+    assert folder.stat().st_mode & 0o777 == 0o755
+    assert (folder / "headset0.npy").stat().st_mode & 0o777 == 0o644
+
+
+def test_a_store_of_a_smaller_window_is_refused(mirror, tmp_path) -> None:
+    from show3d_kit.training.dataset import FieldDataset, load_manifest
+
+    root, raw = mirror
+    E.extract(raw, tmp_path / "s", root=root, window=1, max_side=0, progress=False)
+    df = load_manifest(raw)
+    with pytest.raises(KitError, match="extracted with window 1, the model needs 7"):
+        FieldDataset(df, tmp_path / "s", window=7, input_size_px=(hm.W, hm.H))
+    assert len(FieldDataset(df, tmp_path / "s", window=1, input_size_px=(hm.W, hm.H))) > 0
