@@ -160,6 +160,12 @@ def test_package_refuses_bad_input(tmp_path: Path) -> None:
     r = run(tmp_path / "good.npz")
     assert r.exit_code != 0 and "already exists" in r.output and "--force" in r.output
     assert out.read_bytes() == b"old"
+    # --force replaces only the kit's own outputs, never a file it did not write
+    r = run(tmp_path / "good.npz", "--force")
+    assert r.exit_code == 2 and "not written by show3d-kit" in r.output
+    assert out.read_bytes() == b"old"
+    out.unlink()
+    assert run(tmp_path / "good.npz").exit_code == 0
     r = run(tmp_path / "good.npz", "--force")
     assert r.exit_code == 0, r.output
     assert zipfile.is_zipfile(out)
@@ -219,6 +225,7 @@ def test_validate_lists_every_problem(tmp_path: Path) -> None:
     r = CliRunner().invoke(cli, ["validate", str(zp), "--manifest", str(manifest), "--all"])
     assert r.output.count("problem:") >= 8
     # a valid but incomplete submission: warnings only with --allow-incomplete
+    jl.unlink()  # written by hand above: the kit never overwrites a file it did not write
     write_rows(
         jl, ids[:5], {h: np.zeros((5, 21, 3)) for h in HANDS}, {h: np.ones(5, bool) for h in HANDS}
     )

@@ -14,6 +14,7 @@ import click
 
 from show3d_kit import __version__
 from show3d_kit.errors import KitError
+from show3d_kit.paths import guard_paths
 
 AREAS = ("data", "synth", "cleaning", "evaluation", "models", "training", "submission", "report")
 
@@ -36,7 +37,7 @@ def cli() -> None:
 
 for _area in AREAS:
     for _cmd in importlib.import_module(f"show3d_kit.cli.{_area}").COMMANDS:
-        cli.add_command(_cmd)
+        cli.add_command(guard_paths(_cmd))  # inputs and outputs never alias
 
 
 def main() -> None:

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.cli.params import POSITIVE_INT
+
 COMMANDS: list[click.Command] = []
 
 _PATH = click.Path(path_type=Path)
@@ -37,10 +39,14 @@ _PATH = click.Path(path_type=Path)
     default=None,
     help="folder of official <alias>.glb meshes to use instead of the procedural ones",
 )
-@click.option("--force", is_flag=True, help="replace --out if it exists and is not empty")
+@click.option(
+    "--force",
+    is_flag=True,
+    help="replace --out if it is a mirror the kit made (never another folder)",
+)
 @click.option(
     "--workers",
-    type=int,
+    type=POSITIVE_INT,
     default=2,
     show_default=True,
     help="processes rendering recordings in parallel",
@@ -69,7 +75,7 @@ def synth_cmd(
         seed,
         meshes_dir,
         force=force,
-        workers=max(1, workers),
+        workers=workers,
     )
     click.echo(json.dumps(summary, indent=1))
 

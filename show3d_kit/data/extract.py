@@ -28,6 +28,7 @@ from show3d_kit.data.frame_store import FRAMES_FILE, STORE_META, StoreMeta, wind
 from show3d_kit.data.mirror import RecordingPaths, read_calibration
 from show3d_kit.data.schema import read_manifest
 from show3d_kit.errors import KitError
+from show3d_kit.ownership import claim_folder
 
 DEFAULT_STRIDE = 6
 DEFAULT_MAX_SIDE = 256
@@ -169,7 +170,7 @@ def extract(
                 f"store was made with {asdict(existing)}, not {asdict(meta)}", path=store
             )
     else:
-        store.mkdir(parents=True, exist_ok=True)
+        claim_folder(store, "extract")  # never a folder the kit did not make
         write_text_atomic(store / STORE_META, json.dumps(asdict(meta), indent=1))
 
     needed = _needed_frames(df, root, window, stride)

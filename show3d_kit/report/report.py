@@ -256,7 +256,7 @@ def make_report(
             "no evaluation frame with both hands' targets is in the frame store: no overlays"
         )
 
-    with atomic_dir(out_dir) as tmp:
+    with atomic_dir(out_dir, command="report") as tmp:
         os.chmod(tmp, 0o755)  # mkdtemp makes it private; a report is meant to be read
         shutil.copyfile(results_dir / ABLATION_CSV, tmp / ABLATION_CSV)
         if (results_dir / ABLATION_MD).is_file():

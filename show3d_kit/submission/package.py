@@ -31,6 +31,7 @@ from show3d_kit import __version__
 from show3d_kit.atomic import atomic_path, write_text_atomic
 from show3d_kit.constants import HANDS, SUBMISSION_MEMBER
 from show3d_kit.errors import KitError
+from show3d_kit.ownership import refuse_foreign_file
 from show3d_kit.provenance import file_sha256, git_commit
 from show3d_kit.submission.frames import read_frame_list
 from show3d_kit.submission.jsonl import format_rows
@@ -75,10 +76,10 @@ def package(
     if out_path.suffix.lower() != ".zip":
         raise KitError("the submission must be a .zip", path=out_path)
     report_path = report_path_of(out_path)
-    if not force:
-        for p in (out_path, report_path):
-            if p.exists():
-                raise KitError("already exists; pass --force to replace it", path=p)
+    for p in (out_path, report_path):
+        if p.exists() and not force:
+            raise KitError("already exists; pass --force to replace it", path=p)
+        refuse_foreign_file(p)  # --force replaces only the kit's own outputs
     preds = read_any_predictions(predictions)
     frames = read_frame_list(manifest)
     if not np.isin(preds.sample_ids, frames.sample_ids).any():

@@ -27,6 +27,7 @@ from typing import Any
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.constants import ABLATION_ROW_NAMES, ABLATION_VARIANTS
 from show3d_kit.errors import KitError
+from show3d_kit.ownership import claim_folder
 from show3d_kit.provenance import file_sha256, git_commit
 from show3d_kit.training.checkpoint import CHECKPOINT_NAME
 from show3d_kit.training.config import load_train_config
@@ -149,6 +150,8 @@ def train_all(
     config_path = Path(train_config) if train_config else TRAIN_CONFIGS[scale]
     # Under torchrun every process trains; only rank 0 predicts, scores and writes the table.
     is_main = int(os.environ.get("RANK", "0")) == 0
+    if is_main:
+        claim_folder(out, "train-all")  # never a folder the kit did not make
     world = setup(
         load_train_config(config_path, overrides).device
     )  # one process group for all five runs

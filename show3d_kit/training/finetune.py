@@ -18,6 +18,7 @@ from typing import Any
 from show3d_kit.constants import HANDS
 from show3d_kit.data.schema import label_column, read_manifest, write_manifest
 from show3d_kit.errors import KitError
+from show3d_kit.ownership import claim_folder
 from show3d_kit.training import checkpoint as ckpt
 from show3d_kit.training.factory import PIPELINES_DIR, default_model_config_path
 from show3d_kit.training.loop import run_complete, train
@@ -61,6 +62,7 @@ def finetune(
     if run_complete(out):
         return out / ckpt.CHECKPOINT_NAME
     resume = (out / ckpt.CHECKPOINT_NAME).is_file()
+    claim_folder(out, "finetune", accept=("train",))  # never a folder the kit did not make
     manifest = out / OBJECT_MANIFEST
     write_manifest(
         subset,
@@ -98,6 +100,7 @@ def finetune_all(
 ) -> dict[str, Path]:
     """One expert per object with at least ``min_targets`` targets: ``out/<alias>/checkpoint.pt``."""
     experts: dict[str, Path] = {}
+    claim_folder(out, "finetune")  # never a folder the kit did not make
     for alias, n in sorted(object_targets(train_manifest).items()):
         if n < min_targets:
             continue

@@ -36,6 +36,7 @@ from torch.utils.data import Sampler
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.config import to_dict
 from show3d_kit.errors import KitError
+from show3d_kit.ownership import claim_folder
 from show3d_kit.provenance import file_sha256, git_commit
 from show3d_kit.training import checkpoint as ckpt
 from show3d_kit.training.config import RESUME_FREE_KEYS, TrainConfig, load_train_config
@@ -364,7 +365,7 @@ def _train(
     }
     log_path = out / LOG_JSONL
     if world.is_main:
-        out.mkdir(parents=True, exist_ok=True)
+        claim_folder(out, "train", accept=("finetune",))  # never a folder the kit did not make
         previous = read_run(out) or {}
         run_info["train_seconds"] = (
             float(previous.get("train_seconds", 0.0)) if payload is not None else 0.0

@@ -56,6 +56,7 @@ from show3d_kit.data.synth.objects import procedural_mesh
 from show3d_kit.data.synth.render import Background, TableTexture, render_view
 from show3d_kit.data.synth.scene import frame_points, make_surfaces
 from show3d_kit.errors import KitError
+from show3d_kit.ownership import check_replaceable_folder
 
 TRUTH_FILE = "synth_truth.json"
 TRAIN_MANIFEST = "train_manifest.jsonl"
@@ -253,7 +254,8 @@ def generate_mirror(
     global _TABLE
     start = time.perf_counter()
     out_dir = Path(out_dir)
-    if out_dir.exists() and any(out_dir.iterdir()) and not force:
+    check_replaceable_folder(out_dir, "synth")  # never a folder the kit did not make
+    if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
         raise KitError(
             "output folder exists and is not empty (use --force to replace it)", path=out_dir
         )
@@ -262,7 +264,7 @@ def generate_mirror(
     _TABLE = TableTexture(np.random.default_rng(np.random.SeedSequence([seed, 7])))
     _MESHES.clear()
     _MESHES.update(meshes)
-    with atomic_dir(out_dir) as tmp:
+    with atomic_dir(out_dir, command="synth") as tmp:
         jobs = [(rec, config, tmp) for rec in recordings]
         bar = tqdm(total=len(jobs), desc="synth: recordings", unit="rec", disable=not progress)
         if workers > 1:
