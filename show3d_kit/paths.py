@@ -132,7 +132,9 @@ COMMAND_PATHS: dict[str, CommandPaths] = {
         ("out",),
         derived=_in_folder("out", "--out", "checkpoint.pt", "run.json", "log.jsonl"),
     ),
-    "train-all": CommandPaths(("train_manifest", "eval_manifest", "store", "config_path"), ("out",)),
+    "train-all": CommandPaths(
+        ("train_manifest", "eval_manifest", "store", "config_path"), ("out",)
+    ),
     "validate": CommandPaths(("submission", "manifest"), ("json_out",)),
 }
 
