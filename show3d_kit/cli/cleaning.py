@@ -8,6 +8,8 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.cli.params import POSITIVE_INT
+
 COMMANDS: list[click.Command] = []
 
 _PATH = click.Path(path_type=Path)
@@ -170,7 +172,7 @@ def split_cmd(
 @click.argument("eval_", metavar="EVAL", type=_EXISTING)
 @click.option(
     "--stride",
-    type=int,
+    type=POSITIVE_INT,
     default=None,
     help="temporal window stride in 60 fps frames (default: the one recorded by split)",
 )

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.cli.params import MAX_SIDE_PX, POSITIVE_FLOAT, POSITIVE_INT
 from show3d_kit.constants import DEFAULT_VIEW_RULE, TEMPORAL_WINDOW, VIEW_RULES
 
 
@@ -24,6 +25,7 @@ from show3d_kit.constants import DEFAULT_VIEW_RULE, TEMPORAL_WINDOW, VIEW_RULES
 )
 @click.option(
     "--fps",
+    type=POSITIVE_FLOAT,
     default=10.0,
     show_default=True,
     help="Sampling rate for a recordings manifest: every (60/fps)-th frame.",
@@ -83,23 +85,32 @@ def ingest_cmd(
 )
 @click.option(
     "--window",
+    type=POSITIVE_INT,
     default=TEMPORAL_WINDOW,
     show_default=True,
     help="Frames per temporal window (target in the middle).",
 )
 @click.option(
     "--stride",
+    type=POSITIVE_INT,
     default=6,
     show_default=True,
     help="Frames of the 60 fps video between window frames.",
 )
 @click.option(
     "--max-side",
+    type=MAX_SIDE_PX,
     default=256,
     show_default=True,
     help="Longest side of stored frames in px (0: native size).",
 )
-@click.option("--workers", default=1, show_default=True, help="Recordings decoded in parallel.")
+@click.option(
+    "--workers",
+    type=POSITIVE_INT,
+    default=1,
+    show_default=True,
+    help="Recordings decoded in parallel.",
+)
 @click.option(
     "--shard",
     default="0/1",

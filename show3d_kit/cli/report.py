@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.cli.params import NON_NEGATIVE_INT
 from show3d_kit.errors import KitError
 from show3d_kit.report.inputs import parse_pred_option
 from show3d_kit.report.report import DEFAULT_FRAMES, DEFAULT_SEED, make_report
@@ -47,7 +48,7 @@ from show3d_kit.report.report import DEFAULT_FRAMES, DEFAULT_SEED, make_report
     "--frames",
     default=DEFAULT_FRAMES,
     show_default=True,
-    type=int,
+    type=NON_NEGATIVE_INT,
     help="Evaluation frames (both hands labelled) to draw overlays of, per variant.",
 )
 @click.option(

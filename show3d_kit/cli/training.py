@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.cli.params import NON_NEGATIVE_INT, POSITIVE_INT
 from show3d_kit.constants import ABLATION_VARIANTS
 from show3d_kit.errors import KitError
 
@@ -52,7 +53,10 @@ def _check_variant(variant: str) -> None:
     "--weights", type=_PATH, default=None, help="Initialise from a checkpoint of the same variant."
 )
 @click.option(
-    "--workers", type=int, default=None, help="DataLoader workers (overrides the config)."
+    "--workers",
+    type=NON_NEGATIVE_INT,
+    default=None,
+    help="DataLoader workers (overrides the config).",
 )
 @click.option(
     "--set",
@@ -115,8 +119,8 @@ def train_cmd(
     help="Folder of object experts: DIR/<alias>.pt or DIR/<alias>/checkpoint.pt.",
 )
 @click.option("--variant", default=None, help="Refuse a checkpoint of another variant.")
-@click.option("--batch-size", type=int, default=16, show_default=True)
-@click.option("--workers", type=int, default=0, show_default=True)
+@click.option("--batch-size", type=POSITIVE_INT, default=16, show_default=True)
+@click.option("--workers", type=NON_NEGATIVE_INT, default=0, show_default=True)
 @click.option(
     "--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True
 )
@@ -193,7 +197,10 @@ def predict_cmd(
     help="Only these variants (repeatable); default all five.",
 )
 @click.option(
-    "--workers", type=int, default=None, help="DataLoader workers (overrides the config)."
+    "--workers",
+    type=NON_NEGATIVE_INT,
+    default=None,
+    help="DataLoader workers (overrides the config).",
 )
 @click.option(
     "--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a train config key."
@@ -252,6 +259,7 @@ def train_all_cmd(
 )
 @click.option(
     "--min-targets",
+    type=POSITIVE_INT,
     default=40,
     show_default=True,
     help="With --all-objects: fewest training targets for an expert.",
@@ -283,7 +291,10 @@ def train_all_cmd(
     help="Train config [default: pipelines/train/finetune_smoke.toml].",
 )
 @click.option(
-    "--workers", type=int, default=None, help="DataLoader workers (overrides the config)."
+    "--workers",
+    type=NON_NEGATIVE_INT,
+    default=None,
+    help="DataLoader workers (overrides the config).",
 )
 @click.option("--set", "sets", multiple=True, help="Override a train config key (KEY=VALUE).")
 def finetune_cmd(

@@ -9,11 +9,11 @@ ResNet-50 ignores the decoder sizes). Units in names; ``input_size_px`` is
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from show3d_kit.config import load_config
+from show3d_kit.config import in_range, load_config
 from show3d_kit.constants import ABLATION_VARIANTS, OFFICIAL_BASELINE_DROPOUT, OFFICIAL_BASELINE_MLP
 from show3d_kit.errors import KitError
 
@@ -23,43 +23,45 @@ class ModelConfig:
     #: timm architecture, built with pretrained=False (e.g. "vit_base_patch16_dinov3", "resnet50").
     backbone: str
     #: (width, height) of the model input, pixels.
-    input_size_px: tuple[int, int]
+    input_size_px: tuple[int, int] = field(metadata=in_range(ge=1))
     #: The variant this file is for ("" = any); build_model refuses a mismatch.
     variant: str = ""
     #: Local backbone checkpoint (.safetensors / .pth / .pt); None: random initialisation.
     weights: str | None = None
     #: timm create_model overrides for tiny CPU architectures (None: the architecture's own).
-    backbone_embed_dim: int | None = None
-    backbone_depth: int | None = None
-    backbone_num_heads: int | None = None
+    backbone_embed_dim: int | None = field(default=None, metadata=in_range(ge=1))
+    backbone_depth: int | None = field(default=None, metadata=in_range(ge=1))
+    backbone_num_heads: int | None = field(default=None, metadata=in_range(ge=1))
     #: ViT patch size override (None: the architecture's 16); a smaller patch gives a
     #: tiny CPU input more tokens.
-    backbone_patch_size: int | None = None
+    backbone_patch_size: int | None = field(default=None, metadata=in_range(ge=1))
     #: Width of the tokens, decoder and heads.
-    embed_dim: int = 256
-    decoder_layers: int = 2
-    decoder_heads: int = 8
+    embed_dim: int = field(default=256, metadata=in_range(ge=4))
+    decoder_layers: int = field(default=2, metadata=in_range(ge=1))
+    decoder_heads: int = field(default=8, metadata=in_range(ge=1))
     #: Hand-aware temporal aggregation: summary queries per hand and layers.
-    temporal_queries_per_hand: int = 8
-    temporal_layers: int = 1
+    temporal_queries_per_hand: int = field(default=8, metadata=in_range(ge=1))
+    temporal_layers: int = field(default=1, metadata=in_range(ge=1))
     #: Hidden width of the small MLPs (heads, depth, confidence, phi, gate).
-    mlp_hidden: int = 256
-    dropout: float = 0.0
+    mlp_hidden: int = field(default=256, metadata=in_range(ge=1))
+    dropout: float = field(default=0.0, metadata=in_range(ge=0.0, lt=1.0))
     #: Initial depth of the joints and endpoints in front of the cameras (m).
-    depth_prior_m: float = 0.4
+    depth_prior_m: float = field(default=0.4, metadata=in_range(gt=0.0))
     #: Epipolar candidates: depths z0 * exp(linspace(-r, r, 32)).
-    epipolar_log_depth_half_range: float = 0.5
+    epipolar_log_depth_half_range: float = field(default=0.5, metadata=in_range(gt=0.0))
     #: Add batch["candidate_logits_aux"] (D4RT-style descriptor logits) to the surface logits.
     use_aux_candidate_logits: bool = False
     #: The official baseline's MLP and dropout (FORMAT.md "Reference numbers").
     official_mlp: tuple[int, ...] = OFFICIAL_BASELINE_MLP
-    official_dropout: float = OFFICIAL_BASELINE_DROPOUT
+    official_dropout: float = field(
+        default=OFFICIAL_BASELINE_DROPOUT, metadata=in_range(ge=0.0, lt=1.0)
+    )
     #: Loss weights (fields and joints in mm; see docs/models.md).
-    joint_loss_weight: float = 1.0
-    aux_field_loss_weight: float = 1.0
-    endpoint_loss_weight: float = 1.0
-    view_endpoint_loss_weight: float = 0.1
-    surface_loss_weight: float = 1.0
+    joint_loss_weight: float = field(default=1.0, metadata=in_range(ge=0.0))
+    aux_field_loss_weight: float = field(default=1.0, metadata=in_range(ge=0.0))
+    endpoint_loss_weight: float = field(default=1.0, metadata=in_range(ge=0.0))
+    view_endpoint_loss_weight: float = field(default=0.1, metadata=in_range(ge=0.0))
+    surface_loss_weight: float = field(default=1.0, metadata=in_range(ge=0.0))
 
     def __post_init__(self) -> None:
         if len(self.input_size_px) != 2 or min(self.input_size_px) <= 0:

@@ -10,11 +10,11 @@ accumulation (``global_batch = micro_batch * accumulation * world_size``).
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from show3d_kit.config import from_dict, load_config, to_dict
+from show3d_kit.config import from_dict, in_range, load_config, to_dict
 from show3d_kit.constants import PAPER_EPOCHS, PAPER_GLOBAL_BATCH, PAPER_LR_BACKBONE, PAPER_LR_HEAD
 from show3d_kit.errors import KitError
 
@@ -29,32 +29,33 @@ RESUME_FREE_KEYS = frozenset({"workers", "checkpoint_every_steps", "progress", "
 class TrainConfig:
     """Everything that decides a training run besides the model config and the data."""
 
-    epochs: int = PAPER_EPOCHS
-    global_batch: int = PAPER_GLOBAL_BATCH
-    micro_batch: int = PAPER_GLOBAL_BATCH
-    lr_backbone: float = PAPER_LR_BACKBONE
-    lr_head: float = PAPER_LR_HEAD
-    weight_decay: float = 0.05
+    epochs: int = field(default=PAPER_EPOCHS, metadata=in_range(ge=1))
+    global_batch: int = field(default=PAPER_GLOBAL_BATCH, metadata=in_range(ge=1))
+    micro_batch: int = field(default=PAPER_GLOBAL_BATCH, metadata=in_range(ge=1))
+    lr_backbone: float = field(default=PAPER_LR_BACKBONE, metadata=in_range(ge=0.0))
+    lr_head: float = field(default=PAPER_LR_HEAD, metadata=in_range(ge=0.0))
+    weight_decay: float = field(default=0.05, metadata=in_range(ge=0.0))
     #: "cosine": linear warm-up over ``warmup_steps`` then cosine decay to
     #: ``min_lr_fraction`` of the peak at the last step; "constant": warm-up then flat.
     schedule: str = "cosine"
-    warmup_steps: int = 0
-    min_lr_fraction: float = 0.0
-    grad_clip_norm: float = 1.0
+    warmup_steps: int = field(default=0, metadata=in_range(ge=0))
+    min_lr_fraction: float = field(default=0.0, metadata=in_range(ge=0.0, le=1.0))
+    #: Clip the gradient norm to this (0: no clipping).
+    grad_clip_norm: float = field(default=1.0, metadata=in_range(ge=0.0))
     #: Probability of the paired horizontal flip of a training sample (flip.py).
-    flip_probability: float = 0.5
+    flip_probability: float = field(default=0.5, metadata=in_range(ge=0.0, le=1.0))
     seed: int = 0
     #: Write RUN_DIR/checkpoint.pt every so many optimizer steps (and at the end).
-    checkpoint_every_steps: int = 200
+    checkpoint_every_steps: int = field(default=200, metadata=in_range(ge=1))
     #: DataLoader worker processes (0: load in the training process).
-    workers: int = 2
+    workers: int = field(default=2, metadata=in_range(ge=0))
     device: str = "auto"
     #: bf16 autocast where a GPU is used (never on the CPU).
     bf16: bool = True
     #: Whether DDP looks for parameters a variant leaves unused in a step.
     ddp_find_unused_parameters: bool = True
     #: Stop after this many optimizer steps (0: no limit); for tests and dry runs.
-    max_steps: int = 0
+    max_steps: int = field(default=0, metadata=in_range(ge=0))
     progress: bool = True
 
     def __post_init__(self) -> None:

@@ -6,7 +6,9 @@ mirror. Sizes are those of the written videos (the calibration is for them).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+from show3d_kit.config import in_range
 
 
 @dataclass(frozen=True)
@@ -14,57 +16,54 @@ class SynthConfig:
     """What to render and how messy to make it (see ``docs/synth.md``)."""
 
     # --- videos and cameras (FORMAT.md "On-disk layout", calibration) -----
-    width_px: int = 128
-    height_px: int = 160
+    width_px: int = field(default=128, metadata=in_range(ge=16))
+    height_px: int = field(default=160, metadata=in_range(ge=16))
     #: fx = fy = focal_ratio * width_px (1.0: about 53 deg wide, 64 deg high).
-    focal_ratio: float = 1.0
-    frames_per_recording: int = 240
+    focal_ratio: float = field(default=1.0, metadata=in_range(gt=0.0))
+    frames_per_recording: int = field(default=240, metadata=in_range(ge=1))
     #: Distance between the two cameras of the headset.
-    baseline_mm: float = 100.0
+    baseline_mm: float = field(default=100.0, metadata=in_range(gt=0.0))
     #: Each camera is turned outwards by this angle.
-    toe_out_deg: float = 4.0
+    toe_out_deg: float = field(default=4.0, metadata=in_range(gt=-90.0, lt=90.0))
     #: Surface samples per pixel of footprint at 300 mm (splat density).
-    samples_per_px: float = 1.0
+    samples_per_px: float = field(default=1.0, metadata=in_range(gt=0.0))
     #: Gaussian sensor noise, grey levels (independent per view).
-    noise_sigma: float = 2.0
-
+    noise_sigma: float = field(default=2.0, metadata=in_range(ge=0.0))
     # --- recordings --------------------------------------------------------
-    train_subjects: int = 3
-    train_recordings: int = 16
+    train_subjects: int = field(default=3, metadata=in_range(ge=1))
+    train_recordings: int = field(default=16, metadata=in_range(ge=1))
     #: Recordings of the one held-out test subject (0: no test subject).
-    test_recordings: int = 4
+    test_recordings: int = field(default=4, metadata=in_range(ge=0))
     objects: tuple[str, ...] = ("mug", "cansoup", "keyboard", "milk", "mustard", "dumbbell")
     actions: tuple[str, ...] = ("pick-up-put-down", "inspecting", "moving-around")
     #: The test manifest samples every ``test_stride``-th frame (12: 5 fps).
-    test_stride: int = 12
+    test_stride: int = field(default=12, metadata=in_range(ge=1))
     #: Per-subject hand scale is drawn in [1 - s, 1 + s].
-    hand_scale_spread: float = 0.08
-
+    hand_scale_spread: float = field(default=0.08, metadata=in_range(ge=0.0, lt=1.0))
     # --- messy parts of real data -----------------------------------------
     #: Mean number of runs per recording and view of ``is_synthesized`` poses.
-    synthesized_runs: float = 0.6
+    synthesized_runs: float = field(default=0.6, metadata=in_range(ge=0.0))
     #: Mean number of runs per recording without an object pose (no key).
-    object_missing_runs: float = 0.4
+    object_missing_runs: float = field(default=0.4, metadata=in_range(ge=0.0))
     #: Mean number of runs per recording with object confidence <= 0.5.
-    object_low_confidence_runs: float = 0.3
+    object_low_confidence_runs: float = field(default=0.3, metadata=in_range(ge=0.0))
     #: Mean number of runs per recording and hand without a hand key.
-    hand_missing_runs: float = 0.3
+    hand_missing_runs: float = field(default=0.3, metadata=in_range(ge=0.0))
     #: Mean number of runs per recording and hand with null landmarks.
-    hand_null_runs: float = 0.25
+    hand_null_runs: float = field(default=0.25, metadata=in_range(ge=0.0))
     #: Mean number of runs per recording and hand with confidence <= 0.5.
-    hand_low_confidence_runs: float = 0.3
+    hand_low_confidence_runs: float = field(default=0.3, metadata=in_range(ge=0.0))
     #: Longest messy run, frames.
-    max_run_frames: int = 10
+    max_run_frames: int = field(default=10, metadata=in_range(ge=1))
     #: Fraction of recordings whose object ``t`` is written as a 3x1 nested list.
-    t_column_fraction: float = 0.3
-
+    t_column_fraction: float = field(default=0.3, metadata=in_range(ge=0.0, le=1.0))
     # --- inconsistent annotations (the cleaning stage's ground truth) -----
     #: Fraction of the sampled (every ``test_stride``-th) target frames made inconsistent.
-    inconsistency_rate: float = 0.015
+    inconsistency_rate: float = field(default=0.015, metadata=in_range(ge=0.0, le=1.0))
     #: But at least this many of each kind.
-    inconsistencies_min_per_kind: int = 3
+    inconsistencies_min_per_kind: int = field(default=3, metadata=in_range(ge=0))
     #: Sampled frames kept clean on each side of an inconsistent frame.
-    inconsistency_margin_samples: int = 3
+    inconsistency_margin_samples: int = field(default=3, metadata=in_range(ge=0))
 
     def __post_init__(self) -> None:
         if self.width_px < 16 or self.height_px < 16:

@@ -1,0 +1,54 @@
+"""Click parameter types for numbers checked where they enter: one place for every command.
+
+Click refuses a value outside its range with one line naming the option and
+exit status 2, before the command runs.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import click
+
+
+class FiniteFloat(click.FloatRange):
+    """A float in a range that is also finite (``nan`` and ``inf`` pass a plain FloatRange)."""
+
+    name = "finite float"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        rv = super().convert(value, param, ctx)
+        if not math.isfinite(rv):
+            self.fail(f"{value!r} is not a finite number.", param, ctx)
+        return rv
+
+
+class ZeroOrAtLeast(click.ParamType):
+    """An integer that is 0 (meaning "off" or "native") or at least ``minimum``."""
+
+    name = "integer"
+
+    def __init__(self, minimum: int, zero_means: str):
+        self.minimum = minimum
+        self.zero_means = zero_means
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        rv = click.INT.convert(value, param, ctx)
+        if rv != 0 and rv < self.minimum:
+            self.fail(
+                f"{rv} is neither 0 ({self.zero_means}) nor at least {self.minimum}.", param, ctx
+            )
+        return rv
+
+
+#: 1, 2, 3, ... (batch sizes, window lengths, strides, processes).
+POSITIVE_INT = click.IntRange(min=1)
+#: 0, 1, 2, ... (DataLoader workers: 0 loads in the main process).
+NON_NEGATIVE_INT = click.IntRange(min=0)
+#: A finite number above 0 (rates such as --fps).
+POSITIVE_FLOAT = FiniteFloat(min=0.0, min_open=True)
+#: Smallest stored image side: one ViT patch (16 px); smaller stores hold no whole patch.
+MIN_STORE_SIDE_PX = 16
+#: --max-side of extract: 0 (native size) or at least one patch.
+MAX_SIDE_PX = ZeroOrAtLeast(MIN_STORE_SIDE_PX, "native size")
