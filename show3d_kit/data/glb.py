@@ -88,7 +88,7 @@ def read_glb(path: str | Path) -> Mesh:
         if chunk_type == _CHUNK_JSON:
             try:
                 doc = json.loads(body.decode("utf-8"))
-            except (UnicodeDecodeError, json.JSONDecodeError) as err:
+            except (ValueError, RecursionError) as err:  # not UTF-8, not JSON, too many digits
                 raise KitError(
                     f"corrupt GLB: JSON chunk does not parse ({err})", path=path
                 ) from None
@@ -102,6 +102,21 @@ def read_glb(path: str | Path) -> Mesh:
             raise KitError(
                 "unsupported GLB: node transforms are not applied by the label rule", path=path
             )
+    try:
+        verts, faces = _primitives(doc, binary, path)
+    except (KeyError, IndexError, TypeError, AttributeError, ValueError) as err:
+        # a JSON chunk of the wrong structure (e.g. a list where an object belongs)
+        raise KitError(f"corrupt GLB: malformed mesh description ({err!r})", path=path) from None
+    if not verts:
+        raise KitError("corrupt GLB: no primitive with vertices", path=path)
+    vertices = np.concatenate(verts)
+    if not np.isfinite(vertices).all():
+        raise KitError("corrupt GLB: non-finite vertex", path=path)
+    return Mesh(vertices_mm=vertices, faces=np.concatenate(faces))
+
+
+def _primitives(doc: dict, binary: bytes, path: Path) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Every primitive's vertices (mm) and triangles, the triangles offset into one vertex list."""
     verts: list[np.ndarray] = []
     faces: list[np.ndarray] = []
     base = 0
@@ -121,10 +136,7 @@ def read_glb(path: str | Path) -> Mesh:
             verts.append(v)
             faces.append(f + base)
             base += len(v)
-    vertices = np.concatenate(verts)
-    if not np.isfinite(vertices).all():
-        raise KitError("corrupt GLB: non-finite vertex", path=path)
-    return Mesh(vertices_mm=vertices, faces=np.concatenate(faces))
+    return verts, faces
 
 
 def write_glb(path: str | Path, vertices_mm: np.ndarray, faces: np.ndarray) -> None:

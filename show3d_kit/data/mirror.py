@@ -131,6 +131,8 @@ def load_json(path: Path, what: str) -> Any:
             f"{what} is not valid JSON (line {err.lineno}, column {err.colno}: {err.msg})",
             path=path,
         ) from None
+    except (ValueError, RecursionError) as err:  # an integer of too many digits, deep nesting
+        raise KitError(f"{what} is not valid JSON ({err})", path=path) from None
 
 
 def load_json_object(path: Path, what: str) -> dict[str, Any]:
@@ -142,22 +144,53 @@ def load_json_object(path: Path, what: str) -> dict[str, Any]:
 
 
 def _frame_key(key: str, path: Path) -> int:
-    try:
-        return int(key)
-    except (TypeError, ValueError):
-        raise KitError(f"frame key {key!r} is not a frame index", path=path) from None
+    """A frame key as the official reader looks it up: ``str(frame_index)``, nothing else."""
+    if not (isinstance(key, str) and key.isascii() and key.isdigit() and str(int(key)) == key):
+        raise KitError(
+            f"frame key {key!r} is not a frame index (digits, no sign or leading zero)", path=path
+        )
+    return int(key)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def _matrix(value: Any, shape: tuple[int, ...], path: Path, where: str) -> np.ndarray:
+    """A finite array of numbers of exactly ``shape`` (``t`` alone may also be given as 3x1)."""
     try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise KitError(
-            f"expected a numeric array of shape {shape}", path=path, where=where
-        ) from None
-    if arr.size != int(np.prod(shape)):
+        arr = np.asarray(value)
+    except (TypeError, ValueError):  # ragged
+        raise KitError(f"expected an array of shape {shape}", path=path, where=where) from None
+    if arr.dtype.kind not in "fiu":  # strings, booleans, null, numbers too large for a float
+        raise KitError(f"expected numbers in an array of shape {shape}", path=path, where=where)
+    if arr.shape != shape and not (shape == (3,) and arr.shape == (3, 1)):
         raise KitError(f"expected shape {shape}, got {arr.shape}", path=path, where=where)
+    arr = arr.astype(np.float64)
+    if not np.isfinite(arr).all():
+        raise KitError(f"array of shape {shape} holds a non-finite number", path=path, where=where)
     return arr.reshape(shape)
+
+
+def _number(doc: dict[str, Any], key: str, path: Path, *, positive: bool = False) -> float:
+    value = doc[key]
+    if not _is_number(value):
+        raise KitError(f"{key} is {value!r}, expected a number", path=path)
+    try:
+        number = float(value)
+    except OverflowError:
+        raise KitError(f"{key} is too large for a number", path=path) from None
+    if not np.isfinite(number) or (positive and number <= 0):
+        expected = "a finite number > 0" if positive else "a finite number"
+        raise KitError(f"{key} is {value!r}, expected {expected}", path=path)
+    return number
+
+
+def _size(doc: dict[str, Any], key: str, path: Path) -> int:
+    value = doc[key]
+    if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+        raise KitError(f"{key} is {value!r}, expected a positive integer (pixels)", path=path)
+    return value
 
 
 def read_calibration(path: Path) -> Calibration:
@@ -169,15 +202,13 @@ def read_calibration(path: Path) -> Calibration:
             f"DistortionModel is {model!r}, expected 'PinholePlane' (undistorted videos)", path=path
         )
     try:
-        intr = {k: float(doc[k]) for k in ("fx", "fy", "cx", "cy")}
-        width, height = int(doc["ImageSizeX"]), int(doc["ImageSizeY"])
+        intr = {
+            k: _number(doc, k, path, positive=k in ("fx", "fy")) for k in ("fx", "fy", "cx", "cy")
+        }
+        width, height = _size(doc, "ImageSizeX", path), _size(doc, "ImageSizeY", path)
         by_index = doc["T_WorldFromCamera_by_index"]
     except KeyError as err:
         raise KitError(f"camera calibration lacks key {err.args[0]!r}", path=path) from None
-    except (TypeError, ValueError) as err:
-        raise KitError(
-            f"camera calibration has a non-numeric intrinsic ({err})", path=path
-        ) from None
     if not isinstance(by_index, dict):
         raise KitError("T_WorldFromCamera_by_index is not an object", path=path)
     frames: dict[int, CameraFrame] = {}
@@ -203,19 +234,35 @@ def read_object_poses(path: Path) -> dict[int, ObjectPose]:
         if not isinstance(entry, dict):
             raise KitError("object pose entry is not an object", path=path, where=where)
         try:
-            conf = float(entry["confidence"])
+            conf = _confidence(entry["confidence"], path, where)
             R = _matrix(entry["R"], (3, 3), path, where)
             t = _matrix(entry["t"], (3,), path, where)
         except KeyError as err:
             raise KitError(
                 f"object pose lacks key {err.args[0]!r}", path=path, where=where
             ) from None
-        except (TypeError, ValueError):
-            raise KitError(
-                "object pose confidence is not a number", path=path, where=where
-            ) from None
         out[idx] = ObjectPose(conf, R, t)
     return out
+
+
+def _confidence(value: Any, path: Path, where: str) -> float:
+    if not _is_number(value) or not np.isfinite(float(value)):
+        raise KitError(f"confidence is {value!r}, expected a finite number", path=path, where=where)
+    return float(value)
+
+
+def _landmarks(value: Any, path: Path, where: str) -> np.ndarray | None:
+    """``landmarks_3d_mm`` as the official reader takes it: null and ``[]`` (no landmarks) give
+    None, the hand then has no target; anything else must be (21, 3), never transposed."""
+    if value is None:
+        return None
+    try:
+        empty = isinstance(value, list) and np.asarray(value, dtype=object).size == 0
+    except ValueError:  # ragged: not empty
+        empty = False
+    if empty:
+        return None
+    return _matrix(value, (NUM_JOINTS, 3), path, where)
 
 
 def read_hand_poses(path: Path) -> dict[int, HandFrame]:
@@ -234,12 +281,10 @@ def read_hand_poses(path: Path) -> dict[int, HandFrame]:
             if item is None:
                 continue
             hwhere = f"{where}, hand {HAND_POSE_KEYS[hand]}"
-            try:
-                conf = float(item["confidence"])
-            except (KeyError, TypeError, ValueError):
-                raise KitError("hand lacks a numeric confidence", path=path, where=hwhere) from None
-            lm = item.get("landmarks_3d_mm")
-            landmarks = None if lm is None else _matrix(lm, (NUM_JOINTS, 3), path, hwhere)
+            if not isinstance(item, dict) or "confidence" not in item:
+                raise KitError("hand lacks a numeric confidence", path=path, where=hwhere)
+            conf = _confidence(item["confidence"], path, hwhere)
+            landmarks = _landmarks(item.get("landmarks_3d_mm"), path, hwhere)
             frame[hand] = HandPose(conf, landmarks)
         out[idx] = frame
     return out

@@ -63,15 +63,23 @@ def read_official_manifest(path: str | Path) -> OfficialManifest:
     frames: list[FrameRef] = []
     kind: str | None = None
     seen: set[str] = set()
-    with open(path, encoding="utf-8") as f:
-        for lineno, line in enumerate(f, 1):
+    with open(path, "rb") as f:
+        for lineno, raw in enumerate(f, 1):
+            where = f"line {lineno}"
+            try:
+                line = raw.decode("utf-8")
+            except UnicodeDecodeError as err:
+                raise KitError(
+                    f"not UTF-8 text (byte {err.start})", path=path, where=where
+                ) from None
             if not line.strip():
                 continue
-            where = f"line {lineno}"
             try:
                 row = json.loads(line)
             except json.JSONDecodeError as err:
                 raise KitError(f"not valid JSON ({err.msg})", path=path, where=where) from None
+            except ValueError as err:  # e.g. an integer of more digits than Python parses
+                raise KitError(f"not valid JSON ({err})", path=path, where=where) from None
             if not isinstance(row, dict):
                 raise KitError("expected a JSON object", path=path, where=where)
             keys = set(row)

@@ -30,6 +30,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -207,7 +208,14 @@ def read_predictions(path: str | Path) -> Predictions:
     try:
         with np.load(path, allow_pickle=False) as npz:
             data = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
+    except (
+        OSError,
+        ValueError,
+        zipfile.BadZipFile,
+        zlib.error,
+        NotImplementedError,
+        EOFError,
+    ) as err:
         raise KitError(f"not a readable prediction .npz ({err})", path=path) from None
     required = ["format", "sample_ids", "metadata"] + [
         k for h in HANDS for k in (field_key(h), mask_key(h))

@@ -16,6 +16,7 @@ byte limit. A zip is refused, with one line naming it, when
 from __future__ import annotations
 
 import zipfile
+import zlib
 from pathlib import Path, PurePosixPath
 
 from show3d_kit.constants import SUBMISSION_MEMBER
@@ -114,6 +115,14 @@ def read_submission_member(
                             path=path,
                             where=where,
                         )
-        except (zipfile.BadZipFile, OSError, EOFError, ValueError) as err:  # CRC errors, truncation
+        except (
+            zipfile.BadZipFile,
+            zlib.error,
+            NotImplementedError,
+            OSError,
+            EOFError,
+            ValueError,
+        ) as err:
+            # CRC errors, truncation, a corrupt deflate stream, an unsupported compression
             raise KitError(f"cannot read member ({err})", path=path, where=where) from None
         return b"".join(chunks)
