@@ -429,6 +429,11 @@ CLI_CASES: list[tuple[str, Callable[[dict[str, Path]], list[object]], str]] = [
         "same file as the input --manifest",
     ),
     (
+        "evaluate-labels-not-utf8",
+        lambda k: ["evaluate", k["files"] / "plain.npz", "--labels", k["files"] / "latin1.jsonl"],
+        "latin1.jsonl: line 1",
+    ),
+    (
         "evaluate-deflate-zip",
         lambda k: [
             "evaluate",
@@ -612,7 +617,19 @@ def _set_calibration(key: str, text: str) -> Callable[[Path], None]:
     return damage
 
 
+def _synthesized_as_text(root: Path) -> None:
+    def change(doc: dict) -> None:
+        next(iter(doc["T_WorldFromCamera_by_index"].values()))["is_synthesized"] = "false"
+
+    _edit_json(_calibration(root), change)
+
+
 MIRROR_CASES: list[tuple[str, Callable[[Path], None], str]] = [
+    (
+        "synthesized-as-text",
+        _synthesized_as_text,
+        "is_synthesized is 'false', expected true or false",
+    ),
     (
         "landmarks-3x21",
         lambda r: _edit_json(_hand_pose(r), _transpose_landmarks),

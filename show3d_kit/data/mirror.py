@@ -218,9 +218,13 @@ def read_calibration(path: Path) -> Calibration:
         if not isinstance(entry, dict) or "T_WorldFromCamera" not in entry:
             raise KitError("entry lacks T_WorldFromCamera", path=path, where=where)
         T = _matrix(entry["T_WorldFromCamera"], (4, 4), path, where)
-        frames[idx] = CameraFrame(
-            T_world_from_cam_mm=T, is_synthesized=bool(entry.get("is_synthesized", False))
-        )
+        synthesized = entry.get("is_synthesized", False)
+        if not isinstance(synthesized, bool):
+            # the official reader takes bool(value): "false" would be true there
+            raise KitError(
+                f"is_synthesized is {synthesized!r}, expected true or false", path=path, where=where
+            )
+        frames[idx] = CameraFrame(T_world_from_cam_mm=T, is_synthesized=synthesized)
     return Calibration(intr["fx"], intr["fy"], intr["cx"], intr["cy"], width, height, frames)
 
 

@@ -251,7 +251,10 @@ def parse_rows(data: bytes, path: str | Path) -> Rows:
     sid_col = table.column("sample_id")
     if sid_col.null_count:
         raise _first_problem(data, path, "a row has no sample_id")
-    ids = np.asarray(sid_col.to_pylist(), dtype=str)
+    try:
+        ids = np.asarray(sid_col.to_pylist(), dtype=str)
+    except UnicodeDecodeError:  # pyarrow leaves strings undecoded until here
+        raise _first_problem(data, path, "is not UTF-8 text") from None
     fields: dict[str, np.ndarray] = {}
     present: dict[str, np.ndarray] = {}
     for hand in HANDS:
