@@ -86,6 +86,8 @@ class CommandPaths:
     replaced_folders: tuple[str, ...] = ()
     #: More output files implied by the parameters (e.g. NAME.json beside NAME.zip).
     derived: Derive | None = field(default=None)
+    #: More inputs implied by the parameters (e.g. the paths of report's --pred NAME=PATH).
+    derived_inputs: Derive | None = field(default=None)
 
 
 def _in_folder(param: str, label: str, *names: str) -> Derive:
@@ -99,6 +101,15 @@ def _in_folder(param: str, label: str, *names: str) -> Derive:
 def _package_report(params: Mapping[str, Any]) -> list[tuple[str, Path]]:
     out = params.get("out")
     return [] if out is None else [("the report of --out", Path(out).with_suffix(".json"))]
+
+
+def _named_preds(params: Mapping[str, Any]) -> list[tuple[str, Path]]:
+    out = []
+    for text in params.get("preds") or ():
+        name, sep, path = str(text).partition("=")
+        if sep and path:
+            out.append((f"--pred {name}", Path(path)))
+    return out
 
 
 COMMAND_PATHS: dict[str, CommandPaths] = {
@@ -119,7 +130,12 @@ COMMAND_PATHS: dict[str, CommandPaths] = {
     "labels": CommandPaths(("manifest",), ("out",)),
     "package": CommandPaths(("predictions", "manifest"), ("out",), derived=_package_report),
     "predict": CommandPaths(("checkpoint", "manifest", "store", "experts"), ("out",)),
-    "report": CommandPaths(("results_dir", "eval_manifest", "store"), (), ("out_dir",)),
+    "report": CommandPaths(
+        ("results_dir", "eval_manifest", "store"),
+        (),
+        ("out_dir",),
+        derived_inputs=_named_preds,
+    ),
     "split": CommandPaths(
         ("clean", "config_path"),
         derived=_in_folder(
@@ -163,9 +179,9 @@ def check_command_paths(cmd: click.Command, params: Mapping[str, Any]) -> None:
     if spec is None:
         return
     outputs = _named(cmd, params, spec.outputs) + (spec.derived(params) if spec.derived else [])
-    check_distinct(
-        _named(cmd, params, spec.inputs), outputs, _named(cmd, params, spec.replaced_folders)
-    )
+    inputs = _named(cmd, params, spec.inputs)
+    inputs += spec.derived_inputs(params) if spec.derived_inputs else []
+    check_distinct(inputs, outputs, _named(cmd, params, spec.replaced_folders))
 
 
 def guard_paths(cmd: click.Command) -> click.Command:

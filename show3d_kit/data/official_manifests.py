@@ -110,7 +110,7 @@ def read_official_manifest(path: str | Path) -> OfficialManifest:
             recordings.setdefault((subject, scene), RecordingRef(subject, scene, alias))
             if line_kind == "frames":
                 fi = row["frame_index"]
-                if not isinstance(fi, int) or isinstance(fi, bool) or fi < 0:
+                if not isinstance(fi, int) or isinstance(fi, bool) or not 0 <= fi < 2**63:
                     raise KitError(
                         f"frame_index {fi!r} is not a non-negative integer", path=path, where=where
                     )

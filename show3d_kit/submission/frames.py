@@ -55,8 +55,14 @@ def _read_test_jsonl(path: Path) -> FrameList:
                     path=path,
                     where=f"line {lineno}",
                 )
-            sid = obj["sample_id"]
-            expect = make_sample_id(obj["subject_id"], obj["scene_id"], obj["frame_index"])
+            sid, fi = obj["sample_id"], obj["frame_index"]
+            if isinstance(fi, bool) or not isinstance(fi, int) or not 0 <= fi < 2**63:
+                raise KitError(
+                    f"frame_index {fi!r} is not a non-negative integer",
+                    path=path,
+                    where=f"line {lineno}",
+                )
+            expect = make_sample_id(obj["subject_id"], obj["scene_id"], fi)
             if sid != expect:
                 raise KitError(
                     f"sample_id {sid!r} does not match its subject, scene and frame ({expect!r})",

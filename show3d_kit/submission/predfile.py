@@ -227,7 +227,13 @@ def read_predictions(path: str | Path) -> Predictions:
         )
     if str(data["format"]) != FORMAT_NAME:
         raise KitError(f"format is {str(data['format'])!r}, expected {FORMAT_NAME!r}", path=path)
-    version = int(data.get("format_version", np.asarray(FORMAT_VERSION)))
+    raw_version = np.asarray(data.get("format_version", np.asarray(FORMAT_VERSION)))
+    if raw_version.shape != () or raw_version.dtype.kind not in "iu":
+        raise KitError(
+            f"format_version is {raw_version.tolist()!r} ({raw_version.dtype}), expected an integer",
+            path=path,
+        )
+    version = int(raw_version)
     if version != FORMAT_VERSION:
         raise KitError(
             f"format_version {version} is not supported (expected {FORMAT_VERSION})", path=path

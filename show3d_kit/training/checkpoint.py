@@ -74,7 +74,23 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         ) from None
     if not isinstance(payload, dict) or payload.get("format") != "show3d-kit-checkpoint":
         raise KitError("not a show3d-kit checkpoint (no format tag)", path=path)
+    for key, kind in _CONTENT.items():
+        if not isinstance(payload.get(key), kind):
+            raise KitError(
+                f"checkpoint without its content: {key!r} missing or not of type {kind.__name__}",
+                path=path,
+            )
     return payload
+
+
+#: What every checkpoint the kit writes holds (a file with the tag but not these is refused).
+_CONTENT: dict[str, type] = {
+    "variant": str,
+    "step": int,
+    "model": dict,
+    "model_config": dict,
+    "train_config": dict,
+}
 
 
 def check_variant(payload: dict[str, Any], variant: str, path: str | Path) -> None:
