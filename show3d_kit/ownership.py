@@ -118,8 +118,8 @@ def refuse_foreign_file(path: str | Path) -> None:
         raise KitError("is a folder, expected a file path", path=path)
     if path.exists() and not is_kit_file(path):
         raise KitError(
-            "exists and was not written by show3d-kit; refusing to overwrite it "
-            "(remove it yourself or choose another path)",
+            "exists and was not written by show3d-kit (it carries no mark of the kit's); "
+            "refusing to overwrite it: remove it yourself or choose another path",
             path=path,
         )
 
@@ -137,6 +137,9 @@ def _check_folder(folder: Path, command: str, accept: Collection[str]) -> dict[s
         raise KitError("is a file, expected a folder", path=folder)
     doc = read_marker(folder)
     if doc is None:
+        inside = _marked_folder(folder)
+        if inside is not None:  # a folder inside one of the kit's (e.g. a store's recording)
+            return {**inside[1], "command": command}
         if not any(folder.iterdir()):
             return None
         raise KitError(

@@ -20,6 +20,7 @@ from typing import Any
 import click
 
 from show3d_kit.errors import KitError
+from show3d_kit.ownership import check_replaceable_folder, refuse_foreign_file
 
 #: A label (the option as the user typed it) and a path.
 Named = tuple[str, Path]
@@ -82,8 +83,12 @@ class CommandPaths:
     """Which parameters of one command are read and which are written."""
 
     inputs: tuple[str, ...]
+    #: Output files.
     outputs: tuple[str, ...] = ()
+    #: Output folders replaced whole (no input may lie inside).
     replaced_folders: tuple[str, ...] = ()
+    #: Output folders written into, file by file.
+    folders: tuple[str, ...] = ()
     #: More output files implied by the parameters (e.g. NAME.json beside NAME.zip).
     derived: Derive | None = field(default=None)
     #: More inputs implied by the parameters (e.g. the paths of report's --pred NAME=PATH).
@@ -120,10 +125,10 @@ COMMAND_PATHS: dict[str, CommandPaths] = {
     "clean-score": CommandPaths(("rejected_path", "truth_path", "raw_path"), ("json_path",)),
     "ensemble": CommandPaths(("inputs",), ("out",)),
     "evaluate": CommandPaths(("pred", "labels", "manifest"), ("json_out",)),
-    "extract": CommandPaths(("manifest", "root"), ("store",)),
+    "extract": CommandPaths(("manifest", "root"), folders=("store",)),
     "finetune": CommandPaths(
         ("base", "train_manifest", "store", "config_path"),
-        ("out",),
+        folders=("out",),
         derived=_in_folder("out", "--out", "checkpoint.pt", "run.json", "log.jsonl"),
     ),
     "ingest": CommandPaths(("root", "manifest", "meshes_dir"), ("out",)),
@@ -145,11 +150,11 @@ COMMAND_PATHS: dict[str, CommandPaths] = {
     "synth": CommandPaths(("config_path", "meshes_dir"), (), ("out_dir",)),
     "train": CommandPaths(
         ("config_path", "model_config", "train_manifest", "store", "weights"),
-        ("out",),
+        folders=("out",),
         derived=_in_folder("out", "--out", "checkpoint.pt", "run.json", "log.jsonl"),
     ),
     "train-all": CommandPaths(
-        ("train_manifest", "eval_manifest", "store", "config_path"), ("out",)
+        ("train_manifest", "eval_manifest", "store", "config_path"), folders=("out",)
     ),
     "validate": CommandPaths(("submission", "manifest"), ("json_out",)),
 }
@@ -178,10 +183,20 @@ def check_command_paths(cmd: click.Command, params: Mapping[str, Any]) -> None:
     spec = COMMAND_PATHS.get(cmd.name or "")
     if spec is None:
         return
-    outputs = _named(cmd, params, spec.outputs) + (spec.derived(params) if spec.derived else [])
+    files = _named(cmd, params, spec.outputs) + (spec.derived(params) if spec.derived else [])
+    folders = _named(cmd, params, spec.folders)
+    replaced = _named(cmd, params, spec.replaced_folders)
     inputs = _named(cmd, params, spec.inputs)
     inputs += spec.derived_inputs(params) if spec.derived_inputs else []
-    check_distinct(inputs, outputs, _named(cmd, params, spec.replaced_folders))
+    check_distinct(inputs, files + folders, replaced)
+    # what atomic.py would refuse at the end, refused before the work
+    for _, path in files:
+        refuse_foreign_file(path)
+    for _, path in folders:
+        if path.exists() and not path.is_dir():
+            raise KitError("is a file, expected a folder", path=path)
+    for _, path in replaced:
+        check_replaceable_folder(path, cmd.name or "")
 
 
 def guard_paths(cmd: click.Command) -> click.Command:

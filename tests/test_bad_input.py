@@ -115,6 +115,14 @@ CASES: list[tuple[str, str, str]] = [
         "the input --pred mine",
     ),
     ("synth-force-on-mirror", "synth --out {mirror} --force", "not an output of show3d-kit"),
+    ("synth-out-is-a-file", "synth --out {files}/not_a_folder", "is a file, expected a folder"),
+    ("extract-out-is-a-file", "extract --manifest {raw} --out {files}/not_a_folder", "is a file"),
+    ("train-out-is-a-file", TRAIN + " --out {files}/not_a_folder" + SMALL_BATCH, "is a file"),
+    (
+        "evaluate-json-is-a-folder",
+        "evaluate {files}/plain.npz --labels {files}/predictions.jsonl --json {files}/a_folder",
+        "a_folder: is a folder, expected a file path",
+    ),
 ]
 
 

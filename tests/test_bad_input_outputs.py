@@ -118,6 +118,25 @@ def test_atomic_dir_replaces_only_its_own_commands_output(tmp_path: Path) -> Non
     assert (rep / "my_notes.txt").read_text() == "mine"
 
 
+def test_a_folder_inside_a_kit_folder_is_replaced_only_without_foreign_files(
+    tmp_path: Path,
+) -> None:
+    store = claim_folder(tmp_path / "store", "extract")
+    rec = store / "SUB" / "scene"
+    with atomic_dir(rec) as tmp:
+        (tmp / "headset0.npy").write_bytes(b"1")
+    with atomic_dir(rec) as tmp:  # e.g. a re-extraction swapped in
+        (tmp / "headset0.npy").write_bytes(b"2")
+    assert (rec / "headset0.npy").read_bytes() == b"2"
+    legacy = store / "SUB" / "legacy"
+    legacy.mkdir()
+    (legacy / "frames.json").write_text("[]")  # no mark: not replaced
+    with pytest.raises(KitError, match="'frames.json' that show3d-kit did not write"):
+        with atomic_dir(legacy):
+            pass
+    assert (legacy / "frames.json").read_text() == "[]"
+
+
 def test_claim_folder_refuses_a_users_folder(tmp_path: Path) -> None:
     user = tmp_path / "user"
     user.mkdir()
@@ -226,7 +245,7 @@ def test_every_command_with_an_output_is_in_the_table() -> None:
         spec = COMMAND_PATHS.get(name)
         if spec is not None:
             known = {p.name for p in cmd.params}
-            for param in (*spec.inputs, *spec.outputs, *spec.replaced_folders):
+            for param in (*spec.inputs, *spec.outputs, *spec.replaced_folders, *spec.folders):
                 assert param in known, (name, param)
 
 

@@ -157,15 +157,17 @@ def test_package_refuses_bad_input(tmp_path: Path) -> None:
     # existing output refused unless --force
     _preds(tmp_path / "good.npz", ids)
     out.write_bytes(b"old")
-    r = run(tmp_path / "good.npz")
-    assert r.exit_code != 0 and "already exists" in r.output and "--force" in r.output
-    assert out.read_bytes() == b"old"
-    # --force replaces only the kit's own outputs, never a file it did not write
-    r = run(tmp_path / "good.npz", "--force")
-    assert r.exit_code == 2 and "not written by show3d-kit" in r.output
-    assert out.read_bytes() == b"old"
+    # a file the kit did not write is never replaced, --force or not
+    for extra in ((), ("--force",)):
+        r = run(tmp_path / "good.npz", *extra)
+        assert r.exit_code == 2 and "not written by show3d-kit" in r.output
+        assert out.read_bytes() == b"old"
     out.unlink()
     assert run(tmp_path / "good.npz").exit_code == 0
+    first = out.read_bytes()
+    r = run(tmp_path / "good.npz")
+    assert r.exit_code != 0 and "already exists" in r.output and "--force" in r.output
+    assert out.read_bytes() == first
     r = run(tmp_path / "good.npz", "--force")
     assert r.exit_code == 0, r.output
     assert zipfile.is_zipfile(out)
