@@ -200,7 +200,10 @@ def test_validate_refuses_what_the_official_reader_refuses(tmp_path: Path) -> No
                 if s.strip():
                     json.loads(s.strip())
         code, out = _validate(tmp_path, text, ids)
-        assert code == 1 and "INVALID" in out and needles[name] in out, (name, out)  # a check that ran and failed
+        assert code == 1 and "INVALID" in out and needles[name] in out, (
+            name,
+            out,
+        )  # a check that ran and failed
 
 
 @pytest.mark.parametrize(

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.cli.params import POSITIVE_INT
 from show3d_kit.exit_codes import CHECK_FAILED
 
 COMMANDS: list[click.Command] = []
@@ -200,7 +201,7 @@ def split_cmd(
 @click.argument("eval_", metavar="EVAL", type=_EXISTING)
 @click.option(
     "--stride",
-    type=int,
+    type=POSITIVE_INT,
     default=None,
     help="temporal window stride in 60 fps frames (default: the one recorded by split)",
 )

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.cli.params import MAX_SIDE_PX, POSITIVE_FLOAT, POSITIVE_INT
 from show3d_kit.constants import (
     DEFAULT_VIEW_RULE,
     STORE_FORMATS,
@@ -30,6 +31,7 @@ from show3d_kit.constants import (
 )
 @click.option(
     "--fps",
+    type=POSITIVE_FLOAT,
     default=10.0,
     show_default=True,
     help="Sampling rate for a recordings manifest: every (60/fps)-th frame.",
@@ -89,18 +91,21 @@ def ingest_cmd(
 )
 @click.option(
     "--window",
+    type=POSITIVE_INT,
     default=TEMPORAL_WINDOW,
     show_default=True,
     help="Frames per temporal window (target in the middle).",
 )
 @click.option(
     "--stride",
+    type=POSITIVE_INT,
     default=WINDOW_STRIDE_FRAMES,
     show_default=True,
     help="Frames of the 60 fps video between window frames.",
 )
 @click.option(
     "--max-side",
+    type=MAX_SIDE_PX,
     default=256,
     show_default=True,
     help="Longest side of stored frames in px (0: native size). Full scale (512x512 input): 640.",
@@ -113,7 +118,13 @@ def ingest_cmd(
     show_default=True,
     help="npy: plain uint8, memory-mapped; png: lossless compact; jpeg: visually lossless compact (q95).",
 )
-@click.option("--workers", default=1, show_default=True, help="Recordings decoded in parallel.")
+@click.option(
+    "--workers",
+    type=POSITIVE_INT,
+    default=1,
+    show_default=True,
+    help="Recordings decoded in parallel.",
+)
 @click.option(
     "--shard",
     default="0/1",

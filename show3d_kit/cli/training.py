@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from show3d_kit.cli.models import weights_flags, with_weights_flags
+from show3d_kit.cli.params import NON_NEGATIVE_INT, POSITIVE_INT
 from show3d_kit.models.registry import VARIANTS, variant_choice
 
 _PATH = click.Path(path_type=Path)
@@ -48,7 +49,10 @@ _PATH = click.Path(path_type=Path)
     "--weights", type=_PATH, default=None, help="Initialise from a checkpoint of the same variant."
 )
 @click.option(
-    "--workers", type=int, default=None, help="DataLoader workers (overrides the config)."
+    "--workers",
+    type=NON_NEGATIVE_INT,
+    default=None,
+    help="DataLoader workers (overrides the config).",
 )
 @click.option(
     "--set",
@@ -123,8 +127,8 @@ def train_cmd(
     is_flag=True,
     help="Predict with a checkpoint of an unfinished run (refused by default).",
 )
-@click.option("--batch-size", type=int, default=16, show_default=True)
-@click.option("--workers", type=int, default=0, show_default=True)
+@click.option("--batch-size", type=POSITIVE_INT, default=16, show_default=True)
+@click.option("--workers", type=NON_NEGATIVE_INT, default=0, show_default=True)
 @click.option(
     "--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True
 )
@@ -202,7 +206,10 @@ def predict_cmd(
     help="Only these variants (repeatable); default all five.",
 )
 @click.option(
-    "--workers", type=int, default=None, help="DataLoader workers (overrides the config)."
+    "--workers",
+    type=NON_NEGATIVE_INT,
+    default=None,
+    help="DataLoader workers (overrides the config).",
 )
 @click.option(
     "--set",

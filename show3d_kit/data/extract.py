@@ -46,6 +46,7 @@ from show3d_kit.data.frame_store import (
 from show3d_kit.data.mirror import RecordingPaths, read_calibration
 from show3d_kit.data.schema import read_manifest
 from show3d_kit.errors import KitError
+from show3d_kit.ownership import claim_folder
 from show3d_kit.progress import progress_bar
 
 DEFAULT_MAX_SIDE = 256
@@ -256,7 +257,7 @@ def _open_store(store: Path, meta: StoreMeta) -> None:
                 path=store,
             )
     else:
-        store.mkdir(parents=True, exist_ok=True)
+        claim_folder(store, "extract")  # never a folder the kit did not make
         write_text_atomic(store / STORE_META, json.dumps(asdict(meta), indent=1))
 
 

@@ -32,6 +32,7 @@ from typing import Any
 from show3d_kit import __version__
 from show3d_kit.constants import HANDS, SUBMISSION_MEMBER
 from show3d_kit.errors import KitError
+from show3d_kit.ownership import refuse_foreign_file
 from show3d_kit.provenance import file_sha256, git_commit
 from show3d_kit.submission.file_unit import recover, write_unit
 from show3d_kit.submission.frames import read_frame_list
@@ -83,10 +84,10 @@ def package(
     report_path = report_path_of(out_path)
     for note in recover([out_path, report_path]):
         log.warning("package: %s", note)
-    if not force:
-        for p in (out_path, report_path):
-            if p.exists():
-                raise KitError("already exists; pass --force to replace it", path=p)
+    for p in (out_path, report_path):
+        if p.exists() and not force:
+            raise KitError("already exists; pass --force to replace it", path=p)
+        refuse_foreign_file(p)  # --force replaces only the kit's own outputs
     preds = read_any_predictions(predictions)
     frames = read_frame_list(manifest)
     if not (index_of(frames.sample_ids, preds.sample_ids) >= 0).any():

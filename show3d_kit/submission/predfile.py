@@ -30,6 +30,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -231,7 +232,14 @@ def read_predictions(path: str | Path) -> Predictions:
     try:
         with np.load(path, allow_pickle=False) as npz:
             data = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
+    except (
+        OSError,
+        ValueError,
+        zipfile.BadZipFile,
+        zlib.error,
+        NotImplementedError,
+        EOFError,
+    ) as err:
         raise KitError(f"not a readable prediction .npz ({err})", path=path) from None
     required = ["format", "sample_ids", "metadata"] + [
         k for h in HANDS for k in (field_key(h), mask_key(h))
@@ -243,7 +251,13 @@ def read_predictions(path: str | Path) -> Predictions:
         )
     if str(data["format"]) != FORMAT_NAME:
         raise KitError(f"format is {str(data['format'])!r}, expected {FORMAT_NAME!r}", path=path)
-    version = int(data.get("format_version", np.asarray(FORMAT_VERSION)))
+    raw_version = np.asarray(data.get("format_version", np.asarray(FORMAT_VERSION)))
+    if raw_version.shape != () or raw_version.dtype.kind not in "iu":
+        raise KitError(
+            f"format_version is {raw_version.tolist()!r} ({raw_version.dtype}), expected an integer",
+            path=path,
+        )
+    version = int(raw_version)
     if version != FORMAT_VERSION:
         raise KitError(
             f"format_version {version} is not supported (expected {FORMAT_VERSION})", path=path
