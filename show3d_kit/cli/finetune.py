@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.cli.params import NON_NEGATIVE_INT, POSITIVE_INT
 from show3d_kit.errors import KitError
 
 
@@ -25,6 +26,7 @@ from show3d_kit.errors import KitError
 )
 @click.option(
     "--min-targets",
+    type=POSITIVE_INT,
     default=40,
     show_default=True,
     help="With --all-objects: fewest training targets for an expert.",
@@ -63,7 +65,10 @@ from show3d_kit.errors import KitError
     help="Picks the fine-tuning settings pipelines/train/finetune_<SCALE>.toml.",
 )
 @click.option(
-    "--workers", type=int, default=None, help="DataLoader workers (overrides the config)."
+    "--workers",
+    type=NON_NEGATIVE_INT,
+    default=None,
+    help="DataLoader workers (overrides the config).",
 )
 @click.option(
     "--set",

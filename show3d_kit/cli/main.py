@@ -22,6 +22,7 @@ import click
 
 import show3d_kit
 from show3d_kit.errors import KitError
+from show3d_kit.paths import guard_paths
 
 AREAS = (
     "data",
@@ -110,7 +111,7 @@ def cli(verbose: int, quiet: int) -> None:
 
 for _area in AREAS:
     for _cmd in importlib.import_module(f"show3d_kit.cli.{_area}").COMMANDS:
-        cli.add_command(_cmd)
+        cli.add_command(guard_paths(_cmd))  # inputs and outputs never alias
 
 
 def main() -> None:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.cli.params import NON_NEGATIVE_INT
 from show3d_kit.errors import KitError
 from show3d_kit.report.defaults import DEFAULT_FRAMES, DEFAULT_SEED
 
@@ -46,7 +47,7 @@ from show3d_kit.report.defaults import DEFAULT_FRAMES, DEFAULT_SEED
     "--frames",
     default=DEFAULT_FRAMES,
     show_default=True,
-    type=int,
+    type=NON_NEGATIVE_INT,
     help="Evaluation frames (both hands labelled) to draw overlays of, per variant.",
 )
 @click.option(

@@ -28,6 +28,8 @@ import signal
 from collections.abc import Iterator
 from pathlib import Path
 
+from show3d_kit.ownership import mark_file
+
 TMP_TAG = ".show3d-tmp"
 PENDING_TAG = ".show3d-pending"
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -155,6 +157,7 @@ def write_unit(files: dict[Path, bytes]) -> None:
                 target.parent.mkdir(parents=True, exist_ok=True)
                 tmps[target] = temp_path(target)
                 _write_new(tmps[target], data)
+                mark_file(tmps[target], "package")  # the kit's own: a later --force may replace it
             _after_temps_written()
             _commit(files, tmps)
     except BaseException as err:

@@ -24,6 +24,7 @@ from typing import Any
 from show3d_kit.constants import HANDS
 from show3d_kit.data.schema import label_column, read_manifest, write_manifest
 from show3d_kit.errors import KitError
+from show3d_kit.ownership import claim_folder
 from show3d_kit.provenance import file_sha256
 from show3d_kit.training import checkpoint as ckpt
 from show3d_kit.training.factory import PIPELINES_DIR, default_model_config_path
@@ -79,6 +80,7 @@ def finetune(
             f"no training rows of object {object_alias!r} (objects: {known})", path=train_manifest
         )
     out = Path(out)
+    claim_folder(out, "finetune", accept=("train",))  # never a folder the kit did not make
     manifest = _object_manifest(subset, df, train_manifest, object_alias, out, force)
     return train(
         variant,
@@ -113,6 +115,7 @@ def finetune_all(
 ) -> dict[str, Path]:
     """One expert per object with at least ``min_targets`` targets: ``out/<alias>/checkpoint.pt``."""
     experts: dict[str, Path] = {}
+    claim_folder(out, "finetune")  # never a folder the kit did not make
     for alias, n in sorted(object_targets(train_manifest).items()):
         if n < min_targets:
             continue

@@ -28,6 +28,7 @@ import torch
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.config import to_dict
 from show3d_kit.errors import KitError
+from show3d_kit.ownership import claim_folder
 from show3d_kit.provenance import file_sha256, git_commit
 from show3d_kit.training import checkpoint as ckpt
 from show3d_kit.training.config import TrainConfig, load_train_config
@@ -239,7 +240,7 @@ def _start_record(run: Run, n: int, resumed: bool) -> None:
         "schedule": req.config.schedule,
     }
     if world.is_main:
-        req.out.mkdir(parents=True, exist_ok=True)
+        claim_folder(req.out, "train", accept=("finetune",))  # never a folder the kit did not make
         previous = read_run(req.out) or {}
         run.info["train_seconds"] = float(previous.get("train_seconds", 0.0)) if resumed else 0.0
         write_run(req.out, run.info)
