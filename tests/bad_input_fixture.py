@@ -25,9 +25,10 @@ def invoke(args: list[object]):
     return CliRunner().invoke(cli, [str(a) for a in args])
 
 
-def assert_one_error(result, expected: str) -> str:
-    """Exit 2, exactly one `error:` line holding ``expected``, no traceback."""
-    assert result.exit_code == 2, (result.exit_code, result.output, result.exception)
+def assert_one_error(result, expected: str, exit_code: int = 2) -> str:
+    """Exit 2 (bad input; ``exit_code`` 1 where a check ran and failed), exactly one `error:`
+    line holding ``expected``, no traceback."""
+    assert result.exit_code == exit_code, (result.exit_code, result.output, result.exception)
     assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
     assert "Traceback" not in result.output
     lines = [ln for ln in result.output.splitlines() if ln.lower().startswith("error:")]

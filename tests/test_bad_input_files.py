@@ -76,5 +76,8 @@ def kit(tmp_path_factory) -> dict[str, Path]:
 
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
 def test_bad_file_is_one_clear_line(kit, case) -> None:
-    _, template, expected = case
-    assert_one_error(run_template(template, kit), expected)
+    name, template, expected = case
+    # validate's subject is the submission: an unreadable one fails the check (exit 1, README
+    # "Exit codes"); a bad manifest beside it is bad input (2).
+    code = 1 if name == "validate-deflate-zip" else 2
+    assert_one_error(run_template(template, kit), expected, exit_code=code)

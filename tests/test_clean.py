@@ -571,16 +571,24 @@ def test_bad_input_is_one_kit_error(tmp_path: Path, base_df: pd.DataFrame) -> No
     "table,line,message",
     [
         ("temporal", "fps = 0", r"\[temporal\] fps = 0.0: allowed range is \(0, inf\)"),
-        ("temporal", "fps = nan", r"fps = nan: allowed range is \(0, inf\)"),
+        ("temporal", "fps = nan", r"temporal.fps: expected a finite number, got nan"),
         (
             "temporal",
             "max_hand_speed_m_s = -1.0",
             r"max_hand_speed_m_s = -1.0: allowed range is \[0, inf\)",
         ),
         ("temporal", "max_gap_frames = 0", r"max_gap_frames = 0: allowed range is \[1, inf\)"),
-        ("bones", "min_length_mm = -inf", r"\[bones\] min_length_mm = -inf"),
+        (
+            "bones",
+            "min_length_mm = -inf",
+            r"bones.min_length_mm: expected a finite number, got -inf",
+        ),
         ("labels", "extent_quantile = 1.5", r"extent_quantile = 1.5: allowed range is \[0, 1\]"),
-        ("cameras", "max_hand_distance_mm = nan", r"\[cameras\] max_hand_distance_mm = nan"),
+        (
+            "cameras",
+            "max_hand_distance_mm = nan",
+            r"cameras.max_hand_distance_mm: expected a finite number, got nan",
+        ),
     ],
 )
 def test_config_refuses_thresholds_out_of_range(

@@ -1,11 +1,8 @@
 """Outputs get the mode the umask gives (0644 under umask 022), not 0600 (issue 11).
 
-``package`` writes through submission/file_unit.py and passes today (see
-test_package_unit.py). ``evaluate --json``, ``ensemble`` and ``labels`` write
-through show3d_kit/atomic.py, whose temporaries come from ``mkstemp`` (0600);
-h-robust owns atomic.py and is fixing it. Until that is merged these tests are
-expected to fail: they are marked xfail (not strict), and the marker goes once
-they pass on main.
+``package`` writes through submission/file_unit.py (see test_package_unit.py);
+``evaluate --json``, ``ensemble`` and ``labels`` through show3d_kit/atomic.py, whose
+temporaries get the umask's mode instead of ``mkstemp``'s 0600.
 """
 
 from __future__ import annotations
@@ -21,10 +18,6 @@ from show3d_kit.cli.main import cli
 from show3d_kit.submission.jsonl import write_rows
 from show3d_kit.submission.predfile import write_predictions
 
-NEEDS_ATOMIC_FIX = pytest.mark.xfail(
-    reason="atomic.py (h-robust) still creates 0600 temporaries; passes after h-robust's fix is merged",
-    strict=False,
-)
 IDS = np.asarray([f"AAA001/mug_x_01:{12 * i:06d}" for i in range(4)])
 HANDS = ("left", "right")
 
@@ -49,7 +42,6 @@ def _mode(path: Path) -> int:
     return path.stat().st_mode & 0o777
 
 
-@NEEDS_ATOMIC_FIX
 def test_evaluate_json_mode(tmp_path: Path, umask_022) -> None:
     pred, labels = _inputs(tmp_path)
     out = tmp_path / "m.json"
@@ -60,7 +52,6 @@ def test_evaluate_json_mode(tmp_path: Path, umask_022) -> None:
     assert _mode(out) == 0o644
 
 
-@NEEDS_ATOMIC_FIX
 def test_ensemble_mode(tmp_path: Path, umask_022) -> None:
     pred, _ = _inputs(tmp_path)
     out = tmp_path / "e.npz"
@@ -69,7 +60,6 @@ def test_ensemble_mode(tmp_path: Path, umask_022) -> None:
     assert _mode(out) == 0o644
 
 
-@NEEDS_ATOMIC_FIX
 def test_labels_jsonl_mode(tmp_path: Path, umask_022) -> None:
     _, labels = _inputs(tmp_path)
     assert _mode(labels) == 0o644

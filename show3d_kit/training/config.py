@@ -53,7 +53,9 @@ class TrainConfig:
     #: bf16 autocast where a GPU is used (never on the CPU).
     bf16: bool = True
     #: Whether DDP looks for parameters a variant leaves unused in a step.
-    ddp_find_unused_parameters: bool = True
+    ddp_find_unused_parameters: bool = (
+        False  # every parameter gets a gradient (tests/test_models_variants.py)
+    )
     #: Stop after this many optimizer steps (0: no limit); for tests and dry runs.
     max_steps: int = field(default=0, metadata=in_range(ge=0))
     progress: bool = True
