@@ -16,6 +16,7 @@ from show3d_kit import __version__
 from show3d_kit.errors import KitError
 
 AREAS = ("data", "synth", "cleaning", "evaluation", "models", "training", "submission", "report")
+AREAS += ("plan",)  # show3d-kit plan (cli/plan.py)
 
 
 class KitGroup(click.Group):

@@ -1,0 +1,134 @@
+"""CLI command of the plan area: ``plan``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from show3d_kit.constants import ABLATION_VARIANTS
+from show3d_kit.errors import KitError
+
+_PATH = click.Path(path_type=Path)
+
+
+@click.command("plan")
+@click.option("--scale", type=click.Choice(["smoke", "full"]), default="full", show_default=True)
+@click.option(
+    "--variant",
+    "variants",
+    multiple=True,
+    help="Only these variants (repeatable); default all five.",
+)
+@click.option(
+    "--manifest",
+    type=_PATH,
+    default=None,
+    help="Train manifest (parquet): samples per epoch and the store's size.",
+)
+@click.option(
+    "--config",
+    "config_path",
+    type=_PATH,
+    default=None,
+    help="Train config [default: smoke.toml / full_1gpu.toml].",
+)
+@click.option(
+    "--set",
+    "sets",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Override a train config key; model.KEY=VALUE for the model configs.",
+)
+@click.option(
+    "--mfu",
+    type=float,
+    default=None,
+    help="Model-FLOPs utilisation assumed for the hours [default: 0.40].",
+)
+@click.option(
+    "--peak-tflops",
+    type=float,
+    default=None,
+    help="The GPU's dense bf16 peak [default: 989, an H100 SXM].",
+)
+@click.option(
+    "--max-side",
+    type=int,
+    default=None,
+    help="Stored frames' longest side for the store's size [default: 256 smoke, 1280 full].",
+)
+@click.option(
+    "--device",
+    type=click.Choice(["auto", "cpu", "cuda"]),
+    default="auto",
+    show_default=True,
+    help="Where the memory is measured.",
+)
+@click.option(
+    "--no-memory",
+    is_flag=True,
+    help="Skip the memory measurement (a real forward + backward per variant).",
+)
+@click.option("--json", "json_out", type=_PATH, default=None, help="Write the plan as JSON here.")
+def plan_cmd(
+    scale: str,
+    variants: tuple[str, ...],
+    manifest: Path | None,
+    config_path: Path | None,
+    sets: tuple[str, ...],
+    mfu: float | None,
+    peak_tflops: float | None,
+    max_side: int | None,
+    device: str,
+    no_memory: bool,
+    json_out: Path | None,
+) -> None:
+    """What each variant costs at SCALE before it trains: parameters, FLOPs per training
+    sample (forward + backward, counted), the peak memory of one micro-batch (measured),
+    the store's size for MANIFEST and the hours of the config's epochs on one H100 at a
+    stated model-FLOPs utilisation. Prints a table; --json writes every number."""
+    from show3d_kit.atomic import write_text_atomic
+    from show3d_kit.training.config import parse_overrides
+    from show3d_kit.training.plan import (
+        DEFAULT_MFU,
+        H100_DENSE_BF16_TFLOPS,
+        Throughput,
+        make_plan,
+        plan_table,
+    )
+
+    for v in variants:
+        if v not in ABLATION_VARIANTS:
+            raise KitError(f"unknown variant {v!r}; expected one of {', '.join(ABLATION_VARIANTS)}")
+    throughput = Throughput(
+        peak_tflops=H100_DENSE_BF16_TFLOPS if peak_tflops is None else peak_tflops,
+        mfu=DEFAULT_MFU if mfu is None else mfu,
+    )
+    if not (0 < throughput.mfu <= 1 and throughput.peak_tflops > 0):
+        raise KitError(
+            f"--mfu must lie in (0, 1] and --peak-tflops be positive, got {throughput.mfu}, {throughput.peak_tflops}"
+        )
+    if manifest is not None and not manifest.is_file():
+        raise KitError("manifest not found", path=manifest)
+    overrides, model_overrides = parse_overrides(sets)
+    plan = make_plan(
+        scale,
+        variants=variants or ABLATION_VARIANTS,
+        train_config=config_path,
+        train_overrides=overrides,
+        model_overrides=model_overrides,
+        manifest=manifest,
+        max_side=max_side,
+        throughput=throughput,
+        device=device,
+        measure_memory=not no_memory,
+    )
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(json_out, json.dumps(plan, indent=1) + "\n")
+    click.echo("\n".join(plan_table(plan)))
+
+
+COMMANDS: list[click.Command] = [plan_cmd]

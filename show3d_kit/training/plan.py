@@ -1,0 +1,284 @@
+"""The compute plan of a training run (`show3d-kit plan`): what one variant costs before it runs.
+
+For each Table 1 row at a scale (``pipelines/variants/<V>.<scale>.toml`` with a train
+config, ``pipelines/train/full_1gpu.toml`` at full scale):
+
+- parameters, encoder and the rest (:func:`parameter_counts`, built on the meta device);
+- FLOPs of one training sample, forward and backward, counted by
+  ``torch.utils.flop_counter.FlopCounterMode`` on a forward + backward of the real
+  architecture at micro-batch 1 with fake tensors (shapes only, no arithmetic;
+  :func:`count_training_flops`);
+- the peak memory of one training micro-batch, measured by a real forward + backward
+  in a fresh process (:mod:`show3d_kit.training.plan_memory`): on a GPU at the config's
+  micro-batch, else on the CPU at micro-batch 1 and scaled;
+- the projected hours of the config's epochs on one H100 at a stated model-FLOPs
+  utilisation (:class:`Throughput`), and the samples per second that implies;
+- with a manifest, the frame store's size on disk (:func:`store_projection`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch.utils import flop_counter
+
+from show3d_kit.config import to_dict
+from show3d_kit.constants import ABLATION_VARIANTS, PAPER_TRAIN_TARGETS
+from show3d_kit.models.batch import synthetic_batch
+from show3d_kit.models.model_config import ModelConfig, load_model_config
+from show3d_kit.models.registry import build_model, count_parameters, variant_config_path
+from show3d_kit.training.config import TrainConfig, load_train_config
+from show3d_kit.training.factory import PIPELINES_DIR
+
+#: H100 SXM dense bf16 tensor-core peak (NVIDIA's datasheet, without sparsity), TFLOP/s.
+H100_DENSE_BF16_TFLOPS: float = 989.0
+#: The model-FLOPs utilisation assumed for the projection (a typical ViT fine-tuning figure).
+DEFAULT_MFU: float = 0.40
+#: Train config of each scale.
+TRAIN_CONFIGS: dict[str, Path] = {
+    "smoke": PIPELINES_DIR / "train" / "smoke.toml",
+    "full": PIPELINES_DIR / "train" / "full_1gpu.toml",
+}
+
+_ATEN = torch.ops.aten
+
+
+def _cpu_attention_flops(q_shape, k_shape, v_shape, *args, out_shape=None, **kwargs) -> int:  # noqa: ANN001
+    return flop_counter.sdpa_flop_count(q_shape, k_shape, v_shape)
+
+
+def _cpu_attention_backward_flops(
+    g_shape, q_shape, k_shape, v_shape, *args, out_shape=None, **kwargs
+) -> int:  # noqa: ANN001
+    return flop_counter.sdpa_backward_flop_count(g_shape, q_shape, k_shape, v_shape)
+
+
+#: CPU flash attention, which torch's counter does not know: the formulas of its CUDA twin.
+_CPU_ATTENTION_FLOPS = {
+    _ATEN._scaled_dot_product_flash_attention_for_cpu: _cpu_attention_flops,
+    _ATEN._scaled_dot_product_flash_attention_for_cpu_backward: _cpu_attention_backward_flops,
+}
+
+
+@dataclass(frozen=True)
+class Throughput:
+    """The assumption behind the hours: ``mfu`` of ``peak_tflops`` is spent on the model's FLOPs."""
+
+    peak_tflops: float = H100_DENSE_BF16_TFLOPS
+    mfu: float = DEFAULT_MFU
+
+    @property
+    def flops_per_s(self) -> float:
+        return self.peak_tflops * 1e12 * self.mfu
+
+    def line(self) -> str:
+        return (
+            f"assumed: one H100 at {self.mfu:.0%} model-FLOPs utilisation of "
+            f"{self.peak_tflops:g} TFLOP/s dense bf16 = {self.flops_per_s / 1e12:.0f} TFLOP/s"
+        )
+
+
+def resolve_model_config(
+    variant: str, scale: str, overrides: dict[str, Any] | None = None
+) -> ModelConfig:
+    """``pipelines/variants/<variant>.<scale>.toml`` with ``model.*`` overrides on top."""
+    return load_model_config(variant_config_path(variant, scale), dict(overrides or {}))
+
+
+def parameter_counts(variant: str, config: ModelConfig) -> dict[str, int]:
+    """Encoder, head and total parameters, the model built on the meta device (no memory)."""
+    with torch.device("meta"):
+        model = build_model(variant, replace(config, weights=None))
+    return count_parameters(model)
+
+
+def count_training_flops(model: torch.nn.Module, batch_size: int = 1) -> dict[str, int]:
+    """FLOPs of one forward and one backward of ``model`` on a batch of ``batch_size``.
+
+    The batch is fake (``FakeTensorMode``): shapes flow through every operator and
+    ``FlopCounterMode`` counts matrix products, convolutions and attention, but no
+    arithmetic is done. Per sample: divide by ``batch_size``.
+    """
+    from torch._subclasses.fake_tensor import FakeTensorMode
+
+    real = synthetic_batch(
+        batch_size,
+        int(model.window),
+        tuple(model.input_size_px),
+        with_aux=bool(getattr(model.config, "use_aux_candidate_logits", False)),
+    )
+    model.train()
+    with FakeTensorMode(allow_non_fake_inputs=True) as mode:
+        batch = {k: mode.from_tensor(v) for k, v in real.items()}
+        counter = flop_counter.FlopCounterMode(display=False, custom_mapping=_CPU_ATTENTION_FLOPS)
+        with counter:
+            outputs = model(batch)
+            loss, _ = model.loss(batch, outputs)
+            forward = counter.get_total_flops()
+            loss.backward()
+            total = counter.get_total_flops()
+    model.zero_grad(set_to_none=True)
+    return {"forward": int(forward), "backward": int(total - forward), "total": int(total)}
+
+
+def epoch_samples(manifest: Path | None) -> tuple[int, str]:
+    """Training samples of one epoch (target rows) and where the number comes from."""
+    if manifest is None:
+        return PAPER_TRAIN_TARGETS, "the paper's clip-held-out training targets (72,307)"
+    from show3d_kit.data.schema import read_manifest
+    from show3d_kit.training.plan_store import MANIFEST_KINDS, target_rows
+
+    return target_rows(read_manifest(manifest, MANIFEST_KINDS)), f"target rows of {manifest}"
+
+
+def projected_hours(
+    flops_per_sample: float, samples: int, train: TrainConfig, throughput: Throughput
+) -> dict[str, float]:
+    """Steps and hours of ``train.epochs`` epochs (the last partial global batch dropped)."""
+    steps_per_epoch = samples // train.global_batch
+    trained = steps_per_epoch * train.global_batch * train.epochs
+    seconds = flops_per_sample * trained / throughput.flops_per_s
+    return {
+        "steps": float(steps_per_epoch * train.epochs),
+        "samples_trained": float(trained),
+        "h100_hours": seconds / 3600.0,
+        "h100_samples_per_s": throughput.flops_per_s / flops_per_sample,
+    }
+
+
+def plan_variant(
+    variant: str,
+    scale: str,
+    train: TrainConfig,
+    samples: int,
+    throughput: Throughput,
+    *,
+    model_overrides: dict[str, Any] | None = None,
+    device: str = "auto",
+    measure_memory: bool = True,
+) -> dict[str, Any]:
+    """The plan of one variant (the JSON's ``variants.<variant>``)."""
+    from show3d_kit.training.plan_memory import measure_in_subprocess
+
+    config = resolve_model_config(variant, scale, model_overrides)
+    params = parameter_counts(variant, config)
+    model = build_model(variant, replace(config, weights=None))
+    flops = count_training_flops(model)
+    window, size = int(model.window), [int(s) for s in model.input_size_px]
+    del model
+    out: dict[str, Any] = {
+        "model_config": str(variant_config_path(variant, scale)),
+        "backbone": config.backbone,
+        "input_size_px": size,
+        "window": window,
+        "encoder_passes_per_sample": 1 if variant == "official_resnet50" else 2 * window,
+        "params": params["total"],
+        "params_encoder": params["backbone"],
+        "params_head": params["head"],
+        "flops_per_sample": flops["total"],
+        "flops_forward_per_sample": flops["forward"],
+        "flops_backward_per_sample": flops["backward"],
+    }
+    out.update(projected_hours(flops["total"], samples, train, throughput))
+    if measure_memory:
+        out.update(measure_in_subprocess(variant, to_dict(config), to_dict(train), device))
+    return out
+
+
+def make_plan(
+    scale: str,
+    *,
+    variants: tuple[str, ...] = ABLATION_VARIANTS,
+    train_config: Path | None = None,
+    train_overrides: dict[str, Any] | None = None,
+    model_overrides: dict[str, Any] | None = None,
+    manifest: Path | None = None,
+    max_side: int | None = None,
+    throughput: Throughput = Throughput(),
+    device: str = "auto",
+    measure_memory: bool = True,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """The whole plan: assumptions, the store (with a manifest) and one entry per variant."""
+    from tqdm import tqdm
+
+    from show3d_kit.provenance import git_commit
+    from show3d_kit.training.plan_store import DEFAULT_MAX_SIDE, store_projection
+
+    config_path = Path(train_config or TRAIN_CONFIGS[scale])
+    train = load_train_config(config_path, dict(train_overrides or {}))
+    samples, samples_from = epoch_samples(manifest)
+    plan: dict[str, Any] = {
+        "scale": scale,
+        "git_commit": git_commit(),
+        "train_config": str(config_path),
+        "train": to_dict(train),
+        "model_overrides": dict(model_overrides or {}),
+        "epochs": train.epochs,
+        "samples_per_epoch": samples,
+        "samples_per_epoch_from": samples_from,
+        "assumptions": {
+            "peak_tflops": throughput.peak_tflops,
+            "mfu": throughput.mfu,
+            "line": throughput.line(),
+        },
+        "variants": {},
+    }
+    if manifest is not None:
+        side = DEFAULT_MAX_SIDE[scale] if max_side is None else max_side
+        plan["store"] = store_projection(manifest, side)
+    for variant in tqdm(variants, desc="plan", unit="variant", disable=not progress):
+        plan["variants"][variant] = plan_variant(
+            variant,
+            scale,
+            train,
+            samples,
+            throughput,
+            model_overrides=model_overrides,
+            device=device,
+            measure_memory=measure_memory,
+        )
+    return plan
+
+
+def _gib(n: float) -> str:
+    return f"{n / 2**30:.1f}"
+
+
+def plan_table(plan: dict[str, Any]) -> list[str]:
+    """The plan as a Markdown table, with the assumption and the memory method under it."""
+    lines = [
+        "| variant | encoder | T | params (enc + rest) | GFLOP/sample (fwd+bwd) "
+        "| peak GiB (micro-batch) | H100 samples/s | H100 hours |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    methods: set[str] = set()
+    for variant, row in plan["variants"].items():
+        w, h = row["input_size_px"]
+        params = f"{row['params'] / 1e6:.1f} M ({row['params_encoder'] / 1e6:.1f} + {row['params_head'] / 1e6:.1f})"
+        memory = "not measured"
+        if "peak_memory_bytes" in row:
+            memory = f"{_gib(row['peak_memory_bytes'])} ({row['memory_micro_batch']}, {row['memory_device']})"
+            methods.add(row["memory_method"])
+        lines.append(
+            f"| {variant} | {row['backbone']} {w}x{h} | {row['window']} | {params} "
+            f"| {row['flops_per_sample'] / 1e9:,.0f} | {memory} "
+            f"| {row['h100_samples_per_s']:,.1f} | {row['h100_hours']:,.2f} |"
+        )
+    lines.append("")
+    lines.append(
+        f"{plan['epochs']} epochs of {plan['samples_per_epoch']:,} samples "
+        f"({plan['samples_per_epoch_from']}); {plan['assumptions']['line']}."
+    )
+    lines += [f"Memory: {m}." for m in sorted(methods)]
+    store = plan.get("store")
+    if store:
+        lines.append(
+            f"Store: {store['frames_per_view']:,} frames x 2 views at "
+            f"{store['frame_size_px'][0]}x{store['frame_size_px'][1]} {store['format']}: "
+            f"{store['size_bytes'] / 1e9:,.2f} GB ({store['method']})."
+        )
+    return lines

@@ -1,0 +1,156 @@
+"""`show3d-kit plan`: parameters, FLOPs, measured memory, store size and H100 hours per variant.
+
+The full architectures (ViT-B/16 at 512x512) are only built on the meta device here
+(no memory); everything that computes runs on shrunk encoders (width and depth) at
+the full input size and window."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from show3d_kit.constants import ABLATION_VARIANTS, PAPER_TRAIN_TARGETS
+from show3d_kit.training.plan import (
+    Throughput,
+    make_plan,
+    parameter_counts,
+    plan_table,
+    resolve_model_config,
+)
+from show3d_kit.training.plan_store import frames_per_view
+
+REPO = Path(__file__).resolve().parents[1]
+VIT_ROWS = tuple(v for v in ABLATION_VARIANTS if v != "official_resnet50")
+#: Width and depth only: the input size, window and every other setting stay at full scale.
+SHRINK = {
+    "backbone_embed_dim": 64,
+    "backbone_depth": 1,
+    "backbone_num_heads": 2,
+    "embed_dim": 32,
+    "decoder_heads": 4,
+    "decoder_layers": 1,
+    "temporal_layers": 1,
+    "mlp_hidden": 32,
+}
+
+
+@pytest.fixture(scope="module")
+def shrunk_plan() -> dict:
+    vit = make_plan("full", variants=VIT_ROWS, model_overrides=SHRINK, progress=False)
+    resnet = make_plan(
+        "full",
+        variants=("official_resnet50",),
+        model_overrides={"input_size_px": [64, 64], "official_mlp": [16]},
+        progress=False,
+    )
+    vit["variants"].update(resnet["variants"])
+    return vit
+
+
+def test_full_architectures_on_the_meta_device() -> None:
+    for variant in ABLATION_VARIANTS:
+        n = parameter_counts(variant, resolve_model_config(variant, "full"))
+        assert n["total"] == n["backbone"] + n["head"] and n["head"] > 0
+        if variant == "official_resnet50":
+            assert 23e6 < n["backbone"] < 24e6  # ResNet-50 without its classifier: 23.5 M
+        else:
+            assert 80e6 < n["backbone"] < 90e6  # ViT-B/16: 86 M
+            assert n["total"] > 80e6
+
+
+def test_every_number_positive_and_consistent(shrunk_plan: dict) -> None:
+    rows = shrunk_plan["variants"]
+    assert set(rows) == set(ABLATION_VARIANTS)
+    throughput = Throughput()
+    for variant, row in rows.items():
+        for key in ("params", "flops_per_sample", "peak_memory_bytes", "h100_hours"):
+            assert row[key] > 0, (variant, key)
+        assert row["params"] == row["params_encoder"] + row["params_head"]
+        # backward: about twice the forward (inputs' and weights' gradients)
+        assert 1.0 < row["flops_backward_per_sample"] / row["flops_forward_per_sample"] < 3.0
+        seconds = row["flops_per_sample"] * row["samples_trained"] / throughput.flops_per_s
+        assert row["h100_hours"] == pytest.approx(seconds / 3600)
+        assert row["samples_trained"] == (PAPER_TRAIN_TARGETS // 16) * 16 * 8
+        assert row["h100_samples_per_s"] == pytest.approx(
+            throughput.flops_per_s / row["flops_per_sample"]
+        )
+        assert row["memory_device"] == "cpu" and row["memory_micro_batch"] == 8
+        assert row["peak_memory_bytes"] >= 8 * row["activation_bytes_per_sample"] > 0
+    # the window-7 rows pass 14 images through the encoder, DINO-Direct 2: the encoder
+    # dominates even a shrunk model at 512x512, so the FLOPs follow the window
+    ratio = rows["temporal7"]["flops_per_sample"] / rows["dino_direct"]["flops_per_sample"]
+    assert 5.0 < ratio < 7.5
+    assert rows["temporal7"]["peak_memory_bytes"] > rows["dino_direct"]["peak_memory_bytes"]
+    table = plan_table(shrunk_plan)
+    assert len([line for line in table if line.startswith("| ")]) == 1 + 5
+    assert "40% model-FLOPs utilisation of 989 TFLOP/s" in "\n".join(table)
+
+
+def test_attention_is_counted() -> None:
+    """CPU flash attention is not in torch's FLOP registry; the plan adds its formula."""
+    from dataclasses import replace
+
+    from show3d_kit.models.registry import build_model
+    from show3d_kit.training.plan import count_training_flops
+
+    config = resolve_model_config("dino_direct", "full", SHRINK)
+    model = build_model("dino_direct", replace(config, weights=None))
+    flops = count_training_flops(model)
+    # one block at 512x512: 1024 patches + prefix tokens, width 64; QK^T and AV in the
+    # forward are 2 x 2 L^2 d per image, two images
+    tokens = 1024 + model.backbone.num_prefix_tokens
+    attention_forward = 2 * 2 * 2 * tokens**2 * 64
+    linear_forward = 2 * 2 * tokens * 12 * 64**2  # qkv, proj and the 4x MLP
+    assert flops["forward"] > attention_forward + linear_forward
+
+
+def test_store_projection_counts_window_unions() -> None:
+    # rows at frames 30 and 36 of one recording, 0 of another: windows at stride 6,
+    # clamped at frame 0
+    df = pd.DataFrame(
+        {"subject_id": ["a", "a", "b"], "scene_id": ["s", "s", "t"], "frame_index": [30, 36, 0]}
+    )
+    # 12..48 and 18..54 -> 12, 18, ..., 54 (8); 0 clamped: {0, 6, 12, 18} (4)
+    assert frames_per_view(df) == 8 + 4
+
+
+def test_cli_writes_json_and_refuses_bad_input(tmp_path: Path) -> None:
+    out = tmp_path / "plan.json"
+    cmd = [sys.executable, "-m", "show3d_kit.cli.main", "plan", "--scale", "full"]
+    env = {"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"}
+    sets = [f"--set=model.{k}={v}" for k, v in SHRINK.items()]
+    done = subprocess.run(
+        [
+            *cmd,
+            "--variant",
+            "dino_direct",
+            "--no-memory",
+            "--mfu",
+            "0.5",
+            *sets,
+            "--json",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    plan = json.loads(out.read_text())
+    row = plan["variants"]["dino_direct"]
+    assert row["params"] > 0 and row["flops_per_sample"] > 0 and row["h100_hours"] > 0
+    assert plan["assumptions"]["mfu"] == 0.5 and "50% model-FLOPs" in done.stdout
+    bad = subprocess.run(
+        [*cmd, "--variant", "nope"], capture_output=True, text=True, env=env, check=False
+    )
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "unknown variant" in bad.stderr
+    bad = subprocess.run(
+        [*cmd, "--mfu", "1.5", "--no-memory"], capture_output=True, text=True, env=env, check=False
+    )
+    assert bad.returncode == 2 and "--mfu" in bad.stderr
