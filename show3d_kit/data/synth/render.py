@@ -64,6 +64,10 @@ def shade(albedo: np.ndarray, normals: np.ndarray) -> np.ndarray:
     return np.minimum(grey, 255.0).astype(np.uint8)
 
 
+#: Points per row of the maps handed to cv2.remap (which refuses 32767 or more a side).
+_REMAP_ROW_PX = 4096
+
+
 class TableTexture:
     """The table's albedo as a map over world ``(x, y)`` (a fixed random pattern: blotches and grain)."""
 
@@ -89,16 +93,18 @@ class TableTexture:
 
     def lookup(self, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
         """Bilinear albedo at world points on the table (edge values outside the map)."""
-        mx = ((x_mm - self.X_RANGE_MM[0]) / self.CELL_MM - 0.5).astype(np.float32)
-        my = ((y_mm - self.Y_RANGE_MM[0]) / self.CELL_MM - 0.5).astype(np.float32)
+        mx = ((x_mm - self.X_RANGE_MM[0]) / self.CELL_MM - 0.5).astype(np.float32).reshape(-1)
+        my = ((y_mm - self.Y_RANGE_MM[0]) / self.CELL_MM - 0.5).astype(np.float32).reshape(-1)
+        # cv2.remap takes maps below 32767 on a side: rows of _REMAP_ROW_PX points
+        n, pad = mx.size, (-mx.size) % _REMAP_ROW_PX
         out = cv2.remap(
             self.albedo,
-            mx.reshape(1, -1),
-            my.reshape(1, -1),
+            np.pad(mx, (0, pad)).reshape(-1, _REMAP_ROW_PX),
+            np.pad(my, (0, pad)).reshape(-1, _REMAP_ROW_PX),
             cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_REPLICATE,
         )
-        return out.reshape(-1)
+        return out.reshape(-1)[:n]
 
 
 class Background:
