@@ -41,7 +41,7 @@ TEST_STORE := $(OUT)/store/.test_extracted
 EXPERTS   := $(OUT)/experts/.complete
 ENS       := $(OUT)/ensemble
 
-.PHONY: help venv demo test data clean-data split train-all finetune ensemble package report all distclean
+.PHONY: help venv demo test data clean-data split train-all finetune ensemble package report all distclean rehearse-full
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-12s %s\n", $$1, $$2}'
@@ -134,6 +134,12 @@ all: data clean-data split train-all finetune ensemble package report ## the who
 demo: $(STAMP) ## set up and run the whole loop on the synthetic default, then print a summary
 	$(MAKE) all
 	$(PY) -m show3d_kit.summary --out $(OUT) --submission $(SUBMISSION)
+
+# The full-scale path on a small 1024x1280 mirror, on this CPU (long; not part of the tests).
+REHEARSE_RUN ?= $(OUT)/rehearse
+REHEARSE_GLOBAL_BATCH ?= 2
+rehearse-full: $(STAMP) ## rehearse the full-scale path end to end on this CPU (real architectures)
+	$(PY) -m show3d_kit.rehearse --run $(REHEARSE_RUN) --global-batch $(REHEARSE_GLOBAL_BATCH)
 
 distclean: ## remove the default work folder
 	rm -rf $(OUT)
