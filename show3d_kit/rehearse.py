@@ -261,7 +261,7 @@ def rehearse(
     run.mkdir(parents=True, exist_ok=True)
     status = 0
     for name, argv in stages(
-        run, global_batch=global_batch, shrink=shrink, synth_config=synth_config
+        run, global_batch=global_batch, shrink=shrink, synth_config=synth_config, mirror=mirror
     ):
         if name in done:
             results.append(StageResult(**done[name]))
