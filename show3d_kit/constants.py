@@ -36,8 +36,18 @@ JOINT_NAMES: Final[tuple[str, ...]] = (
     "pinky_distal",
     "palm_center",
 )
-WRIST: Final = 5
-PALM_CENTER: Final = 20
+
+
+def joint_index(name: str) -> int:
+    """The index of the joint ``name`` in :data:`JOINT_NAMES` (the submission's joint order)."""
+    try:
+        return JOINT_NAMES.index(name)
+    except ValueError:
+        raise ValueError(f"no joint named {name!r}; joints: {', '.join(JOINT_NAMES)}") from None
+
+
+WRIST: Final = joint_index("wrist")
+PALM_CENTER: Final = joint_index("palm_center")
 FINGERTIPS: Final[tuple[int, ...]] = (0, 1, 2, 3, 4)
 
 # Kinematic chains from the wrist to each fingertip, and the palm arch.
@@ -106,6 +116,14 @@ ACC_THRESHOLDS_MM: Final[tuple[float, ...]] = (10.0, 50.0, 100.0)
 # --- the JSSR paper and its supplement -------------------------------------
 #: Stereo pairs a temporal variant sees: the target and six neighbours.
 TEMPORAL_WINDOW: Final = 7
+#: Video frames between the frames of a temporal window (``f + stride k``, ``k = -3..3``).
+#: The paper gives seven stereo pairs but not their spacing; the kit spaces them one
+#: step of the official baseline's 10 fps sampling apart (FORMAT.md "Reference
+#: numbers": 10 fps of the 60 fps videos), as docs/data.md and docs/clean_split.md say.
+WINDOW_STRIDE_FRAMES: Final = 6
+#: Formats of the frame store (show3d_kit/data/frame_codec.py): plain uint8 arrays,
+#: lossless PNG rows, visually lossless JPEG rows.
+STORE_FORMATS: Final[tuple[str, ...]] = ("npy", "png", "jpeg")
 #: Candidate depths along each calibrated ray (eq:epipolar).
 EPIPOLAR_CANDIDATES_K: Final = 32
 #: Image-plane offsets of the shared support: centre, left, right, up, down (eq:support).

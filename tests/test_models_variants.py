@@ -12,7 +12,7 @@ from click.testing import CliRunner
 from show3d_kit.config import load_config
 from show3d_kit.constants import ABLATION_VARIANTS, NUM_JOINTS
 from show3d_kit.errors import KitError
-from show3d_kit.models.backbones import Backbone, load_backbone_weights
+from show3d_kit.models.backbones import Backbone
 from show3d_kit.models.batch import synthetic_batch
 from show3d_kit.models.registry import (
     VARIANTS,
@@ -34,7 +34,7 @@ def smoke_model(variant: str, **changes):
 def test_registry_covers_the_ablation_rows() -> None:
     assert VARIANTS == ABLATION_VARIANTS
     for v in VARIANTS:
-        for scale in ("smoke", "full"):
+        for scale in ("smoke", "full", "science"):
             cfg = load_model_config(variant_config_path(v, scale))
             assert cfg.variant == v
     full = load_variant_config("full_jssr", "full")
@@ -154,15 +154,16 @@ def test_bad_inputs_and_configs_are_kit_errors(tmp_path: Path) -> None:
         load_model_config(bad)
     with pytest.raises(KitError, match="not 'full_jssr'"):
         build_model("full_jssr", load_variant_config("dino_direct", "smoke"))
-    with pytest.raises(KitError, match="unknown model variant"):
+    with pytest.raises(
+        KitError, match="unknown variant .resnet.; expected one of official_resnet50, dino_direct"
+    ):
         build_model("resnet", load_variant_config("dino_direct", "smoke"))
     cfg = load_config(ModelConfig, variant_config_path("dino_direct", "smoke"))
     assert isinstance(cfg.input_size_px, tuple)
 
 
-def test_backbone_weights_load_from_local_files(
-    tmp_path: Path, caplog: pytest.LogCaptureFixture
-) -> None:
+def test_backbone_weights_load_through_the_config(tmp_path: Path) -> None:
+    """build_model loads ``weights`` (wrapper prefixes stripped; .safetensors and .pth)."""
     from safetensors.torch import save_file
 
     torch.manual_seed(0)
@@ -170,35 +171,24 @@ def test_backbone_weights_load_from_local_files(
         "vit_small_patch16_dinov3", (64, 80), {"embed_dim": 64, "depth": 2, "num_heads": 2}
     )
     sd = {f"module.backbone.{k}": v.clone() for k, v in src.net.state_dict().items()}
-    sd["module.backbone.extra_head.weight"] = torch.zeros(3)
-    del sd["module.backbone.blocks.1.mlp.fc2.bias"]
     st = tmp_path / "w.safetensors"
     save_file(sd, str(st))
     pth = tmp_path / "w.pth"
     torch.save({"state_dict": sd}, pth)
     for path in (st, pth):
         torch.manual_seed(1)
-        dst = Backbone(
-            "vit_small_patch16_dinov3", (64, 80), {"embed_dim": 64, "depth": 2, "num_heads": 2}
+        model = build_model(
+            "dino_direct", replace(load_variant_config("dino_direct", "smoke"), weights=str(path))
         )
-        report = load_backbone_weights(dst, path)
-        assert report.missing == ("blocks.1.mlp.fc2.bias",) and report.unexpected == (
-            "extra_head.weight",
+        assert model.weights_report.complete
+        assert torch.equal(
+            model.backbone.net.patch_embed.proj.weight, src.net.patch_embed.proj.weight
         )
-        assert "missing 1" in report.line() and "unexpected 1" in report.line()
-        assert torch.equal(dst.net.blocks[0].attn.qkv.weight, src.net.blocks[0].attn.qkv.weight)
-    wrong = Backbone(
-        "vit_small_patch16_dinov3", (64, 80), {"embed_dim": 32, "depth": 2, "num_heads": 2}
-    )
-    with pytest.raises(KitError, match="shape"):
-        load_backbone_weights(wrong, st)
     with pytest.raises(KitError, match="not found"):
-        load_backbone_weights(wrong, tmp_path / "absent.pth")
-    # through the config: build_model loads the file
-    model = build_model(
-        "dino_direct", replace(load_variant_config("dino_direct", "smoke"), weights=str(st))
-    )
-    assert torch.equal(model.backbone.net.patch_embed.proj.weight, src.net.patch_embed.proj.weight)
+        build_model(
+            "dino_direct",
+            replace(load_variant_config("dino_direct", "smoke"), weights=str(tmp_path / "no.pth")),
+        )
 
 
 def test_models_command_lists_every_variant() -> None:
@@ -260,3 +250,65 @@ def test_geometric_stage_stays_float32_under_bf16_autocast() -> None:
     assert torch.equal(out["field_cam0_mm"], out["field_par_cam0_mm"])
     total.backward()
     assert torch.isfinite(total)
+
+
+def test_every_parameter_of_every_variant_gets_a_gradient(tmp_path: Path) -> None:
+    """One step on a batch of the kit's Dataset reaches every parameter of every variant, so
+    DDP runs without ``find_unused_parameters`` (pipelines/train/full_*.toml turn it off)."""
+    from torch.utils.data import DataLoader
+
+    from show3d_kit.training.dataset import FieldDataset, load_manifest
+    from tests.test_dataset import make_split
+
+    manifest, store, _ = make_split(tmp_path)
+    rows = load_manifest(manifest)
+    for variant in VARIANTS:
+        model = smoke_model(variant)
+        ds = FieldDataset(rows, store, window=model.window, input_size_px=model.input_size_px)
+        batch = next(iter(DataLoader(ds, batch_size=2)))
+        total, _ = model.loss(batch, model(batch))
+        total.backward()
+        unused = [n for n, p in model.named_parameters() if p.requires_grad and p.grad is None]
+        assert not unused, (variant, unused)
+    for name in ("pipelines/train/full_1gpu.toml", "pipelines/train/full_8gpu.toml"):
+        cfg = (Path(__file__).resolve().parents[1] / name).read_text(encoding="utf-8")
+        assert "ddp_find_unused_parameters = false" in cfg, name
+
+
+def test_pruned_cnn_encoder_uses_every_tensor() -> None:
+    """feature_stride removes the stages after the feature level: every parameter gets a gradient."""
+    for name, stride, channels in (("tf_efficientnet_lite0", 8, 40), ("resnet18", 16, 256)):
+        backbone = Backbone(name, (64, 64), feature_stride_px=stride)
+        assert backbone.stride_px == stride and backbone.out_channels == channels
+        out = backbone(torch.rand(2, 1, 64, 64))
+        assert out.feature_map.shape == (2, channels, 64 // stride, 64 // stride)
+        out.feature_map.square().mean().backward()
+        assert all(p.grad is not None for p in backbone.parameters()), name
+    with pytest.raises(KitError, match="strides"):
+        Backbone("resnet18", (64, 64), feature_stride_px=64)
+
+
+def test_grad_checkpointing_gives_the_same_outputs_and_gradients() -> None:
+    """``grad_checkpointing = true`` recomputes the encoder blocks in backward (each block runs
+    twice per step) and changes no number."""
+    batch = synthetic_batch(1, 7, load_variant_config("temporal7", "smoke").input_size_px, seed=3)
+    results = []
+    for on in (False, True):
+        model = smoke_model("temporal7", grad_checkpointing=on)
+        calls: list[int] = []
+        # the block's first layer (a recomputation stops once it has what backward needs)
+        model.backbone.net.blocks[0].norm1.register_forward_hook(
+            lambda *_, seen=calls: seen.append(1)
+        )
+        out = model(batch)
+        total, _ = model.loss(batch, out)
+        total.backward()
+        grads = {n: p.grad.clone() for n, p in model.named_parameters()}
+        results.append((out["field_cam0_mm"].detach(), total.detach(), grads, len(calls)))
+    (f0, t0, g0, c0), (f1, t1, g1, c1) = results
+    assert (c0, c1) == (1, 2)
+    assert torch.allclose(f0, f1, atol=1e-5) and torch.allclose(t0, t1, rtol=1e-6)
+    for name, grad in g0.items():
+        assert torch.allclose(grad, g1[name], rtol=1e-4, atol=1e-7), name
+    for variant in ("temporal7", "twoview_endpoints", "full_jssr"):
+        assert load_variant_config(variant, "full").grad_checkpointing

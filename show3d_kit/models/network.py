@@ -29,8 +29,8 @@ from torch import nn
 
 from show3d_kit.constants import MM_PER_M
 from show3d_kit.geometry.camera import inverse_transform, project, transform_points
-from show3d_kit.models.backbones import Backbone, load_backbone_weights
-from show3d_kit.models.batch import check_inputs, check_targets
+from show3d_kit.models.backbones import build_backbone
+from show3d_kit.models.batch import check_inputs, check_targets, images_to_float
 from show3d_kit.models.decoder import JointQueryDecoder
 from show3d_kit.models.epipolar import EpipolarStage
 from show3d_kit.models.gate import ResidualGate, gated_field
@@ -67,10 +67,8 @@ class StereoJointNet(nn.Module):
         self.window, use_twoview, use_geometry = VARIANT_STAGES[variant]
         self.input_size_px = tuple(config.input_size_px)
         D, hidden = config.embed_dim, config.mlp_hidden
-        self.backbone = Backbone(config.backbone, self.input_size_px, config.backbone_overrides())
-        self.weights_report = (
-            load_backbone_weights(self.backbone, config.weights) if config.weights else None
-        )
+        self.backbone = build_backbone(config)
+        self.weights_report = self.backbone.weights_report
         self.layout = TokenLayout(self.backbone.out_channels, D, self.window)
         self.temporal = (
             HandTemporalAggregator(
@@ -122,7 +120,7 @@ class StereoJointNet(nn.Module):
         image_size = (W, H)
         K_px = batch["K_px"].float()
         T_cam0 = batch["T_cam0_from_cam_m"].float()
-        maps = self.encode(batch["images"].float())
+        maps = self.encode(images_to_float(batch["images"]))
         t0 = self.window // 2
         current = maps[:, t0]  # (B, V, D, h, w)
         dev = maps.device
@@ -245,11 +243,13 @@ class StereoJointNet(nn.Module):
                 has_target=has_t,
             )
             parts.update(surf)
-            total = (
-                total
-                + cfg.aux_field_loss_weight * (parts["field_par_mm"] + parts["field_coarse_mm"])
-                + cfg.surface_loss_weight * surf["surf"]
+            total = total + cfg.aux_field_loss_weight * (
+                parts["field_par_mm"] + parts["field_coarse_mm"]
             )
+            parts["main"] = total / cfg.main_loss_scale_mm
+            total = parts["main"] + cfg.surface_loss_weight * surf["surf"]
+        else:
+            parts["main"] = total = total / cfg.main_loss_scale_mm
         parts["total"] = total
         return total, parts
 
