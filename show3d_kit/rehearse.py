@@ -36,9 +36,9 @@ from show3d_kit.constants import ABLATION_VARIANTS
 REPO = Path(__file__).resolve().parents[1]
 PIPELINES = REPO / "pipelines"
 SYNTH_CONFIG = PIPELINES / "synth_rehearse.toml"
-#: The full-scale store: native 1024 x 1280 frames (never upsampled to the 512x512 input).
-#: Hook: becomes extract's scale-driven settings (``--scale full``) when they land.
-FULL_STORE_ARGS: tuple[str, ...] = ("--max-side", "1280")
+#: The full-scale store (the Makefile's SCALE=full: MAX_SIDE 640, STORE_FORMAT png):
+#: 512 x 640 frames, at least the 512x512 input (never upsampled), losslessly compressed.
+FULL_STORE_ARGS: tuple[str, ...] = ("--max-side", "640", "--format", "png")
 #: The two systems of the ensemble (the Makefile's SYSTEM_A, SYSTEM_B).
 SYSTEM_A, SYSTEM_B = "full_jssr", "twoview_endpoints"
 TRAIN_STEPS = 2
@@ -163,6 +163,7 @@ def _predict(
         "--manifest", str(manifest), "--store", str(store),
         "--out", str(run / "predictions" / f"{name}.npz"),
         "--batch-size", "1", "--workers", "0", "--device", "cpu",
+        "--allow-incomplete",  # the runs stop after 2 of their steps
     )  # fmt: skip
     return argv + (["--experts", str(experts)] if experts else [])
 

@@ -57,7 +57,7 @@ _PATH = click.Path(path_type=Path)
     "--max-side",
     type=int,
     default=None,
-    help="Stored frames' longest side for the store's size [default: 256 smoke, 1280 full].",
+    help="Stored frames' longest side for the store's size [default: 256 smoke, 640 full].",
 )
 @click.option(
     "--device",

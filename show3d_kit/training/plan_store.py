@@ -27,9 +27,9 @@ try:  # the stride's one place once the store's constants land (h-store)
 except ImportError:  # today: extract's default
     from show3d_kit.data.extract import DEFAULT_STRIDE as STRIDE_FRAMES
 
-#: Longest stored side of each scale: smoke frames are small; full scale keeps the
-#: native 1024x1280 (never upsampled to the 512x512 input).
-DEFAULT_MAX_SIDE: dict[str, int] = {"smoke": 256, "full": 1280}
+#: Longest stored side of each scale (the Makefile's MAX_SIDE): smoke frames are small;
+#: full scale stores 512x640, at least the 512x512 input (never upsampled).
+DEFAULT_MAX_SIDE: dict[str, int] = {"smoke": 256, "full": 640}
 MANIFEST_KINDS = ("raw", "clean", "train", "eval")
 
 
