@@ -32,6 +32,7 @@ AREAS = (
     "models",
     "training",
     "finetune",
+    "plan",
     "submission",
     "report",
 )
