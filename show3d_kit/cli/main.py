@@ -15,7 +15,17 @@ import click
 from show3d_kit import __version__
 from show3d_kit.errors import KitError
 
-AREAS = ("data", "synth", "cleaning", "evaluation", "models", "training", "submission", "report")
+AREAS = (
+    "data",
+    "synth",
+    "cleaning",
+    "evaluation",
+    "compare",
+    "models",
+    "training",
+    "submission",
+    "report",
+)
 
 
 class KitGroup(click.Group):

@@ -64,6 +64,10 @@ def shade(albedo: np.ndarray, normals: np.ndarray) -> np.ndarray:
     return np.minimum(grey, 255.0).astype(np.uint8)
 
 
+#: Columns of the point maps handed to cv2.remap (it refuses maps 32767 or more wide).
+REMAP_COLS: int = 4096
+
+
 class TableTexture:
     """The table's albedo as a map over world ``(x, y)`` (a fixed random pattern: blotches and grain)."""
 
@@ -91,14 +95,13 @@ class TableTexture:
         """Bilinear albedo at world points on the table (edge values outside the map)."""
         mx = ((x_mm - self.X_RANGE_MM[0]) / self.CELL_MM - 0.5).astype(np.float32)
         my = ((y_mm - self.Y_RANGE_MM[0]) / self.CELL_MM - 0.5).astype(np.float32)
-        out = cv2.remap(
-            self.albedo,
-            mx.reshape(1, -1),
-            my.reshape(1, -1),
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
-        )
-        return out.reshape(-1)
+        # cv2.remap takes maps under 32767 columns: lay the points out in rows of REMAP_COLS.
+        n = mx.size
+        pad = (-n) % REMAP_COLS
+        mx = np.pad(mx.reshape(-1), (0, pad)).reshape(-1, REMAP_COLS)
+        my = np.pad(my.reshape(-1), (0, pad)).reshape(-1, REMAP_COLS)
+        out = cv2.remap(self.albedo, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return out.reshape(-1)[:n]
 
 
 class Background:

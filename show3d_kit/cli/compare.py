@@ -1,0 +1,60 @@
+"""CLI command ``compare``: is B really better than A? (paired ΔADE with a bootstrap CI)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+_PATH = click.Path(path_type=Path)
+
+
+@click.command("compare")
+@click.argument("pred_a", type=_PATH)
+@click.argument("pred_b", type=_PATH)
+@click.option(
+    "--labels",
+    required=True,
+    type=_PATH,
+    help="Reference labels: a labelled parquet manifest or a labels.jsonl (as for evaluate).",
+)
+@click.option(
+    "--manifest",
+    type=_PATH,
+    default=None,
+    help="Optional test manifest: frames known without a target (as for evaluate).",
+)
+@click.option(
+    "--by",
+    type=click.Choice(["recording", "clip", "subject"]),
+    default=None,
+    help="What the bootstrap resamples [default: clip when the labels carry clip ids, else recording].",
+)
+@click.option("--n-boot", type=int, default=2000, show_default=True, help="Bootstrap resamples.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the resamples.")
+@click.option("--json", "json_out", type=_PATH, default=None, help="Write the result JSON here.")
+def compare_cmd(
+    pred_a: Path,
+    pred_b: Path,
+    labels: Path,
+    manifest: Path | None,
+    by: str | None,
+    n_boot: int,
+    seed: int,
+    json_out: Path | None,
+) -> None:
+    """Paired difference ΔADE = ADE(B) - ADE(A) (mm) of PRED_A and PRED_B on the targets both
+    score, per field and for the mean over hands, with its 95 % CI by bootstrap over groups
+    and the share of draws in which B is better."""
+    from show3d_kit.atomic import write_text_atomic
+    from show3d_kit.evaluation.compare import compare, format_comparison
+
+    result = compare(pred_a, pred_b, labels, manifest=manifest, by=by, n_boot=n_boot, seed=seed)
+    click.echo(format_comparison(result), nl=False)
+    if json_out is not None:
+        write_text_atomic(json_out, json.dumps(result, indent=2) + "\n")
+        click.echo(f"wrote {json_out}")
+
+
+COMMANDS: list[click.Command] = [compare_cmd]
