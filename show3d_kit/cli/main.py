@@ -20,7 +20,7 @@ AREAS = (
     "synth",
     "cleaning",
     "evaluation",
-    "compare",
+    "science",
     "models",
     "training",
     "submission",

@@ -13,18 +13,35 @@ from show3d_kit.constants import NUM_JOINTS
 from show3d_kit.errors import KitError
 
 
-def check_inputs(batch: dict[str, torch.Tensor], window: int, variant: str) -> tuple[int, int, int]:
-    """``(B, H, W)`` of a valid batch for a model of ``window``; KitError otherwise."""
-    for key in ("images", "K_px", "T_cam0_from_cam_m"):
+def check_inputs(
+    batch: dict[str, torch.Tensor],
+    window: int,
+    variant: str,
+    input_size_px: tuple[int, int] | None = None,
+) -> tuple[int, int, int]:
+    """``(B, H, W)`` of a valid batch for a model of ``window``; KitError otherwise.
+
+    A frozen-encoder batch carries ``features (B, T, 2, C, h, w)`` instead of
+    ``images``; its ``(H, W)`` is the model's ``input_size_px`` (width, height)."""
+    image_key = "features" if "features" in batch and "images" not in batch else "images"
+    for key in (image_key, "K_px", "T_cam0_from_cam_m"):
         if key not in batch:
             raise KitError(f"batch has no {key!r}", where=f"model {variant}")
-    images = batch["images"]
-    if images.ndim != 5 or images.shape[2] != 2 or images.shape[1] != window:
+    images = batch[image_key]
+    ndim = 6 if image_key == "features" else 5
+    if images.ndim != ndim or images.shape[2] != 2 or images.shape[1] != window:
         raise KitError(
-            f"images must be (B, {window}, 2, H, W), got {tuple(images.shape)}",
+            f"{image_key} must be (B, {window}, 2, {'C, h, w' if ndim == 6 else 'H, W'}), got {tuple(images.shape)}",
             where=f"model {variant}",
         )
-    B, H, W = images.shape[0], images.shape[3], images.shape[4]
+    if image_key == "features":
+        if input_size_px is None:
+            raise KitError(
+                "a batch of cached features needs the model's input size", where=f"model {variant}"
+            )
+        B, H, W = images.shape[0], int(input_size_px[1]), int(input_size_px[0])
+    else:
+        B, H, W = images.shape[0], images.shape[3], images.shape[4]
     if tuple(batch["K_px"].shape) != (B, 2, 3, 3) or tuple(batch["T_cam0_from_cam_m"].shape) != (
         B,
         2,
@@ -38,7 +55,7 @@ def check_inputs(batch: dict[str, torch.Tensor], window: int, variant: str) -> t
 
 
 def check_targets(batch: dict[str, torch.Tensor], variant: str) -> None:
-    B = batch["images"].shape[0]
+    B = batch["K_px"].shape[0]
     for key, flag in (("field_cam0_mm", "has_target"), ("joints_cam0_mm", "has_joints")):
         if key not in batch or flag not in batch:
             raise KitError(

@@ -26,6 +26,11 @@ class ModelConfig:
     input_size_px: tuple[int, int]
     #: The variant this file is for ("" = any); build_model refuses a mismatch.
     variant: str = ""
+    #: "finetune" (the default: the encoder trains) or "frozen": the model reads the encoder's
+    #: cached maps from ``feature_store`` (show3d_kit/models/feature_cache.py).
+    encoder: str = "finetune"
+    #: Feature store written by ``show3d-kit features`` (needed by encoder = "frozen").
+    feature_store: str | None = None
     #: Local backbone checkpoint (.safetensors / .pth / .pt); None: random initialisation.
     weights: str | None = None
     #: timm create_model overrides for tiny CPU architectures (None: the architecture's own).
@@ -68,6 +73,8 @@ class ModelConfig:
             raise ValueError(
                 f"unknown variant {self.variant!r}; expected one of {', '.join(ABLATION_VARIANTS)}"
             )
+        if self.encoder not in ("finetune", "frozen"):
+            raise ValueError(f"encoder must be 'finetune' or 'frozen', got {self.encoder!r}")
         if self.embed_dim % 4 or self.embed_dim % self.decoder_heads:
             raise ValueError(
                 f"embed_dim {self.embed_dim} must be a multiple of 4 and of decoder_heads {self.decoder_heads}"

@@ -29,10 +29,10 @@ from torch import nn
 
 from show3d_kit.constants import MM_PER_M
 from show3d_kit.geometry.camera import inverse_transform, project, transform_points
-from show3d_kit.models.backbones import Backbone, load_backbone_weights
 from show3d_kit.models.batch import check_inputs, check_targets
 from show3d_kit.models.decoder import JointQueryDecoder
 from show3d_kit.models.epipolar import EpipolarStage
+from show3d_kit.models.feature_cache import batch_maps, make_encoder
 from show3d_kit.models.gate import ResidualGate, gated_field
 from show3d_kit.models.heads import JointFieldHeads, mlp
 from show3d_kit.models.losses import masked_mean_l2, surface_loss
@@ -67,10 +67,7 @@ class StereoJointNet(nn.Module):
         self.window, use_twoview, use_geometry = VARIANT_STAGES[variant]
         self.input_size_px = tuple(config.input_size_px)
         D, hidden = config.embed_dim, config.mlp_hidden
-        self.backbone = Backbone(config.backbone, self.input_size_px, config.backbone_overrides())
-        self.weights_report = (
-            load_backbone_weights(self.backbone, config.weights) if config.weights else None
-        )
+        self.backbone, self.weights_report = make_encoder(config)
         self.layout = TokenLayout(self.backbone.out_channels, D, self.window)
         self.temporal = (
             HandTemporalAggregator(
@@ -118,11 +115,12 @@ class StereoJointNet(nn.Module):
         return maps.reshape(B, T, V, *maps.shape[1:])
 
     def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        B, H, W = check_inputs(batch, self.window, self.variant)
+        B, H, W = check_inputs(batch, self.window, self.variant, self.input_size_px)
         image_size = (W, H)
         K_px = batch["K_px"].float()
         T_cam0 = batch["T_cam0_from_cam_m"].float()
-        maps = self.encode(batch["images"].float())
+        fmaps = batch_maps(batch, self.backbone)  # images encoded, or cached features
+        maps = self.layout.project(fmaps.flatten(0, 2)).unflatten(0, fmaps.shape[:3])
         t0 = self.window // 2
         current = maps[:, t0]  # (B, V, D, h, w)
         dev = maps.device

@@ -15,8 +15,8 @@ import torch
 from torch import nn
 
 from show3d_kit.constants import NUM_JOINTS
-from show3d_kit.models.backbones import Backbone, load_backbone_weights
 from show3d_kit.models.batch import check_inputs, check_targets
+from show3d_kit.models.feature_cache import FrozenEncoder, make_encoder
 from show3d_kit.models.heads import OUTPUT_SCALE_MM
 from show3d_kit.models.losses import masked_mean_l2
 from show3d_kit.models.model_config import ModelConfig
@@ -31,10 +31,7 @@ class OfficialResNet(nn.Module):
         self.variant = variant
         self.config = config
         self.input_size_px = tuple(config.input_size_px)
-        self.backbone = Backbone(config.backbone, self.input_size_px, config.backbone_overrides())
-        self.weights_report = (
-            load_backbone_weights(self.backbone, config.weights) if config.weights else None
-        )
+        self.backbone, self.weights_report = make_encoder(config)
         layers: list[nn.Module] = []
         d = self.backbone.out_channels
         for width in config.official_mlp:
@@ -54,9 +51,12 @@ class OfficialResNet(nn.Module):
         return list(self.mlp.parameters())
 
     def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        B, _, _ = check_inputs(batch, self.window, self.variant)
-        view0 = batch["images"][:, self.window // 2, 0]  # (B, H, W)
-        fmap = self.backbone(view0[:, None]).feature_map
+        B, _, _ = check_inputs(batch, self.window, self.variant, self.input_size_px)
+        if isinstance(self.backbone, FrozenEncoder):  # cached maps of view 0
+            fmap = self.backbone(batch["features"][:, self.window // 2, 0].float()).feature_map
+        else:
+            view0 = batch["images"][:, self.window // 2, 0]  # (B, H, W)
+            fmap = self.backbone(view0[:, None]).feature_map
         pooled = fmap.mean(dim=(2, 3))
         with float32_region(pooled.device):  # mm outputs in float32 under bf16 autocast
             field = self.mlp(pooled.float()).reshape(B, 2, NUM_JOINTS, 3) * OUTPUT_SCALE_MM

@@ -47,6 +47,11 @@ def flip_batch(batch: dict[str, Any], flip: torch.Tensor) -> dict[str, Any]:
     flip = flip.to(torch.bool)
     if not bool(flip.any()):
         return dict(batch)
+    if "images" not in batch:
+        raise KitError(
+            "paired flipping needs images; cached encoder features cannot be mirrored: "
+            'set flip_probability = 0 for an encoder = "frozen" model'
+        )
     out = dict(batch)
     sel = flip.view(-1, *([1] * 4))
     images = batch["images"]

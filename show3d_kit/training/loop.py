@@ -39,9 +39,10 @@ from show3d_kit.errors import KitError
 from show3d_kit.provenance import file_sha256, git_commit
 from show3d_kit.training import checkpoint as ckpt
 from show3d_kit.training.config import RESUME_FREE_KEYS, TrainConfig, load_train_config
-from show3d_kit.training.dataset import FieldDataset, load_manifest, make_loader
+from show3d_kit.training.dataset import load_manifest, make_loader
 from show3d_kit.training.distributed import World, barrier, setup, teardown
 from show3d_kit.training.factory import ModelFactory, default_model_config_path, registry_factory
+from show3d_kit.training.feature_dataset import dataset_for
 from show3d_kit.training.flip import flip_batch, flip_decisions
 
 RUN_JSON = "run.json"
@@ -289,9 +290,7 @@ def _train(
         ckpt.load_model_state(model, init["model"], weights)
     model.to(world.device)
 
-    dataset = FieldDataset(
-        df, store, window=int(model.window), input_size_px=tuple(model.input_size_px)
-    )
+    dataset = dataset_for(model, df, store)  # images, or cached features (encoder = "frozen")
     n = len(dataset)
     accumulation = config.accumulation(world.size)
     steps_per_epoch = n // config.global_batch

@@ -27,6 +27,7 @@ from show3d_kit.training import checkpoint as ckpt
 from show3d_kit.training.dataset import FieldDataset, load_manifest, make_loader
 from show3d_kit.training.distributed import pick_device
 from show3d_kit.training.factory import ModelFactory, registry_factory
+from show3d_kit.training.feature_dataset import dataset_for
 
 
 def expert_checkpoint(default: Path, experts: Path | None, object_alias: str) -> Path:
@@ -136,13 +137,7 @@ def predict(
         model, payload = load_predictor(path, factory, dev, variant)
         if path == checkpoint:
             main_payload = payload
-        ds = FieldDataset(
-            df.iloc[rows],
-            store,
-            window=int(model.window),
-            input_size_px=tuple(model.input_size_px),
-            targets_only=False,
-        )
+        ds = dataset_for(model, df.iloc[rows], store, targets_only=False)
         fields[rows] = predict_fields_world_mm(
             model, ds, device=dev, batch_size=batch_size, workers=workers, progress=progress
         )

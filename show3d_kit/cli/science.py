@@ -1,4 +1,4 @@
-"""CLI command ``compare``: is B really better than A? (paired ΔADE with a bootstrap CI)."""
+"""CLI commands of the science area: compare (paired ΔADE with a bootstrap CI), features (frozen-encoder cache)."""
 
 from __future__ import annotations
 
@@ -57,4 +57,35 @@ def compare_cmd(
         click.echo(f"wrote {json_out}")
 
 
-COMMANDS: list[click.Command] = [compare_cmd]
+@click.command("features")
+@click.option("--store", required=True, type=_PATH, help="Frame store (show3d-kit extract).")
+@click.option(
+    "--model-config",
+    "model_config",
+    required=True,
+    type=_PATH,
+    help="Model config whose encoder (backbone, weights, input size) makes the features.",
+)
+@click.option("--out", required=True, type=_PATH, help="Feature store folder to write.")
+@click.option("--weights", default=None, help="Backbone weights file (overrides the config's).")
+@click.option("--batch-size", type=int, default=32, show_default=True)
+@click.option("--force", is_flag=True, help="Replace --out if it exists.")
+def features_cmd(
+    store: Path, model_config: Path, out: Path, weights: str | None, batch_size: int, force: bool
+) -> None:
+    """Run the encoder of --model-config once over every stored frame of both views of --store
+    and write a feature store (with the encoder's identity) for encoder = "frozen" models."""
+    from show3d_kit.models.feature_extract import write_features
+
+    meta = write_features(
+        store, model_config, out, weights=weights, batch_size=batch_size, force=force
+    )
+    enc = meta["encoder"]
+    click.echo(
+        f"wrote {out}: {meta['frames']} frames x 2 views of {meta['recordings']} recordings, "
+        f"{enc['backbone']} maps {enc['channels']}x{meta['grid_hw'][0]}x{meta['grid_hw'][1]} "
+        f"(stride {enc['feature_stride_px']} px at {enc['input_size_px'][0]}x{enc['input_size_px'][1]})"
+    )
+
+
+COMMANDS: list[click.Command] = [compare_cmd, features_cmd]

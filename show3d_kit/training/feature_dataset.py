@@ -1,0 +1,81 @@
+"""The dataset of a frozen-encoder model: cached encoder maps instead of images.
+
+:class:`FeatureDataset` is :class:`~show3d_kit.training.dataset.FieldDataset`
+(same rows, cameras and targets) whose samples carry ``features (T, 2, C, h, w)``
+float32 from the feature store (:mod:`show3d_kit.models.feature_cache`) in
+place of ``images``; the temporal window follows the frame store's rule.
+:func:`dataset_for` picks the dataset a model needs.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+
+from show3d_kit.errors import KitError
+from show3d_kit.models.feature_cache import FeatureStore, FrozenEncoder
+from show3d_kit.training.dataset import FieldDataset
+
+
+class FeatureDataset(FieldDataset):
+    def __init__(
+        self,
+        df: pd.DataFrame,
+        store: str | Path,
+        *,
+        features: str | Path,
+        window: int,
+        input_size_px: tuple[int, int],
+        targets_only: bool = True,
+    ) -> None:
+        super().__init__(
+            df, store, window=window, input_size_px=input_size_px, targets_only=targets_only
+        )
+        self.features_path = Path(features)
+        self._features: FeatureStore | None = FeatureStore(self.features_path)
+        for sid, (subject, scene), frame in zip(self.sample_ids, self.recordings, self.frame_index):
+            if not self.features.has(subject, scene, int(frame)):
+                raise KitError(
+                    f"sample {sid}: frame {int(frame)} of {subject}/{scene} has no cached features "
+                    "(run `show3d-kit features` on the frame store after extracting it)",
+                    path=self.features_path,
+                )
+
+    @property
+    def features(self) -> FeatureStore:
+        if self._features is None:  # opened lazily in each worker process
+            self._features = FeatureStore(self.features_path)
+        return self._features
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = super().__getstate__()
+        state["_features"] = None
+        return state
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        subject, scene = self.recordings[i]
+        maps = self.features.window(subject, scene, int(self.frame_index[i]), self.window)
+        sample: dict[str, Any] = {"features": torch.from_numpy(maps.astype(np.float32))}
+        for key, value in self.arrays.items():
+            sample[key] = torch.from_numpy(value[i])
+        sample["row"] = torch.tensor(int(self.rows[i]), dtype=torch.int64)
+        return sample
+
+
+def dataset_for(
+    model: torch.nn.Module, df: pd.DataFrame, store: str | Path, *, targets_only: bool = True
+) -> FieldDataset:
+    """The dataset ``model`` reads: cached features for a frozen encoder, images otherwise."""
+    kwargs: dict[str, Any] = {
+        "window": int(model.window),  # type: ignore[arg-type]
+        "input_size_px": tuple(model.input_size_px),  # type: ignore[arg-type]
+        "targets_only": targets_only,
+    }
+    encoder = getattr(model, "backbone", None)
+    if isinstance(encoder, FrozenEncoder):
+        return FeatureDataset(df, store, features=encoder.feature_store, **kwargs)
+    return FieldDataset(df, store, **kwargs)
