@@ -41,7 +41,7 @@ TEST_STORE := $(OUT)/store/.test_extracted
 EXPERTS   := $(OUT)/experts/.complete
 ENS       := $(OUT)/ensemble
 
-.PHONY: help venv demo test data clean-data split train-all finetune ensemble package report all distclean
+.PHONY: help venv demo test data clean-data split train-all finetune ensemble package report all distclean science
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-12s %s\n", $$1, $$2}'
@@ -134,6 +134,39 @@ all: data clean-data split train-all finetune ensemble package report ## the who
 demo: $(STAMP) ## set up and run the whole loop on the synthetic default, then print a summary
 	$(MAKE) all
 	$(PY) -m show3d_kit.summary --out $(OUT) --submission $(SUBMISSION)
+
+# --- make science: the ablation on a frozen pretrained encoder (docs/science.md) ---------------
+SCI       := $(OUT)/science
+SCI_MIRROR := $(SCI)/mirror
+SCI_FPS   ?= 60
+SCI_MAX_SIDE ?= 240
+SCI_ENCODER ?= pipelines/variants/dino_direct.science.toml
+
+$(SCI_MIRROR)/train_manifest.jsonl: pipelines/science/synth.toml | $(STAMP)
+	$(KIT) synth --out $(SCI_MIRROR) --config pipelines/science/synth.toml --seed $(SEED) --force --workers $(WORKERS)
+
+$(SCI)/raw.parquet: $(SCI_MIRROR)/train_manifest.jsonl
+	$(KIT) ingest --root $(SCI_MIRROR) --manifest $< --fps $(SCI_FPS) --meshes $(SCI_MIRROR)/objects --view-rule $(VIEW_RULE) --out $@
+
+$(SCI)/store/store.json: $(SCI)/raw.parquet
+	$(KIT) extract --manifest $< --out $(SCI)/store --max-side $(SCI_MAX_SIDE) --workers $(WORKERS)
+
+$(SCI)/clean.parquet: $(SCI)/raw.parquet pipelines/clean.toml
+	$(KIT) clean $< --out-clean $@ --out-rejected $(SCI)/rejected.parquet --config pipelines/clean.toml --summary $(SCI)/clean_summary.json
+
+$(SCI)/split/train.parquet: $(SCI)/clean.parquet pipelines/science/split.toml
+	$(KIT) split $< --out-dir $(SCI)/split --config pipelines/science/split.toml
+	$(KIT) split-check $(SCI)/split/train.parquet $(SCI)/split/eval.parquet
+
+$(SCI)/features/features.json: $(SCI)/store/store.json $(SCI_ENCODER)
+	$(KIT) features --store $(SCI)/store --model-config $(SCI_ENCODER) --out $(SCI)/features --force
+
+$(SCI)/ablation.md: $(SCI)/split/train.parquet $(SCI)/features/features.json pipelines/science/science.toml
+	$(KIT) science --config pipelines/science/science.toml --train $(SCI)/split/train.parquet --eval $(SCI)/split/eval.parquet \
+	  --store $(SCI)/store --features $(SCI)/features --out $(SCI) --workers 1
+
+science: ## the ablation in the science regime: frozen pretrained encoder, 3 seeds, step-wise CIs (science/ablation.md)
+	@start=$$(date +%s); $(MAKE) --no-print-directory $(SCI)/ablation.md && echo "make science: $$(( $$(date +%s) - start )) s"
 
 distclean: ## remove the default work folder
 	rm -rf $(OUT)

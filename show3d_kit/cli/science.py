@@ -88,4 +88,40 @@ def features_cmd(
     )
 
 
-COMMANDS: list[click.Command] = [compare_cmd, features_cmd]
+@click.command("science")
+@click.option(
+    "--config",
+    "config_path",
+    type=_PATH,
+    default="pipelines/science/science.toml",
+    show_default=True,
+    help="The rows, seeds and bootstrap settings.",
+)
+@click.option("--train", "train_manifest", required=True, type=_PATH, help="Train split (parquet).")
+@click.option("--eval", "eval_manifest", required=True, type=_PATH, help="Eval split (parquet).")
+@click.option("--store", required=True, type=_PATH, help="Frame store.")
+@click.option("--features", type=_PATH, default=None, help="Feature store of the frozen rows.")
+@click.option("--out", required=True, type=_PATH, help="Results folder.")
+@click.option("--workers", type=int, default=0, show_default=True, help="Data-loader workers.")
+def science_cmd(
+    config_path: Path,
+    train_manifest: Path,
+    eval_manifest: Path,
+    store: Path,
+    features: Path | None,
+    out: Path,
+    workers: int,
+) -> None:
+    """Train every row of the science table with each seed, score it, and write OUT/ablation.md
+    (mean ± std over seeds, step-wise ΔADE with its 95 % CI), the JSSR diagnostics and the
+    resolvability numbers."""
+    from show3d_kit.science.run import run_science
+
+    path = run_science(
+        config_path, train_manifest, eval_manifest, store, out, features=features, workers=workers
+    )
+    click.echo(path.read_text(), nl=False)
+    click.echo(f"wrote {path}")
+
+
+COMMANDS: list[click.Command] = [compare_cmd, features_cmd, science_cmd]

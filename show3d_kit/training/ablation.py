@@ -28,6 +28,7 @@ from show3d_kit.atomic import write_text_atomic
 from show3d_kit.constants import ABLATION_ROW_NAMES, ABLATION_VARIANTS
 from show3d_kit.errors import KitError
 from show3d_kit.provenance import file_sha256, git_commit
+from show3d_kit.science.steps import STEP_CSV_COLUMNS, step_cells, step_comparisons, step_csv
 from show3d_kit.training.checkpoint import CHECKPOINT_NAME
 from show3d_kit.training.config import load_train_config
 from show3d_kit.training.distributed import setup, teardown
@@ -66,14 +67,15 @@ def format_markdown(rows: list[dict[str, Any]], caption: str) -> str:
     lines = [
         caption,
         "",
-        "| " + " | ".join(COLUMNS) + " | Train s |",
-        "|" + "---|" * (len(COLUMNS) + 1),
+        "| " + " | ".join(COLUMNS) + " | Train s | ΔADE vs row above | 95 % CI | P(better) |",
+        "|" + "---|" * (len(COLUMNS) + 4),
     ]
     for r in rows:
         secs = r.get("train_seconds")
+        delta, ci, p_better = step_cells(r.get("step"))
         lines.append(
             f"| {r['method']} | {_f(r['left_ade_mm'], 3)} | {_f(r['right_ade_mm'], 3)} | {_f(r['mean_ade_mm'], 3)}"
-            f" | {_f(r['acc10_percent'], 2)} | {'' if secs is None else f'{secs:.0f}'} |"
+            f" | {_f(r['acc10_percent'], 2)} | {'' if secs is None else f'{secs:.0f}'} | {delta} | {ci} | {p_better} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -88,6 +90,7 @@ CSV_COLUMNS: tuple[str, ...] = (
     "acc10_percent",
     "train_seconds",
     "predict_seconds",
+    *STEP_CSV_COLUMNS,
 )
 
 
@@ -106,6 +109,7 @@ def format_csv(rows: list[dict[str, Any]]) -> str:
                 r["acc10_percent"],
                 r.get("train_seconds", ""),
                 r.get("predict_seconds", ""),
+                *step_csv(r.get("step")),
             ]
         )
     return buf.getvalue()
@@ -188,11 +192,13 @@ def _train_all(
     from show3d_kit.training.predict import predict
 
     rows: list[dict[str, Any]] = []
+    row_predictions: list[Path] = []
     timings: dict[str, Any] = {}
     for kind, name in REFERENCE_ROWS.items() if is_main else ():
         key = kind.replace("-", "_")
         pred = out / "predictions" / f"{key}.npz"
         write_baseline(kind, eval_manifest, pred, train_path=train_manifest)
+        row_predictions.append(pred)
         rows.append(
             _row(name, key, _evaluate(pred, eval_manifest, out / "metrics" / f"{key}.json"), {})
         )
@@ -226,6 +232,7 @@ def _train_all(
             "wall_seconds_this_call": done - started,
         }
         result = _evaluate(pred, eval_manifest, out / "metrics" / f"{variant}.json")
+        row_predictions.append(pred)
         rows.append(
             _row(
                 ABLATION_ROW_NAMES[variant],
@@ -236,9 +243,15 @@ def _train_all(
         )
     if not is_main:
         return out / "ablation.md"
+    # Each row against the row above: ΔADE with its 95 % CI by bootstrap over clips (compare).
+    steps = step_comparisons(row_predictions, [r["key"] for r in rows], eval_manifest)
+    for r, step in zip(rows, steps):
+        r["step"] = step
     caption = (
         f"Ablation (tab:block-ablation) on {eval_manifest.name}, scale {scale}, last epoch without "
-        f"selection. ADE in mm; Acc@10 in %. Train: {train_manifest.name}."
+        f"selection. ADE in mm; Acc@10 in %. Train: {train_manifest.name}. ΔADE: this row − the row above "
+        f"(mm), 95 % CI by bootstrap over {steps[1]['groups'] if len(steps) > 1 else '-'} "
+        f"{steps[1]['by'] if len(steps) > 1 else 'group'}s (show3d-kit compare)."
     )
     write_text_atomic(out / "ablation.md", format_markdown(rows, caption))
     write_text_atomic(out / "ablation.csv", format_csv(rows))

@@ -1,0 +1,2 @@
+"""The science regime (``make science``): the ablation on a frozen pretrained encoder, several
+seeds, step-wise paired confidence intervals, resolvability numbers and JSSR diagnostics."""

@@ -1,0 +1,228 @@
+"""``show3d-kit science``: every row of the science table, trained with several seeds, scored,
+seed-averaged and compared step by step.
+
+Layout of ``OUT``::
+
+    runs/<key>/seed<k>/             each training run (checkpoint.pt, run.json, log.jsonl)
+    predictions/<key>_seed<k>.npz   eval predictions of each run
+    predictions/<key>_mean.npz      the mean over seeds of each row's predicted fields
+    metrics/<key>_seed<k>.json      evaluate() of each run
+    steps/<key>.json                compare(row above, this row) on the seed-averaged predictions
+    ablation.md, ablation.csv, ablation.json
+    diagnostics.md, diagnostics.json   the JSSR stage on the eval split (config ``diagnose``)
+
+A complete run is not trained again and a prediction newer than its checkpoint
+is not made again, so an interrupted run resumes.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from show3d_kit.atomic import write_text_atomic
+from show3d_kit.constants import HANDS
+from show3d_kit.errors import KitError
+from show3d_kit.science.config import ScienceConfig, ScienceRow, load_science_config
+from show3d_kit.training.factory import PIPELINES_DIR
+
+REPO_ROOT = PIPELINES_DIR.parent
+
+
+def _repo_path(path: str) -> Path:
+    p = Path(path)
+    return p if p.is_absolute() or p.exists() else REPO_ROOT / p
+
+
+def _run_row_seed(
+    row: ScienceRow,
+    seed: int,
+    train_manifest: Path,
+    eval_manifest: Path,
+    store: Path,
+    features: Path | None,
+    out: Path,
+    workers: int,
+) -> tuple[Path, float | None]:
+    """Train (unless complete) and predict one row with one seed; ``(prediction, train seconds)``."""
+    from show3d_kit.training.checkpoint import CHECKPOINT_NAME
+    from show3d_kit.training.loop import read_run, run_complete, train
+    from show3d_kit.training.predict import predict
+
+    run_dir = out / "runs" / row.key / f"seed{seed}"
+    model_overrides: dict[str, Any] = {}
+    if row.frozen:
+        if features is None:
+            raise KitError(f"row {row.key!r} is frozen: pass the feature store (--features)")
+        model_overrides = {"encoder": "frozen", "feature_store": str(features)}
+    if not run_complete(run_dir):
+        train(
+            row.variant,
+            _repo_path(row.train_config),
+            train_manifest,
+            store,
+            run_dir,
+            model_config_path=_repo_path(row.model_config),
+            resume=True,
+            workers=workers,
+            overrides={"seed": int(seed)},
+            model_overrides=model_overrides,
+        )
+    checkpoint = run_dir / CHECKPOINT_NAME
+    pred = out / "predictions" / f"{row.key}_seed{seed}.npz"
+    if not (pred.is_file() and pred.stat().st_mtime >= checkpoint.stat().st_mtime):
+        predict(checkpoint, eval_manifest, store, pred, workers=workers, progress=True)
+    return pred, (read_run(run_dir) or {}).get("train_seconds")
+
+
+def seed_average(paths: list[Path], out: Path, metadata: dict[str, Any]) -> Path:
+    """The mean over ``paths`` (same frames, both hands predicted) of the predicted fields."""
+    from show3d_kit.submission.predfile import read_predictions, write_predictions
+
+    preds = [read_predictions(p) for p in paths]
+    ids = preds[0].sample_ids
+    for p, path in zip(preds[1:], paths[1:]):
+        if not np.array_equal(p.sample_ids, ids):
+            raise KitError("seed predictions hold different frames", path=path)
+    fields, masks = {}, {}
+    for hand in HANDS:
+        masks[hand] = np.logical_and.reduce([p.predicted(hand) for p in preds])
+        stack = np.stack([p.field(hand) for p in preds])
+        fields[hand] = np.where(masks[hand][:, None, None], stack.mean(axis=0), np.nan)
+    write_predictions(
+        out, ids, fields, masks, {"made_by": "show3d-kit science (seed mean)", **metadata}
+    )
+    return out
+
+
+def _row_summary(row: ScienceRow, metrics: list[dict[str, Any]], secs: list[Any]) -> dict[str, Any]:
+    ade = np.array([m["paper"]["mean_ade_mm"] for m in metrics], dtype=np.float64)
+    acc = np.array([m["paper"]["acc@10_percent"] for m in metrics], dtype=np.float64)
+    left = np.array([m["paper"]["left_ade_mm"] for m in metrics], dtype=np.float64)
+    right = np.array([m["paper"]["right_ade_mm"] for m in metrics], dtype=np.float64)
+    ddof = 1 if len(metrics) > 1 else 0
+    return {
+        "key": row.key,
+        "method": row.name,
+        "variant": row.variant,
+        "frozen": row.frozen,
+        "seeds": len(metrics),
+        "mean_ade_mm": float(ade.mean()),
+        "mean_ade_mm_std": float(ade.std(ddof=ddof)),
+        "acc10_percent": float(acc.mean()),
+        "acc10_percent_std": float(acc.std(ddof=ddof)),
+        "left_ade_mm": float(left.mean()),
+        "right_ade_mm": float(right.mean()),
+        "per_seed_mean_ade_mm": ade.tolist(),
+        "per_seed_acc10_percent": acc.tolist(),
+        "train_seconds": [s for s in secs],
+    }
+
+
+def write_resolvability(
+    features: Path, eval_manifest: Path, out: Path, config: ScienceConfig
+) -> dict[str, Any]:
+    """``out/resolvability.json``: the candidate spreads at the feature store's input size and
+    stride, and, for contrast, at the smoke regime's 128x160 px with 16-px patches."""
+    from show3d_kit.models.feature_cache import read_meta
+    from show3d_kit.models.model_config import load_model_config
+    from show3d_kit.science.geometry import resolvability
+
+    enc = read_meta(features)["encoder"]
+    diag = next((r for r in config.rows if r.key == config.diagnose), config.rows[-1])
+    r = load_model_config(_repo_path(diag.model_config)).epipolar_log_depth_half_range
+    doc = {
+        "science": resolvability(
+            eval_manifest, tuple(enc["input_size_px"]), int(enc["feature_stride_px"]), r
+        ),
+        "smoke_regime": resolvability(eval_manifest, (128, 160), 16, r),
+    }
+    write_text_atomic(out / "resolvability.json", json.dumps(doc, indent=2) + "\n")
+    return doc
+
+
+def run_science(
+    config_path: str | Path,
+    train_manifest: str | Path,
+    eval_manifest: str | Path,
+    store: str | Path,
+    out: str | Path,
+    *,
+    features: str | Path | None = None,
+    workers: int = 0,
+) -> Path:
+    """Train, predict, score and compare every row (module docstring); returns ``OUT/ablation.md``."""
+    from show3d_kit.evaluation.evaluate import evaluate
+    from show3d_kit.provenance import file_sha256, git_commit
+    from show3d_kit.science.steps import step_comparisons
+    from show3d_kit.science.table import write_tables
+
+    config: ScienceConfig = load_science_config(config_path)
+    train_manifest, eval_manifest, store, out = map(
+        Path, (train_manifest, eval_manifest, store, out)
+    )
+    features = Path(features) if features is not None else None
+    started = time.perf_counter()
+    rows: list[dict[str, Any]] = []
+    means: list[Path] = []
+    for row in config.rows:
+        preds, metrics, secs = [], [], []
+        for seed in config.seeds:
+            pred, sec = _run_row_seed(
+                row, seed, train_manifest, eval_manifest, store, features, out, workers
+            )
+            result = evaluate(pred, eval_manifest, by=())
+            write_text_atomic(
+                out / "metrics" / f"{row.key}_seed{seed}.json",
+                json.dumps(result, indent=2, default=str) + "\n",
+            )
+            preds.append(pred)
+            metrics.append(result)
+            secs.append(sec)
+        means.append(
+            seed_average(preds, out / "predictions" / f"{row.key}_mean.npz", {"row": row.key})
+        )
+        summary = _row_summary(row, metrics, secs)
+        summary["seed_mean_ade_mm"] = evaluate(means[-1], eval_manifest, by=())["paper"][
+            "mean_ade_mm"
+        ]
+        rows.append(summary)
+    steps = step_comparisons(
+        means,
+        [r["key"] for r in rows],
+        eval_manifest,
+        n_boot=config.n_boot,
+        seed=config.bootstrap_seed,
+    )
+    for row_doc, step in zip(rows, steps):
+        if step is not None:
+            write_text_atomic(
+                out / "steps" / f"{row_doc['key']}.json", json.dumps(step, indent=2) + "\n"
+            )
+            row_doc["step"] = step
+    if config.diagnose:
+        from show3d_kit.science.diagnostics import write_diagnostics
+
+        row = next(r for r in config.rows if r.key == config.diagnose)
+        checkpoints = [out / "runs" / row.key / f"seed{s}" / "checkpoint.pt" for s in config.seeds]
+        write_diagnostics(checkpoints, eval_manifest, store, out, title=row.name)
+    resolvable = None
+    if features is not None:
+        resolvable = write_resolvability(features, eval_manifest, out, config)
+    provenance = {
+        "resolvability": resolvable,
+        "config": str(config_path),
+        "git_commit": git_commit(),
+        "seconds": time.perf_counter() - started,
+        "inputs": {
+            "train": {"path": str(train_manifest), "sha256": file_sha256(train_manifest)},
+            "eval": {"path": str(eval_manifest), "sha256": file_sha256(eval_manifest)},
+            "store": str(store),
+            "features": None if features is None else str(features),
+        },
+    }
+    return write_tables(rows, out, config, provenance)

@@ -1,0 +1,100 @@
+"""`show3d-kit science` end to end on a tiny store: seeds, seed means, step-wise CIs, diagnostics,
+resolvability; and the step columns of train-all's table."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from show3d_kit.errors import KitError
+from show3d_kit.models.feature_extract import write_features
+from show3d_kit.science.config import load_science_config
+from show3d_kit.science.run import run_science
+from show3d_kit.submission.predfile import read_predictions
+from tests.test_dataset import make_split
+from tests.test_feature_cache import VIT
+
+TRAIN = """epochs = 1
+global_batch = 4
+micro_batch = 4
+lr_head = 1e-3
+warmup_steps = 1
+flip_probability = 0.0
+workers = 0
+device = "cpu"
+bf16 = false
+progress = false
+"""
+
+
+def _config(tmp: Path, model: Path, train: Path) -> Path:
+    rows = ""
+    for key, variant in (("direct", "dino_direct"), ("jssr", "full_jssr")):
+        rows += (
+            f'[[rows]]\nkey = "{key}"\nname = "{key} (tiny ViT, frozen)"\nvariant = "{variant}"\n'
+            f'model_config = "{model}"\ntrain_config = "{train}"\nfrozen = true\n\n'
+        )
+    path = tmp / "science.toml"
+    path.write_text(f'seeds = [0, 1]\nn_boot = 300\ndiagnose = "jssr"\n\n{rows}')
+    return path
+
+
+def test_science_end_to_end(tmp_path: Path) -> None:
+    manifest, store, _ = make_split(tmp_path)
+    model = tmp_path / "vit.toml"
+    model.write_text(VIT)
+    train = tmp_path / "train.toml"
+    train.write_text(TRAIN)
+    features = tmp_path / "features"
+    write_features(store, model, features, progress=False)
+    config = _config(tmp_path, model, train)
+    out = tmp_path / "sci"
+    md = run_science(config, manifest, manifest, store, out, features=features)
+    text = md.read_text()
+    assert "direct (tiny ViT, frozen)" in text and " ± " in text and "95 % CI" in text
+    assert "Resolvability" in text
+    with open(out / "ablation.csv") as f:
+        table = list(csv.DictReader(f))
+    assert [r["key"] for r in table] == ["direct", "jssr"]
+    assert table[0]["step_delta_mean_ade_mm"] == "" and table[1]["step_delta_mean_ade_mm"] != ""
+    step = json.loads((out / "steps" / "jssr.json").read_text())
+    lo, hi = step["ci95_mean_ade_mm"]
+    assert lo <= step["delta_mean_ade_mm"] <= hi
+    # the step compares the seed means, and the seed mean is the mean of the seeds' fields
+    seeds = [read_predictions(out / "predictions" / f"jssr_seed{s}.npz") for s in (0, 1)]
+    mean = read_predictions(out / "predictions" / "jssr_mean.npz")
+    assert np.allclose(
+        mean.left_to_object_mm, (seeds[0].left_to_object_mm + seeds[1].left_to_object_mm) / 2
+    )
+    diag = json.loads((out / "diagnostics.json").read_text())
+    m = diag["mean"]
+    assert len(diag["seeds"]) == 2 and -1.0 <= m["gamma_mean"] <= 1.0
+    assert 0.0 <= m["support_valid_fraction"] <= 1.0
+    assert set(m["ade_mm"]) == {"dir", "coarse", "ray", "par", "surf", "final", "oracle_surf"}
+    assert all(np.isfinite(v) for v in m["ade_mm"].values())
+    assert sum(m["gamma_histogram"]["counts"]) == sum(r["hands"] for r in diag["seeds"]) * 21
+    res = json.loads((out / "resolvability.json").read_text())
+    assert res["science"]["feature_stride_px"] == 8
+    assert res["science"]["support_view0"]["distinct_cells"]["median"] >= 1
+    # resuming does not train again
+    before = (out / "runs" / "jssr" / "seed0" / "checkpoint.pt").stat().st_mtime
+    run_science(config, manifest, manifest, store, out, features=features)
+    assert (out / "runs" / "jssr" / "seed0" / "checkpoint.pt").stat().st_mtime == before
+
+
+def test_bad_science_config(tmp_path: Path) -> None:
+    bad = tmp_path / "s.toml"
+    bad.write_text(
+        'seeds = [0]\n[[rows]]\nkey = "a"\nname = "a"\nvariant = "dino_indirect"\nmodel_config = "m"\ntrain_config = "t"\n'
+    )
+    with pytest.raises(KitError, match="unknown variant"):
+        load_science_config(bad)
+    bad.write_text(
+        'seeds = [0]\ncolour = 1\n[[rows]]\nkey = "a"\nname = "a"\nvariant = "dino_direct"\nmodel_config = "m"\ntrain_config = "t"\n'
+    )
+    with pytest.raises(KitError, match="unknown config key 'colour'"):
+        load_science_config(bad)
