@@ -139,7 +139,7 @@ demo: $(STAMP) ## set up and run the whole loop on the synthetic default, then p
 SCI       := $(OUT)/science
 SCI_MIRROR := $(SCI)/mirror
 SCI_FPS   ?= 60
-SCI_MAX_SIDE ?= 240
+SCI_MAX_SIDE ?= 200
 SCI_ENCODER ?= pipelines/variants/dino_direct.science.toml
 
 $(SCI_MIRROR)/train_manifest.jsonl: pipelines/science/synth.toml | $(STAMP)

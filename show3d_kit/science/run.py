@@ -38,6 +38,20 @@ def _repo_path(path: str) -> Path:
     return p if p.is_absolute() or p.exists() else REPO_ROOT / p
 
 
+def _trained(run_dir: Path) -> bool:
+    """The run finished its budget: all its epochs, or the ``max_steps`` its config stops at."""
+    from show3d_kit.training.loop import read_run, run_complete
+
+    info = read_run(run_dir) or {}
+    stopped_at_budget = (
+        info.get("status") == "stopped"
+        and int(info.get("train_config", {}).get("max_steps", 0)) > 0
+        and int(info.get("steps_done", -1)) >= int(info["train_config"]["max_steps"])
+        and (run_dir / "checkpoint.pt").is_file()
+    )
+    return run_complete(run_dir) or stopped_at_budget
+
+
 def _run_row_seed(
     row: ScienceRow,
     seed: int,
@@ -50,7 +64,7 @@ def _run_row_seed(
 ) -> tuple[Path, float | None]:
     """Train (unless complete) and predict one row with one seed; ``(prediction, train seconds)``."""
     from show3d_kit.training.checkpoint import CHECKPOINT_NAME
-    from show3d_kit.training.loop import read_run, run_complete, train
+    from show3d_kit.training.loop import read_run, train
     from show3d_kit.training.predict import predict
 
     run_dir = out / "runs" / row.key / f"seed{seed}"
@@ -59,7 +73,7 @@ def _run_row_seed(
         if features is None:
             raise KitError(f"row {row.key!r} is frozen: pass the feature store (--features)")
         model_overrides = {"encoder": "frozen", "feature_store": str(features)}
-    if not run_complete(run_dir):
+    if not _trained(run_dir):
         train(
             row.variant,
             _repo_path(row.train_config),
