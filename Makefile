@@ -24,6 +24,11 @@ VIEW_RULE ?= headset0
 MAX_SIDE  ?= 256
 WORKERS   ?= 2
 SCALE     ?= smoke
+# Backbone weights of train-all (local files): WEIGHTS for the four DINOv3 rows, RESNET_WEIGHTS
+# for the official row; SCALE=full refuses to train without them unless ALLOW_RANDOM_INIT=1.
+WEIGHTS   ?=
+RESNET_WEIGHTS ?=
+ALLOW_RANDOM_INIT ?=
 SUBMISSION ?= submissions/jssr_ensemble.zip
 SYSTEM_A  ?= full_jssr
 SYSTEM_B  ?= twoview_endpoints
@@ -82,7 +87,8 @@ $(SPLIT): $(CLEAN) pipelines/split.toml
 split: $(SPLIT) ## clip-held-out split (split/train.parquet, split/eval.parquet, split/split_report.json)
 
 $(TRAINALL): $(SPLIT) $(STORE)
-	$(KIT) train-all --train $(OUT)/split/train.parquet --eval $(OUT)/split/eval.parquet --store $(OUT)/store --out $(OUT)/results --scale $(SCALE)
+	$(KIT) train-all --train $(OUT)/split/train.parquet --eval $(OUT)/split/eval.parquet --store $(OUT)/store --out $(OUT)/results --scale $(SCALE) \
+	  $(if $(WEIGHTS),--set model.weights=$(WEIGHTS)) $(if $(RESNET_WEIGHTS),--resnet-weights $(RESNET_WEIGHTS)) $(if $(ALLOW_RANDOM_INIT),--allow-random-init)
 
 train-all: $(TRAINALL) ## train the five ablation variants, predict, evaluate, write results/ablation.md
 
@@ -148,9 +154,6 @@ $(SCI_MIRROR)/train_manifest.jsonl: pipelines/science/synth.toml | $(STAMP)
 $(SCI)/raw.parquet: $(SCI_MIRROR)/train_manifest.jsonl
 	$(KIT) ingest --root $(SCI_MIRROR) --manifest $< --fps $(SCI_FPS) --meshes $(SCI_MIRROR)/objects --view-rule $(VIEW_RULE) --out $@
 
-$(SCI)/store/store.json: $(SCI)/raw.parquet
-	$(KIT) extract --manifest $< --out $(SCI)/store --max-side $(SCI_MAX_SIDE) --workers $(WORKERS)
-
 $(SCI)/clean.parquet: $(SCI)/raw.parquet pipelines/clean.toml
 	$(KIT) clean $< --out-clean $@ --out-rejected $(SCI)/rejected.parquet --config pipelines/clean.toml --summary $(SCI)/clean_summary.json
 
@@ -158,11 +161,20 @@ $(SCI)/split/train.parquet: $(SCI)/clean.parquet pipelines/science/split.toml
 	$(KIT) split $< --out-dir $(SCI)/split --config pipelines/science/split.toml
 	$(KIT) split-check $(SCI)/split/train.parquet $(SCI)/split/eval.parquet
 
+# Train side at 10 fps (every 6th frame: its windows f + 6k stay on such frames), eval at 60 fps;
+# the store (and the feature store) hold only the frames these need.
+$(SCI)/split/train_10fps.parquet: $(SCI)/split/train.parquet
+	$(KIT) subsample $< --every 6 --out $@
+
+$(SCI)/store/store.json: $(SCI)/split/train_10fps.parquet
+	$(KIT) extract --manifest $< --out $(SCI)/store --max-side $(SCI_MAX_SIDE) --workers $(WORKERS)
+	$(KIT) extract --manifest $(SCI)/split/eval.parquet --out $(SCI)/store --max-side $(SCI_MAX_SIDE) --workers $(WORKERS)
+
 $(SCI)/features/features.json: $(SCI)/store/store.json $(SCI_ENCODER)
 	$(KIT) features --store $(SCI)/store --model-config $(SCI_ENCODER) --out $(SCI)/features --force
 
-$(SCI)/ablation.md: $(SCI)/split/train.parquet $(SCI)/features/features.json pipelines/science/science.toml
-	$(KIT) science --config pipelines/science/science.toml --train $(SCI)/split/train.parquet --eval $(SCI)/split/eval.parquet \
+$(SCI)/ablation.md: $(SCI)/split/train_10fps.parquet $(SCI)/features/features.json pipelines/science/science.toml
+	$(KIT) science --config pipelines/science/science.toml --train $(SCI)/split/train_10fps.parquet --eval $(SCI)/split/eval.parquet \
 	  --store $(SCI)/store --features $(SCI)/features --out $(SCI) --workers 1
 
 science: ## the ablation in the science regime: frozen pretrained encoder, 3 seeds, step-wise CIs (science/ablation.md)

@@ -124,4 +124,18 @@ def science_cmd(
     click.echo(f"wrote {path}")
 
 
-COMMANDS: list[click.Command] = [compare_cmd, features_cmd, science_cmd]
+@click.command("subsample")
+@click.argument("manifest", type=_PATH)
+@click.option(
+    "--every", type=int, required=True, help="Keep frames whose index is a multiple of this."
+)
+@click.option("--out", required=True, type=_PATH, help="Manifest to write (same kind).")
+def subsample_cmd(manifest: Path, every: int, out: Path) -> None:
+    """Keep the rows of MANIFEST whose frame index is a multiple of --every (e.g. 6: 10 fps)."""
+    from show3d_kit.science.subsample import subsample
+
+    kept, total = subsample(manifest, every, out)
+    click.echo(f"wrote {out}: {kept} of {total} rows (frame index a multiple of {every})")
+
+
+COMMANDS: list[click.Command] = [compare_cmd, features_cmd, science_cmd, subsample_cmd]

@@ -30,7 +30,7 @@ from torch import nn
 
 from show3d_kit.data.frame_store import window_frames
 from show3d_kit.errors import KitError
-from show3d_kit.models.backbones import Backbone, BackboneOutput, load_backbone_weights
+from show3d_kit.models.backbones import Backbone, BackboneOutput, build_backbone, encoder_of
 
 FEATURES_META = "features.json"
 FEATURES_FILE = "features.npy"
@@ -43,30 +43,30 @@ ENCODER_MODES: tuple[str, ...] = ("finetune", "frozen")
 RANDOM_INIT_SEED = 0
 
 
-def weights_sha256(path: str | Path | None) -> str | None:
-    if path is None:
+def weights_sha256(spec: str | None) -> str | None:
+    """sha256 of a weights file (a path or ``package:...``, :func:`resolve_weights_path`)."""
+    if spec is None:
         return None
+    from show3d_kit.models.weights import resolve_weights_path
     from show3d_kit.provenance import file_sha256
 
-    if not Path(path).is_file():
+    path = resolve_weights_path(spec)
+    if not path.is_file():
         raise KitError("backbone weights file not found", path=path)
-    return file_sha256(Path(path))
+    return file_sha256(path)
 
 
 def build_image_encoder(config: Any) -> tuple[Backbone, Any]:
     """The config's trainable encoder and its weights load report (``None`` without weights)."""
-    backbone = Backbone(config.backbone, tuple(config.input_size_px), config.backbone_overrides())
-    report = load_backbone_weights(backbone, config.weights) if config.weights else None
-    return backbone, report
+    backbone = build_backbone(config)
+    return backbone, backbone.weights_report
 
 
 def encoder_identity(config: Any, backbone: Backbone | None = None) -> dict[str, Any]:
     """The identity (module docstring) of a model config's encoder; builds it when not given."""
     if backbone is None:
         with torch.device("meta"):
-            backbone = Backbone(
-                config.backbone, tuple(config.input_size_px), config.backbone_overrides()
-            )
+            backbone = encoder_of(config)
     return {
         "backbone": config.backbone,
         "overrides": dict(sorted(config.backbone_overrides().items())),
