@@ -648,6 +648,18 @@ def test_train_all_writes_the_table_and_resumes(tmp_path: Path) -> None:
     for line in lines[1:]:
         left, right, mean, acc = (float(v) for v in line.split(",")[2:6])
         assert mean == pytest.approx((left + right) / 2) and 0.0 <= acc <= 100.0
+    # step-wise columns: each row against the row above (compare), none for the first row
+    import csv
+
+    table = list(csv.DictReader(lines))
+    assert table[0]["step_delta_mean_ade_mm"] == ""
+    for above, row in zip(table, table[1:]):
+        delta = float(row["step_delta_mean_ade_mm"])
+        assert delta == pytest.approx(
+            float(row["mean_ade_mm"]) - float(above["mean_ade_mm"]), abs=1e-6
+        )
+        assert float(row["step_ci95_low_mm"]) <= delta <= float(row["step_ci95_high_mm"])
+    assert "ΔADE vs row above" in text
     ck = tmp_path / "results" / "runs" / "dino_direct" / "checkpoint.pt"
     stamp = ck.stat().st_mtime_ns
     train_all(
