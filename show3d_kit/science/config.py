@@ -43,8 +43,10 @@ class ScienceConfig:
     #: Bootstrap resamples and seed of the step-wise intervals (show3d-kit compare).
     n_boot: int = 2000
     bootstrap_seed: int = 0
-    #: Row whose JSSR stage is diagnosed (its variant must be full_jssr).
+    #: Row whose JSSR stage is diagnosed (its variant must be full_jssr), and with which
+    #: seeds (empty: all; each is one more pass over the eval split).
     diagnose: str = ""
+    diagnose_seeds: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if len(self.rows) < 1 or len(self.seeds) < 1 or self.n_boot < 1:

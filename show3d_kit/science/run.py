@@ -159,6 +159,27 @@ def write_resolvability(
     return doc
 
 
+def _write_steps(
+    rows: list[dict[str, Any]],
+    means: list[Path],
+    eval_manifest: Path,
+    out: Path,
+    config: ScienceConfig,
+) -> None:
+    """Compare each row's seed mean with the row above's (``steps/<key>.json``, ``row["step"]``)."""
+    from show3d_kit.science.steps import step_comparisons
+
+    keys = [r["key"] for r in rows]
+    steps = step_comparisons(
+        means, keys, eval_manifest, n_boot=config.n_boot, seed=config.bootstrap_seed
+    )
+    for row_doc, step in zip(rows, steps):
+        if step is not None:
+            path = out / "steps" / f"{row_doc['key']}.json"
+            write_text_atomic(path, json.dumps(step, indent=2) + "\n")
+            row_doc["step"] = step
+
+
 def run_science(
     config_path: str | Path,
     train_manifest: str | Path,
@@ -172,7 +193,6 @@ def run_science(
     """Train, predict, score and compare every row (module docstring); returns ``OUT/ablation.md``."""
     from show3d_kit.evaluation.evaluate import evaluate
     from show3d_kit.provenance import file_sha256, git_commit
-    from show3d_kit.science.steps import step_comparisons
     from show3d_kit.science.table import write_tables
 
     config: ScienceConfig = load_science_config(config_path)
@@ -205,24 +225,17 @@ def run_science(
             "mean_ade_mm"
         ]
         rows.append(summary)
-    steps = step_comparisons(
-        means,
-        [r["key"] for r in rows],
-        eval_manifest,
-        n_boot=config.n_boot,
-        seed=config.bootstrap_seed,
-    )
-    for row_doc, step in zip(rows, steps):
-        if step is not None:
-            write_text_atomic(
-                out / "steps" / f"{row_doc['key']}.json", json.dumps(step, indent=2) + "\n"
-            )
-            row_doc["step"] = step
+        _write_steps(rows, means, eval_manifest, out, config)
+        partial = {"partial": f"{len(rows)} of {len(config.rows)} rows"}
+        partial["seconds"] = time.perf_counter() - started
+        partial["inputs"] = {"eval": {"path": str(eval_manifest)}}
+        write_tables(rows, out, config, partial)
     if config.diagnose:
         from show3d_kit.science.diagnostics import write_diagnostics
 
         row = next(r for r in config.rows if r.key == config.diagnose)
-        checkpoints = [out / "runs" / row.key / f"seed{s}" / "checkpoint.pt" for s in config.seeds]
+        seeds = config.diagnose_seeds or config.seeds
+        checkpoints = [out / "runs" / row.key / f"seed{s}" / "checkpoint.pt" for s in seeds]
         write_diagnostics(checkpoints, eval_manifest, store, out, title=row.name)
     resolvable = None
     if features is not None:

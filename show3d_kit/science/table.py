@@ -65,13 +65,14 @@ def write_tables(
 ) -> Path:
     """Write the three files into ``out``; returns ``out/ablation.md``."""
     first = next((r["step"] for r in rows if r.get("step")), None)
+    partial = f" PARTIAL: {provenance['partial']} so far." if provenance.get("partial") else ""
     seeds = ", ".join(str(s) for s in config.seeds)
     caption = (
         f"Science ablation on {Path(provenance['inputs']['eval']['path']).name}: mean ± std over seeds "
         f"{seeds} (last epoch, no selection); ADE in mm, Acc@10 in %. Each step: ΔADE = ADE(row) − "
         f"ADE(row above) of the seed-averaged predictions, 95 % CI by bootstrap over "
         f"{first['groups'] if first else '-'} {first['by'] if first else ''}s ({config.n_boot} draws); "
-        "P(better): share of draws in which the row beats the row above."
+        f"P(better): share of draws in which the row beats the row above.{partial}"
     )
     text = format_markdown(rows, caption)
     if provenance.get("resolvability"):
