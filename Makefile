@@ -58,7 +58,7 @@ EXPERTS   := $(OUT)/experts/.complete
 REQUEST   := $(OUT)/.train_request
 ENS       := $(OUT)/ensemble
 
-.PHONY: help venv lint demo test data clean-data split train-all finetune ensemble package report all distclean rehearse-full .FORCE
+.PHONY: help venv lint demo test data clean-data split train-all finetune ensemble package report all distclean rehearse-full .FORCE science
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-12s %s\n", $$1, $$2}'
@@ -165,6 +165,45 @@ REHEARSE_RUN ?= $(OUT)/rehearse
 REHEARSE_GLOBAL_BATCH ?= 2
 rehearse-full: $(STAMP) ## rehearse the full-scale path end to end on this CPU (real architectures)
 	$(PY) -m show3d_kit.rehearse --run $(REHEARSE_RUN) --global-batch $(REHEARSE_GLOBAL_BATCH)
+
+# --- make science: the ablation on a frozen pretrained encoder (docs/science.md) ---------------
+SCI       := $(OUT)/science
+SCI_MIRROR := $(SCI)/mirror
+SCI_FPS   ?= 60
+SCI_MAX_SIDE ?= 200
+SCI_ENCODER ?= pipelines/variants/dino_direct.science.toml
+
+$(SCI_MIRROR)/train_manifest.jsonl: pipelines/science/synth.toml | $(STAMP)
+	$(KIT) synth --out $(SCI_MIRROR) --config pipelines/science/synth.toml --seed $(SEED) --force --workers $(WORKERS)
+
+$(SCI)/raw.parquet: $(SCI_MIRROR)/train_manifest.jsonl
+	$(KIT) ingest --root $(SCI_MIRROR) --manifest $< --fps $(SCI_FPS) --meshes $(SCI_MIRROR)/objects --view-rule $(VIEW_RULE) --out $@
+
+$(SCI)/clean.parquet: $(SCI)/raw.parquet pipelines/clean.toml
+	$(KIT) clean $< --out-clean $@ --out-rejected $(SCI)/rejected.parquet --config pipelines/clean.toml --summary $(SCI)/clean_summary.json
+
+$(SCI)/split/train.parquet: $(SCI)/clean.parquet pipelines/science/split.toml
+	$(KIT) split $< --out-dir $(SCI)/split --config pipelines/science/split.toml
+	$(KIT) split-check $(SCI)/split/train.parquet $(SCI)/split/eval.parquet
+
+# Train side at 10 fps (every 6th frame: its windows f + 6k stay on such frames), eval at 60 fps;
+# the store (and the feature store) hold only the frames these need.
+$(SCI)/split/train_10fps.parquet: $(SCI)/split/train.parquet
+	$(KIT) subsample $< --every 6 --out $@
+
+$(SCI)/store/store.json: $(SCI)/split/train_10fps.parquet
+	$(KIT) extract --manifest $< --out $(SCI)/store --max-side $(SCI_MAX_SIDE) --workers $(WORKERS)
+	$(KIT) extract --manifest $(SCI)/split/eval.parquet --out $(SCI)/store --max-side $(SCI_MAX_SIDE) --workers $(WORKERS)
+
+$(SCI)/features/features.json: $(SCI)/store/store.json $(SCI_ENCODER)
+	$(KIT) features --store $(SCI)/store --model-config $(SCI_ENCODER) --out $(SCI)/features --force
+
+$(SCI)/ablation.md: $(SCI)/split/train_10fps.parquet $(SCI)/features/features.json pipelines/science/science.toml
+	$(KIT) science --config pipelines/science/science.toml --train $(SCI)/split/train_10fps.parquet --eval $(SCI)/split/eval.parquet \
+	  --store $(SCI)/store --features $(SCI)/features --out $(SCI) --workers 1
+
+science: ## the ablation in the science regime: frozen pretrained encoder, 3 seeds, step-wise CIs (science/ablation.md)
+	@start=$$(date +%s); $(MAKE) --no-print-directory $(SCI)/ablation.md && echo "make science: $$(( $$(date +%s) - start )) s"
 
 distclean: ## remove the default work folder
 	rm -rf $(OUT)

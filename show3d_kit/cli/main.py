@@ -29,6 +29,7 @@ AREAS = (
     "synth",
     "cleaning",
     "evaluation",
+    "science",
     "models",
     "training",
     "finetune",

@@ -28,6 +28,11 @@ class ModelConfig:
     input_size_px: tuple[int, int] = field(metadata=in_range(ge=1))
     #: The variant this file is for ("" = any); build_model refuses a mismatch.
     variant: str = ""
+    #: "finetune" (the default: the encoder trains) or "frozen": the model reads the encoder's
+    #: cached maps from ``feature_store`` (show3d_kit/models/feature_cache.py).
+    encoder: str = "finetune"
+    #: Feature store written by ``show3d-kit features`` (needed by encoder = "frozen").
+    feature_store: str | None = None
     #: Local backbone checkpoint (.safetensors / .pth / .pt) in timm's, torchvision's,
     #: Meta's DINOv3 or EfficientNet-PyTorch's layout; None: random initialisation.
     #: Every encoder tensor must load (see show3d_kit/models/weights.py).
@@ -96,6 +101,8 @@ class ModelConfig:
             )
         if not self.main_loss_scale_mm > 0:  # also refuses NaN
             raise ValueError(f"main_loss_scale_mm must be positive, got {self.main_loss_scale_mm}")
+        if self.encoder not in ("finetune", "frozen"):
+            raise ValueError(f"encoder must be 'finetune' or 'frozen', got {self.encoder!r}")
         if self.embed_dim % 4 or self.embed_dim % self.decoder_heads:
             raise ValueError(
                 f"embed_dim {self.embed_dim} must be a multiple of 4 and of decoder_heads {self.decoder_heads}"

@@ -120,6 +120,11 @@ def flip_batch(batch: dict[str, Any], flip: torch.Tensor) -> dict[str, Any]:
         raise KitError(
             "paired flipping of precomputed candidate logits is not supported; set flip_probability = 0"
         )
+    if any_flip and "images" not in batch:
+        raise KitError(
+            "paired flipping needs images; cached encoder features cannot be mirrored: "
+            'set flip_probability = 0 for an encoder = "frozen" model'
+        )
     out = dict(batch)
     if not any_flip:
         return out

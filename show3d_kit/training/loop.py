@@ -32,9 +32,10 @@ from show3d_kit.ownership import claim_folder
 from show3d_kit.provenance import file_sha256, git_commit
 from show3d_kit.training import checkpoint as ckpt
 from show3d_kit.training.config import TrainConfig, load_train_config
-from show3d_kit.training.dataset import FieldDataset, load_manifest, make_loader
+from show3d_kit.training.dataset import load_manifest, make_loader
 from show3d_kit.training.distributed import World, barrier, setup, teardown
 from show3d_kit.training.factory import ModelFactory, default_model_config_path, registry_factory
+from show3d_kit.training.feature_dataset import dataset_for
 from show3d_kit.training.flip import flip_batch, flip_decisions
 from show3d_kit.training.optim import lr_factor, make_optimizer
 from show3d_kit.training.resume import Request, checkpoint_to_resume, reusable
@@ -171,9 +172,7 @@ def _train(req: Request, factory: ModelFactory, world: World) -> Path:
         remove_run(req.out)
     barrier(world)
     model = _build_model(req, factory, world, resuming=payload is not None)
-    dataset = FieldDataset(
-        req.df, req.store, window=int(model.window), input_size_px=tuple(model.input_size_px)
-    )
+    dataset = dataset_for(model, req.df, req.store)  # images, or cached features (frozen encoder)
     config, n = req.config, len(dataset)
     steps_per_epoch = n // config.global_batch
     if steps_per_epoch < 1:

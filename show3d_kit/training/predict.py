@@ -30,6 +30,7 @@ from show3d_kit.training import checkpoint as ckpt
 from show3d_kit.training.dataset import FieldDataset, load_manifest, make_loader
 from show3d_kit.training.distributed import pick_device
 from show3d_kit.training.factory import ModelFactory, registry_factory
+from show3d_kit.training.feature_dataset import dataset_for
 from show3d_kit.training.run_record import read_run
 from show3d_kit.training.staleness import check_expert_base, refuse_incomplete
 
@@ -150,13 +151,7 @@ def predict(
         if path != checkpoint:
             check_expert_base(payload, path, main_payload, main_sha)
         model = predictor(payload, path, factory, dev)
-        ds = FieldDataset(
-            df.iloc[rows],
-            store,
-            window=int(model.window),
-            input_size_px=tuple(model.input_size_px),
-            targets_only=False,
-        )
+        ds = dataset_for(model, df.iloc[rows], store, targets_only=False)
         fields[rows] = predict_fields_world_mm(
             model, ds, device=dev, batch_size=batch_size, workers=workers, progress=progress
         )
