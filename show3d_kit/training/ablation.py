@@ -282,6 +282,27 @@ def _train_all(
         )
     if not is_main:
         return out / "ablation.md"
+    _write_table(
+        rows, row_predictions, timings, train_manifest, eval_manifest, store, out,
+        scale=scale, config_path=config_path, stopped_early=stopped_early,
+    )  # fmt: skip
+    return out / "ablation.md"
+
+
+def _write_table(
+    rows: list[dict[str, Any]],
+    row_predictions: list[Path],
+    timings: dict[str, Any],
+    train_manifest: Path,
+    eval_manifest: Path,
+    store: Path,
+    out: Path,
+    *,
+    scale: str,
+    config_path: Path,
+    stopped_early: bool,
+) -> None:
+    """The step-wise comparisons, the caption and the summary; then ablation.md/.csv/.json."""
     # Each row against the row above: ΔADE with its 95 % CI by bootstrap over clips (compare).
     steps = step_comparisons(row_predictions, [r["key"] for r in rows], eval_manifest)
     for r, step in zip(rows, steps):
@@ -306,7 +327,6 @@ def _train_all(
         },
     }
     _write_outputs(out, rows, caption, summary)
-    return out / "ablation.md"
 
 
 def _write_outputs(
