@@ -123,6 +123,7 @@ COMMAND_PATHS: dict[str, CommandPaths] = {
         ("raw", "config_path", "meshes_dir"), ("out_clean", "out_rejected", "summary_path")
     ),
     "clean-score": CommandPaths(("rejected_path", "truth_path", "raw_path"), ("json_path",)),
+    "compare": CommandPaths(("pred_a", "pred_b", "labels", "manifest"), ("json_out",)),
     "ensemble": CommandPaths(("inputs",), ("out",)),
     "evaluate": CommandPaths(("pred", "labels", "manifest"), ("json_out",)),
     "extract": CommandPaths(("manifest", "root"), folders=("store",)),
@@ -133,6 +134,7 @@ COMMAND_PATHS: dict[str, CommandPaths] = {
     ),
     "ingest": CommandPaths(("root", "manifest", "meshes_dir"), ("out",)),
     "labels": CommandPaths(("manifest",), ("out",)),
+    "features": CommandPaths(("store", "model_config"), (), ("out",)),
     "package": CommandPaths(("predictions", "manifest"), ("out",), derived=_package_report),
     "predict": CommandPaths(("checkpoint", "manifest", "store", "experts"), ("out",)),
     "report": CommandPaths(
@@ -147,6 +149,11 @@ COMMAND_PATHS: dict[str, CommandPaths] = {
             "out_dir", "--out-dir", "train.parquet", "eval.parquet", "split_report.json"
         ),
     ),
+    "plan": CommandPaths(("manifest", "config_path"), ("json_out",)),
+    "science": CommandPaths(
+        ("config_path", "train_manifest", "eval_manifest", "store", "features"), folders=("out",)
+    ),
+    "subsample": CommandPaths(("manifest",), ("out",)),
     "synth": CommandPaths(("config_path", "meshes_dir"), (), ("out_dir",)),
     "train": CommandPaths(
         ("config_path", "model_config", "train_manifest", "store", "weights"),

@@ -148,7 +148,8 @@ def test_cli_features_train_predict(cached: dict) -> None:
     res = runner.invoke(
         cli,
         ["predict", "--checkpoint", str(tmp / "run" / "checkpoint.pt"), "--manifest",
-         str(cached["manifest"]), "--store", str(cached["store"]), "--out", str(tmp / "p.npz")],
+         str(cached["manifest"]), "--store", str(cached["store"]), "--out", str(tmp / "p.npz"),
+         "--allow-incomplete"],  # the run stops at its max_steps
     )  # fmt: skip
     assert res.exit_code == 0, res.output
     missing = tmp / "frozen_nostore.toml"

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import shutil
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -77,6 +76,8 @@ def write_features(
     progress: bool = True,
 ) -> dict[str, Any]:
     """Write the feature store of ``store`` for the encoder of ``model_config_path``; returns its meta."""
+    from show3d_kit.atomic import atomic_dir
+    from show3d_kit.data.frame_store import FrameStore, read_frame_list
     from show3d_kit.models.model_config import load_model_config
     from show3d_kit.provenance import git_commit
 
@@ -94,24 +95,25 @@ def write_features(
     encoder, report = build_image_encoder(replace(config, encoder="finetune", feature_store=None))
     encoder.eval()
     identity = encoder_identity(config, encoder)
-    tmp = out.with_name(f".{out.name}.partial")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
+    frame_store = FrameStore(store)  # every recording checked against its frames.json
     grid: list[int] | None = None
     n_frames = 0
     it: Any = recordings
     if progress:
-        from tqdm import tqdm
+        from show3d_kit.progress import progress_bar
 
-        it = tqdm(recordings, desc="features", unit="rec", dynamic_ncols=True)
-    try:
+        it = progress_bar(recordings, desc="features", unit="rec", dynamic_ncols=True)
+    # written aside and swapped in; --force replaces only an earlier feature store of the kit's
+    with atomic_dir(out, command="features") as tmp:
         for subject, scene in it:
-            src = store / subject / scene
-            frames = json.loads((src / STORE_FRAMES_FILE).read_text())
+            frames = read_frame_list(store / subject / scene)
             views = [
                 encode_frames(
                     encoder,
-                    model_inputs(np.load(src / f"{v}.npy", mmap_mode="r"), config.input_size_px),
+                    model_inputs(
+                        np.stack([frame_store.get(subject, scene, v, f) for f in frames]),
+                        config.input_size_px,
+                    ),
                     batch_size,
                 )
                 for v in VIEWS
@@ -139,9 +141,4 @@ def write_features(
             "git_commit": git_commit(),
         }
         (tmp / FEATURES_META).write_text(json.dumps(meta, indent=2) + "\n")
-        if out.exists():
-            shutil.rmtree(out)
-        tmp.rename(out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return meta

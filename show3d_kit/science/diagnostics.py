@@ -123,12 +123,14 @@ def diagnose_checkpoint(
 ) -> dict[str, Any]:
     """The diagnostics (module docstring) of one full_jssr checkpoint on ``eval_manifest``."""
     from show3d_kit.errors import KitError
+    from show3d_kit.training import checkpoint as ckpt
     from show3d_kit.training.dataset import load_manifest, make_loader
     from show3d_kit.training.factory import registry_factory
     from show3d_kit.training.feature_dataset import dataset_for
-    from show3d_kit.training.predict import load_predictor
+    from show3d_kit.training.predict import predictor
 
-    model, payload = load_predictor(checkpoint, registry_factory(), torch.device("cpu"))
+    payload = ckpt.load_checkpoint(checkpoint)
+    model = predictor(payload, checkpoint, registry_factory(), torch.device("cpu"))
     if payload["variant"] != "full_jssr":
         raise KitError("diagnostics need a full_jssr checkpoint", path=checkpoint)
     ds = dataset_for(model, load_manifest(eval_manifest), store, targets_only=True)
