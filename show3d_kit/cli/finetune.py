@@ -8,6 +8,7 @@ import click
 
 from show3d_kit.cli.params import NON_NEGATIVE_INT, POSITIVE_INT
 from show3d_kit.errors import KitError
+from show3d_kit.models.registry import TRAIN_SCALES
 
 
 @click.command("finetune")
@@ -59,7 +60,7 @@ from show3d_kit.errors import KitError
 )
 @click.option(
     "--scale",
-    type=click.Choice(["smoke", "full"]),
+    type=click.Choice(TRAIN_SCALES),
     default="smoke",
     show_default=True,
     help="Picks the fine-tuning settings pipelines/train/finetune_<SCALE>.toml.",

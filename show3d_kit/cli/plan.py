@@ -9,12 +9,13 @@ import click
 
 from show3d_kit.constants import ABLATION_VARIANTS
 from show3d_kit.errors import KitError
+from show3d_kit.models.registry import TRAIN_SCALES
 
 _PATH = click.Path(path_type=Path)
 
 
 @click.command("plan")
-@click.option("--scale", type=click.Choice(["smoke", "full"]), default="full", show_default=True)
+@click.option("--scale", type=click.Choice(TRAIN_SCALES), default="full", show_default=True)
 @click.option(
     "--variant",
     "variants",

@@ -8,7 +8,7 @@ import click
 
 from show3d_kit.cli.models import weights_flags, with_weights_flags
 from show3d_kit.cli.params import NON_NEGATIVE_INT, POSITIVE_INT
-from show3d_kit.models.registry import VARIANTS, variant_choice
+from show3d_kit.models.registry import TRAIN_SCALES, VARIANTS, variant_choice
 
 _PATH = click.Path(path_type=Path)
 
@@ -186,7 +186,7 @@ def predict_cmd(
 )
 @click.option(
     "--scale",
-    type=click.Choice(["smoke", "full"]),
+    type=click.Choice(TRAIN_SCALES),
     default="smoke",
     show_default=True,
     help="Model configs pipelines/variants/<V>.<scale>.toml and train config smoke.toml / full_1gpu.toml.",

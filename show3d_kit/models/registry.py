@@ -27,12 +27,15 @@ if TYPE_CHECKING:
 
 VARIANTS: tuple[str, ...] = ABLATION_VARIANTS
 SCALES: tuple[str, ...] = ("smoke", "full", "science")
+#: The scales with train configs (pipelines/train/<scale>.toml, finetune_<scale>.toml).
+TRAIN_SCALES: tuple[str, ...] = ("smoke", "full")
 #: pipelines/variants of the repository holding this package.
 VARIANTS_DIR: Path = Path(__file__).resolve().parents[2] / "pipelines" / "variants"
 
 __all__ = [
     "VARIANTS",
     "SCALES",
+    "TRAIN_SCALES",
     "ModelConfig",
     "load_model_config",
     "require_variant",

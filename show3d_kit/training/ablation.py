@@ -31,6 +31,7 @@ from typing import Any
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.constants import ABLATION_ROW_NAMES, ABLATION_VARIANTS
 from show3d_kit.errors import KitError
+from show3d_kit.models.registry import TRAIN_SCALES as SCALES
 from show3d_kit.models.registry import require_variant
 from show3d_kit.ownership import claim_folder
 from show3d_kit.provenance import file_sha256, git_commit
@@ -41,7 +42,6 @@ from show3d_kit.training.distributed import setup, teardown
 from show3d_kit.training.factory import PIPELINES_DIR, default_model_config_path
 from show3d_kit.training.loop import read_run, train
 
-SCALES = ("smoke", "full")
 #: The train config of each scale (the full scale names the one-GPU file; 8 GPUs: see docs/training.md).
 TRAIN_CONFIGS = {
     "smoke": PIPELINES_DIR / "train" / "smoke.toml",

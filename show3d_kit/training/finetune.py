@@ -24,13 +24,13 @@ from typing import Any
 from show3d_kit.constants import HANDS
 from show3d_kit.data.schema import label_column, read_manifest, write_manifest
 from show3d_kit.errors import KitError
+from show3d_kit.models.registry import TRAIN_SCALES as SCALES
 from show3d_kit.ownership import claim_folder
 from show3d_kit.provenance import file_sha256
 from show3d_kit.training import checkpoint as ckpt
 from show3d_kit.training.factory import PIPELINES_DIR, default_model_config_path
 from show3d_kit.training.loop import train
 
-SCALES = ("smoke", "full")
 OBJECT_MANIFEST = "train_object.parquet"
 
 
