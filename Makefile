@@ -162,7 +162,7 @@ demo: $(STAMP) ## set up and run the whole loop on the synthetic default, then p
 
 # The full-scale path on a small 1024x1280 mirror, on this CPU (long; not part of the tests).
 REHEARSE_RUN ?= $(OUT)/rehearse
-REHEARSE_GLOBAL_BATCH ?= 2
+REHEARSE_GLOBAL_BATCH ?= 1
 rehearse-full: $(STAMP) ## rehearse the full-scale path end to end on this CPU (real architectures)
 	$(PY) -m show3d_kit.rehearse --run $(REHEARSE_RUN) --global-batch $(REHEARSE_GLOBAL_BATCH)
 

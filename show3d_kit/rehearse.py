@@ -36,9 +36,9 @@ from show3d_kit.constants import ABLATION_VARIANTS
 REPO = Path(__file__).resolve().parents[1]
 PIPELINES = REPO / "pipelines"
 SYNTH_CONFIG = PIPELINES / "synth_rehearse.toml"
-#: The full-scale store (the Makefile's SCALE=full: MAX_SIDE 640, STORE_FORMAT png):
-#: 512 x 640 frames, at least the 512x512 input (never upsampled), losslessly compressed.
-FULL_STORE_ARGS: tuple[str, ...] = ("--max-side", "640", "--format", "png")
+#: The full-scale store (the Makefile's SCALE=full: MAX_SIDE 640, STORE_FORMAT jpeg; a test
+#: holds the two equal): 512 x 640 frames, at least the 512x512 input (never upsampled).
+FULL_STORE_ARGS: tuple[str, ...] = ("--max-side", "640", "--format", "jpeg")
 #: The two systems of the ensemble (the Makefile's SYSTEM_A, SYSTEM_B).
 SYSTEM_A, SYSTEM_B = "full_jssr", "twoview_endpoints"
 TRAIN_STEPS = 2
@@ -305,8 +305,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--global-batch",
         type=int,
-        default=2,
-        help="global batch of each step (micro-batch 1) [default: 2]",
+        default=1,
+        help="global batch of each step (micro-batch 1; 2 accumulates two) [default: 1]",
     )
     p.add_argument(
         "--shrink", action="store_true", help="narrow, shallow encoders (width and depth only)"

@@ -18,6 +18,7 @@ from show3d_kit.evaluation.evaluate import evaluate
 from show3d_kit.evaluation.reference_labels import read_labels, write_labels
 from show3d_kit.submission.jsonl import write_rows
 from show3d_kit.submission.predfile import write_predictions
+from tests.official_reference import official_like
 
 HANDS = ("left", "right")
 
@@ -112,41 +113,8 @@ def data(tmp_path: Path) -> dict:
     )
 
 
-def reference_evaluate(pred_jsonl: Path, labels_jsonl: Path) -> dict:
-    """A second, straightforward implementation: json.loads per line and a numpy loop."""
-    labels = {}
-    for line in open(labels_jsonl):
-        d = json.loads(line)
-        labels[d["sample_id"]] = d
-    out = {}
-    preds = {}
-    for line in open(pred_jsonl):
-        d = json.loads(line)
-        preds[d["sample_id"]] = d
-    for key in ("left_to_object", "right_to_object"):
-        errs, targets, predicted = [], 0, 0
-        for sid, lab in labels.items():
-            if lab.get(key) is None:
-                continue
-            targets += 1
-            p = preds.get(sid, {}).get(key)
-            if p is None:
-                continue
-            predicted += 1
-            errs.append(np.linalg.norm(np.asarray(p) - np.asarray(lab[key]), axis=1))
-        e = np.concatenate(errs)
-        out[key] = {
-            "ade_mm": e.mean(),
-            "acc@10mm": (e <= 10).mean(),
-            "acc@50mm": (e <= 50).mean(),
-            "acc@100mm": (e <= 100).mean(),
-            "recall": predicted / targets,
-        }
-    return out
-
-
 def test_all_formats_agree_with_reference(data: dict) -> None:
-    ref = reference_evaluate(data["jsonl"], data["labels"])
+    ref = official_like(data["labels"], data["jsonl"])
     assert (
         evaluate(data["npz"], data["manifest"], manifest=None)["fields"]["left_to_object"][
             "num_targets"

@@ -157,3 +157,40 @@ def test_cli_features_train_predict(cached: dict) -> None:
     res = runner.invoke(cli, [*train, "--set", "flip_probability=0", "--model-config", str(missing),
                               "--out", str(tmp / "run2")])  # fmt: skip
     assert res.exit_code == 2 and len(res.output.strip().splitlines()) == 1, res.output
+
+
+def test_frozen_run_with_a_weights_file_predicts(cached: dict, tmp_path: Path) -> None:
+    """The heads of a frozen encoder loaded from a weights file predict from the same store
+    (the predictor keeps the weights file: it is the identity of the feature store)."""
+    import timm
+    from safetensors.torch import save_file
+
+    from show3d_kit.training.loop import train
+    from show3d_kit.training.predict import predict
+
+    torch.manual_seed(3)
+    net = timm.create_model(
+        "vit_small_patch16_dinov3", pretrained=False, num_classes=0, dynamic_img_size=True,
+        embed_dim=32, depth=1, num_heads=2, patch_size=8,
+    )  # fmt: skip
+    weights = tmp_path / "vit.safetensors"
+    save_file({k: v.contiguous() for k, v in net.state_dict().items()}, str(weights))
+    with_weights = VIT + f'weights = "{weights}"\n'
+    image_cfg = tmp_path / "vit_w.toml"
+    image_cfg.write_text(with_weights)
+    features = tmp_path / "features"
+    write_features(cached["store"], image_cfg, features, batch_size=8, progress=False)
+    assert read_meta(features)["encoder"]["weights_sha256"] is not None
+    frozen = tmp_path / "vit_w_frozen.toml"
+    frozen.write_text(with_weights + f'encoder = "frozen"\nfeature_store = "{features}"\n')
+    train_cfg = tmp_path / "train.toml"
+    train_cfg.write_text(
+        "epochs = 1\nglobal_batch = 4\nmicro_batch = 4\nflip_probability = 0.0\nworkers = 0\n"
+        'device = "cpu"\nbf16 = false\nprogress = false\n'
+    )
+    run = tmp_path / "run"
+    train("dino_direct", train_cfg, cached["manifest"], cached["store"], run,
+          model_config_path=frozen)  # fmt: skip
+    out = tmp_path / "p.npz"
+    predict(run / "checkpoint.pt", cached["manifest"], cached["store"], out, progress=False)
+    assert out.is_file()

@@ -95,7 +95,7 @@ def test_store_at_full_scale_settings_and_plan_projection(rehearsal: Path) -> No
     assert (meta["width_px"], meta["height_px"]) == (512, 640)  # native: never scaled down
     train_scenes = _train_scenes(rehearsal)
     train_frames = 0
-    assert meta["format"] == "png"  # the full-scale store: compact
+    assert meta["format"] == "jpeg"  # the full-scale store: compact (the Makefile's SCALE=full)
     frame_store = FrameStore(store)
     for frames in store.glob(f"*/*/{FRAMES_FILE}"):
         subject, scene = frames.parent.parent.name, frames.parent.name

@@ -135,3 +135,22 @@ assert matplotlib.rcParams._get_backend_or_none() == before
         env={"PYTHONPATH": str(ROOT), "PATH": "", "MPLCONFIGDIR": str(tmp_path)},
         check=True,
     )
+
+
+def test_the_rehearsal_uses_the_makefiles_full_scale_store():
+    """`make rehearse-full` rehearses the store that `make ... SCALE=full` builds."""
+    import re
+
+    from show3d_kit.rehearse import FULL_STORE_ARGS
+
+    makefile = (Path(__file__).resolve().parents[1] / "Makefile").read_text()
+
+    def full_value(var: str) -> str:
+        m = re.search(
+            rf"^{var}\s*\?=\s*\$\(if \$\(filter full,\$\(SCALE\)\),([^,]+),", makefile, re.M
+        )
+        assert m, f"{var} of SCALE=full not found in the Makefile"
+        return m.group(1)
+
+    args = dict(zip(FULL_STORE_ARGS[::2], FULL_STORE_ARGS[1::2]))
+    assert args == {"--max-side": full_value("MAX_SIDE"), "--format": full_value("STORE_FORMAT")}

@@ -23,44 +23,10 @@ from show3d_kit.submission.jsonl import format_rows, parse_rows, write_rows
 from show3d_kit.submission.jsonl_bulk import bulk_rows
 from show3d_kit.submission.jsonl_exact import scan_rows
 from show3d_kit.submission.jsonl_fast import fast_rows
+from tests.official_reference import KEYS, official_like
 from tests.shared_paths import TEST_MANIFEST
 
 HANDS = ("left", "right")
-KEYS = ("left_to_object", "right_to_object")
-
-
-def official_like(labels_path: Path, pred_path: Path, subjects: set[str] | None = None) -> dict:
-    """Walk the labels; look each up among the predictions (json.loads a stripped line at a time)."""
-    labels = [json.loads(s) for s in open(labels_path) if s.strip()]
-    if subjects:
-        labels = [r for r in labels if r["sample_id"].split("/")[0] in subjects]
-    preds = {}
-    for s in open(pred_path):
-        if s.strip():
-            d = json.loads(s.strip())
-            preds[d["sample_id"]] = d
-    out = {}
-    for key in KEYS:
-        errs, targets, predicted = [], 0, 0
-        for lab in labels:
-            if lab.get(key) is None:
-                continue
-            targets += 1
-            p = preds.get(lab["sample_id"], {}).get(key)
-            if p is None:
-                continue
-            predicted += 1
-            errs.append(np.linalg.norm(np.asarray(p) - np.asarray(lab[key]), axis=1))
-        e = np.concatenate(errs)
-        out[key] = {
-            "ade_mm": e.mean(),
-            "acc@10mm": (e <= 10).mean(),
-            "acc@50mm": (e <= 50).mean(),
-            "acc@100mm": (e <= 100).mean(),
-            "recall": predicted / targets,
-            "num_targets": targets,
-        }
-    return out
 
 
 def _assert_official(result: dict, ref: dict) -> None:

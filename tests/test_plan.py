@@ -15,6 +15,9 @@ import pandas as pd
 import pytest
 
 from show3d_kit.constants import ABLATION_VARIANTS, PAPER_TRAIN_TARGETS
+from show3d_kit.rehearse import (
+    SHRINK,  # width and depth only: input, window, settings at full scale
+)
 from show3d_kit.training.plan import (
     Throughput,
     make_plan,
@@ -26,17 +29,6 @@ from show3d_kit.training.plan_store import frames_per_view
 
 REPO = Path(__file__).resolve().parents[1]
 VIT_ROWS = tuple(v for v in ABLATION_VARIANTS if v != "official_resnet50")
-#: Width and depth only: the input size, window and every other setting stay at full scale.
-SHRINK = {
-    "backbone_embed_dim": 64,
-    "backbone_depth": 1,
-    "backbone_num_heads": 2,
-    "embed_dim": 32,
-    "decoder_heads": 4,
-    "decoder_layers": 1,
-    "temporal_layers": 1,
-    "mlp_hidden": 32,
-}
 
 
 @pytest.fixture(scope="module")

@@ -56,7 +56,9 @@ def test_science_end_to_end(tmp_path: Path) -> None:
     md = run_science(config, manifest, manifest, store, out, features=features)
     text = md.read_text()
     assert "direct (tiny ViT, frozen)" in text and " ± " in text and "95 % CI" in text
-    assert "Resolvability" in text
+    assert "Resolvability" in text and "Training mean (reference)" in text
+    refs = json.loads((out / "ablation.json").read_text())["references"]
+    assert refs["zeros"]["mean_ade_mm"] > 0 and refs["train-mean"]["mean_ade_mm"] > 0
     with open(out / "ablation.csv") as f:
         table = list(csv.DictReader(f))
     assert [r["key"] for r in table] == ["direct", "jssr"]
@@ -98,3 +100,16 @@ def test_bad_science_config(tmp_path: Path) -> None:
     )
     with pytest.raises(KitError, match="unknown config key 'colour'"):
         load_science_config(bad)
+
+
+def test_a_row_cut_by_max_steps_is_refused_before_any_work(tmp_path: Path) -> None:
+    """The table predicts only with finished runs: a budget in steps is refused up front."""
+    model = tmp_path / "vit.toml"
+    model.write_text(VIT)
+    train = tmp_path / "train.toml"
+    train.write_text(TRAIN + "max_steps = 30\n")
+    config = _config(tmp_path, model, train)
+    with pytest.raises(KitError, match="row 'direct': its train config sets max_steps"):
+        run_science(config, tmp_path / "none.parquet", tmp_path / "none.parquet",
+                    tmp_path / "store", tmp_path / "out")  # fmt: skip
+    assert not (tmp_path / "out").exists()

@@ -15,6 +15,7 @@ import subprocess
 import sys
 import time
 import tomllib
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -270,113 +271,44 @@ def test_torchrun_two_processes_agree(tmp_path: Path) -> None:
     assert len((out / "log.jsonl").read_text().splitlines()) == run["total_steps"]
 
 
+def _train_kw(
+    variant: str, cfg: Path, out: Path, *, manifest: Path, store: Path, model_cfg: Path, **kw: Any
+) -> Path:
+    """``train`` with the test's manifest, store, model config and factory."""
+    return train(
+        variant, cfg, manifest, store, out, model_config_path=model_cfg, factory=FACTORY, **kw
+    )
+
+
 def test_bad_input_is_refused(tmp_path: Path) -> None:
     manifest, store, _ = make_split(tmp_path)
     cfg, model_cfg = _configs(tmp_path)
+    go = partial(_train_kw, manifest=manifest, store=store, model_cfg=model_cfg)
     with pytest.raises(KitError, match="unknown variant 'dino_indirect'"):
-        train(
-            "dino_indirect",
-            cfg,
-            manifest,
-            store,
-            tmp_path / "a",
-            model_config_path=model_cfg,
-            factory=FACTORY,
-        )
+        go("dino_indirect", cfg, tmp_path / "a")
     with pytest.raises(KitError, match="unknown config key 'learning_rate'"):
-        train(
-            "dino_direct",
-            cfg,
-            manifest,
-            store,
-            tmp_path / "a",
-            model_config_path=model_cfg,
-            factory=FACTORY,
-            overrides={"learning_rate": 1.0},
-        )
+        go("dino_direct", cfg, tmp_path / "a", overrides={"learning_rate": 1.0})
     bad = tmp_path / "bad.toml"
     bad.write_text(TRAIN_TOML + "epochz = 3\n")
     with pytest.raises(KitError, match="unknown config key 'epochz'"):
-        train(
-            "dino_direct",
-            bad,
-            manifest,
-            store,
-            tmp_path / "a",
-            model_config_path=model_cfg,
-            factory=FACTORY,
-        )
+        go("dino_direct", bad, tmp_path / "a")
     with pytest.raises(KitError, match="not a multiple of micro_batch"):
-        train(
-            "dino_direct",
-            cfg,
-            manifest,
-            store,
-            tmp_path / "a",
-            model_config_path=model_cfg,
-            factory=FACTORY,
-            overrides={"micro_batch": 3},
-        )
+        go("dino_direct", cfg, tmp_path / "a", overrides={"micro_batch": 3})
     out = tmp_path / "run"
-    train(
-        "dino_direct",
-        cfg,
-        manifest,
-        store,
-        out,
-        model_config_path=model_cfg,
-        factory=FACTORY,
-        overrides={"epochs": 1},
-    )
+    go("dino_direct", cfg, out, overrides={"epochs": 1})
     with pytest.raises(KitError, match='variant: "dino_direct" -> "temporal7"'):
-        train(
-            "temporal7",
-            cfg,
-            manifest,
-            store,
-            out,
-            model_config_path=model_cfg,
-            factory=FACTORY,
-            resume=True,
-            overrides={"epochs": 1},
-        )
+        go("temporal7", cfg, out, resume=True, overrides={"epochs": 1})
     with pytest.raises(KitError, match="variant 'dino_direct', not 'temporal7'"):
-        train(
-            "temporal7",
-            cfg,
-            manifest,
-            store,
-            tmp_path / "b",
-            model_config_path=model_cfg,
-            factory=FACTORY,
-            weights=out / "checkpoint.pt",
-        )
+        go("temporal7", cfg, tmp_path / "b", weights=out / "checkpoint.pt")
     with pytest.raises(
         KitError, match=r"made for another request \(train_config.epochs: 1 -> 2\); pass --force"
     ):
-        train(
-            "dino_direct",
-            cfg,
-            manifest,
-            store,
-            out,
-            model_config_path=model_cfg,
-            factory=FACTORY,
-            resume=True,
-        )
+        go("dino_direct", cfg, out, resume=True)
     empty = tmp_path / "empty_store"
     empty.mkdir()
     (empty / "store.json").write_text((store / "store.json").read_text())
     with pytest.raises(KitError, match="never extracted"):
-        train(
-            "dino_direct",
-            cfg,
-            manifest,
-            empty,
-            tmp_path / "c",
-            model_config_path=model_cfg,
-            factory=FACTORY,
-        )
+        go("dino_direct", cfg, tmp_path / "c", store=empty)
 
 
 def test_resume_of_a_complete_run_changes_nothing(tmp_path: Path) -> None:

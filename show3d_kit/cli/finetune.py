@@ -6,7 +6,11 @@ from pathlib import Path
 
 import click
 
-from show3d_kit.cli.params import NON_NEGATIVE_INT, POSITIVE_INT
+from show3d_kit.cli.params import (
+    POSITIVE_INT,
+    config_set_option,
+    loader_workers_option,
+)
 from show3d_kit.errors import KitError
 from show3d_kit.models.registry import TRAIN_SCALES
 
@@ -65,18 +69,10 @@ from show3d_kit.models.registry import TRAIN_SCALES
     show_default=True,
     help="Picks the fine-tuning settings pipelines/train/finetune_<SCALE>.toml.",
 )
-@click.option(
-    "--workers",
-    type=NON_NEGATIVE_INT,
-    default=None,
-    help="DataLoader workers (overrides the config).",
-)
-@click.option(
-    "--set",
-    "sets",
-    multiple=True,
-    help="Override a train config key (KEY=VALUE); model.KEY=VALUE a key of the base's model "
-    "config (e.g. model.weights=PATH where the backbone file now lives).",
+@loader_workers_option()
+@config_set_option(
+    "Override a train config key (KEY=VALUE); model.KEY=VALUE a key of the base's model "
+    "config (e.g. model.weights=PATH where the backbone file now lives)."
 )
 @click.option(
     "--force", is_flag=True, help="Redo a run made for another request (instead of refusing)."

@@ -1,4 +1,5 @@
-"""Click parameter types for numbers checked where they enter: one place for every command.
+"""Click parameter types for numbers checked where they enter, and the options several
+commands share: one place for every command.
 
 Click refuses a value outside its range with one line naming the option and
 exit status 2, before the command runs.
@@ -7,6 +8,7 @@ exit status 2, before the command runs.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import click
@@ -52,3 +54,18 @@ POSITIVE_FLOAT = FiniteFloat(min=0.0, min_open=True)
 MIN_STORE_SIDE_PX = 16
 #: --max-side of extract: 0 (native size) or at least one patch.
 MAX_SIDE_PX = ZeroOrAtLeast(MIN_STORE_SIDE_PX, "native size")
+
+
+def loader_workers_option() -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """``--workers N`` of the training commands: DataLoader workers over the config's value."""
+    return click.option(
+        "--workers",
+        type=NON_NEGATIVE_INT,
+        default=None,
+        help="DataLoader workers (overrides the config).",
+    )
+
+
+def config_set_option(help: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """``--set KEY=VALUE`` (repeatable; values in TOML), collected into the ``sets`` argument."""
+    return click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help=help)

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.cli.params import NON_NEGATIVE_INT
+
 _PATH = click.Path(path_type=Path)
 
 
@@ -102,7 +104,9 @@ def features_cmd(
 @click.option("--store", required=True, type=_PATH, help="Frame store.")
 @click.option("--features", type=_PATH, default=None, help="Feature store of the frozen rows.")
 @click.option("--out", required=True, type=_PATH, help="Results folder.")
-@click.option("--workers", type=int, default=0, show_default=True, help="Data-loader workers.")
+@click.option(
+    "--workers", type=NON_NEGATIVE_INT, default=0, show_default=True, help="Data-loader workers."
+)
 def science_cmd(
     config_path: Path,
     train_manifest: Path,

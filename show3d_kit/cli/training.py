@@ -7,7 +7,12 @@ from pathlib import Path
 import click
 
 from show3d_kit.cli.models import weights_flags, with_weights_flags
-from show3d_kit.cli.params import NON_NEGATIVE_INT, POSITIVE_INT
+from show3d_kit.cli.params import (
+    NON_NEGATIVE_INT,
+    POSITIVE_INT,
+    config_set_option,
+    loader_workers_option,
+)
 from show3d_kit.models.registry import TRAIN_SCALES, VARIANTS, variant_choice
 
 _PATH = click.Path(path_type=Path)
@@ -48,19 +53,8 @@ _PATH = click.Path(path_type=Path)
 @click.option(
     "--weights", type=_PATH, default=None, help="Initialise from a checkpoint of the same variant."
 )
-@click.option(
-    "--workers",
-    type=NON_NEGATIVE_INT,
-    default=None,
-    help="DataLoader workers (overrides the config).",
-)
-@click.option(
-    "--set",
-    "sets",
-    multiple=True,
-    metavar="KEY=VALUE",
-    help="Override a config key (TOML value); model.KEY=VALUE for the model config.",
-)
+@loader_workers_option()
+@config_set_option("Override a config key (TOML value); model.KEY=VALUE for the model config.")
 @weights_flags
 def train_cmd(
     variant: str,
@@ -205,19 +199,10 @@ def predict_cmd(
     type=variant_choice(),
     help="Only these variants (repeatable); default all five.",
 )
-@click.option(
-    "--workers",
-    type=NON_NEGATIVE_INT,
-    default=None,
-    help="DataLoader workers (overrides the config).",
-)
-@click.option(
-    "--set",
-    "sets",
-    multiple=True,
-    metavar="KEY=VALUE",
-    help="Override a train config key; model.KEY=VALUE a model-config key of every row "
-    "(model.weights: the four DINOv3 rows' encoder file).",
+@loader_workers_option()
+@config_set_option(
+    "Override a train config key; model.KEY=VALUE a model-config key of every row "
+    "(model.weights: the four DINOv3 rows' encoder file)."
 )
 @click.option(
     "--resnet-weights",

@@ -39,17 +39,24 @@ def _repo_path(path: str) -> Path:
 
 
 def _trained(run_dir: Path) -> bool:
-    """The run finished its budget: all its epochs, or the ``max_steps`` its config stops at."""
-    from show3d_kit.training.loop import read_run, run_complete
+    """The run finished all its epochs (its checkpoint is the final one)."""
+    from show3d_kit.training.loop import run_complete
 
-    info = read_run(run_dir) or {}
-    stopped_at_budget = (
-        info.get("status") == "stopped"
-        and int(info.get("train_config", {}).get("max_steps", 0)) > 0
-        and int(info.get("steps_done", -1)) >= int(info["train_config"]["max_steps"])
-        and (run_dir / "checkpoint.pt").is_file()
-    )
-    return run_complete(run_dir) or stopped_at_budget
+    return run_complete(run_dir)
+
+
+def _check_budgets(config: ScienceConfig) -> None:
+    """Every row trains whole epochs: a run cut by ``max_steps`` is unfinished, and the
+    table predicts only with finished runs (as `predict` does without --allow-incomplete)."""
+    from show3d_kit.training.config import load_train_config
+
+    for row in config.rows:
+        if load_train_config(_repo_path(row.train_config)).max_steps:
+            raise KitError(
+                f"row {row.key!r}: its train config sets max_steps; the science table trains "
+                "whole epochs (set epochs, or subsample the train side)",
+                path=_repo_path(row.train_config),
+            )
 
 
 def _run_row_seed(
@@ -180,6 +187,26 @@ def _write_steps(
             row_doc["step"] = step
 
 
+def _reference_scores(train_manifest: Path, eval_manifest: Path, out: Path) -> dict[str, Any]:
+    """Mean ADE and Acc@10 of the trivial predictors on the eval split (train-all's reference
+    rows): a row that does not beat the training mean has learned nothing from the images."""
+    from show3d_kit.evaluation.baselines import write_baseline
+    from show3d_kit.evaluation.evaluate import evaluate
+    from show3d_kit.training.ablation import REFERENCE_ROWS
+
+    scores: dict[str, Any] = {}
+    for kind, name in REFERENCE_ROWS.items():
+        pred = out / "predictions" / f"{kind.replace('-', '_')}.npz"
+        write_baseline(kind, eval_manifest, pred, train_path=train_manifest)
+        paper = evaluate(pred, eval_manifest, by=())["paper"]
+        scores[kind] = {
+            "method": name,
+            "mean_ade_mm": float(paper["mean_ade_mm"]),
+            "acc10_percent": float(paper["acc@10_percent"]),
+        }
+    return scores
+
+
 def run_science(
     config_path: str | Path,
     train_manifest: str | Path,
@@ -196,6 +223,7 @@ def run_science(
     from show3d_kit.science.table import write_tables
 
     config: ScienceConfig = load_science_config(config_path)
+    _check_budgets(config)
     train_manifest, eval_manifest, store, out = map(
         Path, (train_manifest, eval_manifest, store, out)
     )
@@ -241,6 +269,7 @@ def run_science(
     if features is not None:
         resolvable = write_resolvability(features, eval_manifest, out, config)
     provenance = {
+        "references": _reference_scores(train_manifest, eval_manifest, out),
         "resolvability": resolvable,
         "config": str(config_path),
         "git_commit": git_commit(),

@@ -75,6 +75,12 @@ def write_tables(
         f"P(better): share of draws in which the row beats the row above.{partial}"
     )
     text = format_markdown(rows, caption)
+    if provenance.get("references"):
+        refs = "; ".join(
+            f"{r['method']} {r['mean_ade_mm']:.2f} mm (Acc@10 {r['acc10_percent']:.2f} %)"
+            for r in provenance["references"].values()
+        )
+        text += f"\nTrivial predictors on the same eval split: {refs}.\n"
     if provenance.get("resolvability"):
         from show3d_kit.science.geometry import format_lines
 

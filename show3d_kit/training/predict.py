@@ -54,7 +54,9 @@ def predictor(
     """The model of a loaded checkpoint, in eval mode on ``device``."""
     factory.check_variant(payload["variant"])
     config = dict(payload["model_config"])
-    if config.get("weights"):  # the checkpoint holds the trained encoder: no backbone file read
+    # A fine-tuned encoder is in the checkpoint: no backbone file is read. A frozen one is not:
+    # its weights file names the encoder whose feature store the heads were trained on.
+    if config.get("weights") and config.get("encoder", "finetune") != "frozen":
         config["weights"] = None
     model = factory.build(payload["variant"], config)
     ckpt.load_model_state(model, payload["model"], path)
