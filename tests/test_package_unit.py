@@ -37,6 +37,12 @@ def _setup(tmp_path: Path) -> tuple[Path, Path, Path]:
     return tmp_path / "p.npz", manifest, tmp_path / "subs" / "a.zip"
 
 
+#: How long a signalled child may take to clean up and exit: generous, because on a loaded
+#: 2-core machine an exit took over 60 s (CI of 15 December); a child whose handler fails
+#: sleeps 120 s and then writes its unit, which the assertions catch.
+EXIT_WAIT_S = 300
+
+
 def _start(seam: str, pred: Path, manifest: Path, out: Path, *extra: str) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     args = ["--predictions", str(pred), "--manifest", str(manifest), "--out", str(out), *extra]
@@ -62,7 +68,7 @@ def test_signal_before_commit_leaves_nothing(tmp_path: Path, sig: int) -> None:
     proc = _start("_after_temps_written", pred, manifest, out)
     assert any(file_unit.TMP_TAG in n for n in _leftovers(out.parent))  # the temporaries exist now
     proc.send_signal(sig)
-    proc.wait(timeout=60)
+    proc.wait(timeout=EXIT_WAIT_S)
     assert proc.returncode != 0
     assert "Traceback" not in proc.stderr.read()
     assert _leftovers(out.parent) == []
@@ -75,7 +81,7 @@ def test_sigint_keeps_the_earlier_unit(tmp_path: Path) -> None:
     before = (out.read_bytes(), out.with_suffix(".json").read_bytes())
     proc = _start("_after_temps_written", pred, manifest, out, "--force")
     proc.send_signal(signal.SIGINT)
-    proc.wait(timeout=60)
+    proc.wait(timeout=EXIT_WAIT_S)
     assert _leftovers(out.parent) == []
     assert (out.read_bytes(), out.with_suffix(".json").read_bytes()) == before
 
@@ -84,7 +90,7 @@ def test_sigkill_leftovers_are_removed_by_the_next_run(tmp_path: Path) -> None:
     pred, manifest, out = _setup(tmp_path)
     proc = _start("_after_temps_written", pred, manifest, out)
     proc.kill()
-    proc.wait(timeout=60)
+    proc.wait(timeout=EXIT_WAIT_S)
     left = _leftovers(out.parent)
     assert len(left) == 2 and all(file_unit.TMP_TAG in n for n in left), left
     package(pred, manifest, out)
@@ -99,7 +105,7 @@ def test_sigkill_inside_the_commit_never_leaves_a_mixed_unit(tmp_path: Path) -> 
     _preds(pred, [json.loads(s)["sample_id"] for s in open(manifest)], seed=7)  # other numbers
     proc = _start("_during_commit", pred, manifest, out, "--force")
     proc.kill()  # the zip is new, the report still the old one's
-    proc.wait(timeout=60)
+    proc.wait(timeout=EXIT_WAIT_S)
     old_report = json.loads(out.with_suffix(".json").read_text())
     assert old_report["sha256"] != file_unit._sha256(out)
     notes = file_unit.recover([out, out.with_suffix(".json")])
