@@ -17,8 +17,11 @@ from tests.test_submission import _preds, _small_manifest
 
 REPO = Path(__file__).resolve().parents[1]
 
+# The child gets Python's own SIGINT handler whatever it inherited: a shell starts background
+# jobs with SIGINT ignored, and the tests stand for a Ctrl-C at a terminal.
 _DRIVER = """
-import sys, time
+import signal, sys, time
+signal.signal(signal.SIGINT, signal.default_int_handler)
 import show3d_kit.submission.file_unit as u
 def pause(*args):
     print("READY", flush=True)
