@@ -82,6 +82,8 @@ def test_sigint_keeps_the_earlier_unit(tmp_path: Path) -> None:
     pred, manifest, out = _setup(tmp_path)
     package(pred, manifest, out)
     before = (out.read_bytes(), out.with_suffix(".json").read_bytes())
+    # other numbers: a child that ignored the signal would replace the unit with another one
+    _preds(pred, [json.loads(s)["sample_id"] for s in open(manifest)], seed=7)
     proc = _start("_after_temps_written", pred, manifest, out, "--force")
     proc.send_signal(signal.SIGINT)
     proc.wait(timeout=EXIT_WAIT_S)
