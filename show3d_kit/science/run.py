@@ -38,13 +38,6 @@ def _repo_path(path: str) -> Path:
     return p if p.is_absolute() or p.exists() else REPO_ROOT / p
 
 
-def _trained(run_dir: Path) -> bool:
-    """The run finished all its epochs (its checkpoint is the final one)."""
-    from show3d_kit.training.loop import run_complete
-
-    return run_complete(run_dir)
-
-
 def _check_budgets(config: ScienceConfig) -> None:
     """Every row trains whole epochs: a run cut by ``max_steps`` is unfinished, and the
     table predicts only with finished runs (as `predict` does without --allow-incomplete)."""
@@ -71,7 +64,7 @@ def _run_row_seed(
 ) -> tuple[Path, float | None]:
     """Train (unless complete) and predict one row with one seed; ``(prediction, train seconds)``."""
     from show3d_kit.training.checkpoint import CHECKPOINT_NAME
-    from show3d_kit.training.loop import read_run, train
+    from show3d_kit.training.loop import read_run, run_complete, train
     from show3d_kit.training.predict import predict
 
     run_dir = out / "runs" / row.key / f"seed{seed}"
@@ -80,7 +73,7 @@ def _run_row_seed(
         if features is None:
             raise KitError(f"row {row.key!r} is frozen: pass the feature store (--features)")
         model_overrides = {"encoder": "frozen", "feature_store": str(features)}
-    if not _trained(run_dir):
+    if not run_complete(run_dir):  # complete runs are not trained again
         train(
             row.variant,
             _repo_path(row.train_config),
