@@ -21,9 +21,10 @@ from scipy.spatial import cKDTree
 from show3d_kit.clean import CleanConfig, clean_manifest, load_clean_config, score_rejected
 from show3d_kit.clean.arrays import frame_arrays
 from show3d_kit.clean.clean import decide, run_checks
-from show3d_kit.constants import FINGER_CHAINS, HANDS, NUM_JOINTS, make_sample_id
+from show3d_kit.constants import FINGER_CHAINS, HANDS, NUM_JOINTS
 from show3d_kit.data.schema import read_manifest, write_manifest
 from show3d_kit.errors import KitError
+from tests.manifest_rows import frame_columns, hand_columns, official_camera
 
 FPS_STEP = 6  # 10 fps sampling of the 60 fps video
 
@@ -91,38 +92,19 @@ def make_rows(subject: str, scene: str, n_frames: int, seed: int = 0) -> list[di
         s = f / 60.0
         R = rot_z(0.3 * np.sin(0.5 * s + phase))
         t = np.array([0.0, 30.0 * np.sin(0.7 * s), 420.0])
-        row = {
-            "sample_id": make_sample_id(subject, scene, f),
-            "subject_id": subject,
-            "scene_id": scene,
-            "object_alias": scene.split("_", 1)[0],
-            "frame_index": f,
-            "is_untracked": False,
-            "object_confidence": 0.9,
-            "object_R_world_from_object": R.reshape(-1),
-            "object_t_world_mm": t,
-        }
+        row = frame_columns(
+            subject, scene, f, R_world_from_object=R, t_world_mm=t, object_confidence=0.9
+        )
         for cam, x in (("cam0", -30.0), ("cam1", 30.0)):
-            row.update(
-                {
-                    f"{cam}_fx_px": 450.0,
-                    f"{cam}_fy_px": 450.0,
-                    f"{cam}_cx_px": 511.5,
-                    f"{cam}_cy_px": 639.5,
-                    f"{cam}_width_px": 1024,
-                    f"{cam}_height_px": 1280,
-                    f"{cam}_T_world_from_cam_mm": cam_T(x).reshape(-1),
-                    f"{cam}_is_synthesized": False,
-                }
-            )
+            row |= official_camera(cam, T_world_from_cam_mm=cam_T(x))
         for hand, sign in (("left", -1.0), ("right", 1.0)):
             base = np.array(
                 [sign * 110.0 + 20.0 * np.sin(s + phase), 80.0 + 15.0 * np.cos(0.8 * s), 380.0]
             )
             lm = templates[hand] @ rot_z(0.1 * np.sin(s)).T + base
-            row[f"{hand}_confidence"] = 0.95
-            row[f"{hand}_landmarks_world_mm"] = lm.reshape(-1)
-            row[f"{hand}_to_object_mm"] = nearest_field(lm, R, t).reshape(-1)
+            row |= hand_columns(
+                hand, confidence=0.95, landmarks_world_mm=lm, to_object_mm=nearest_field(lm, R, t)
+            )
         rows.append(row)
     return rows
 

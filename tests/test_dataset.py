@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 import torch
 
-from show3d_kit.constants import NUM_JOINTS, make_sample_id
+from show3d_kit.constants import NUM_JOINTS
 from show3d_kit.data.schema import write_manifest
 from show3d_kit.errors import KitError
 from show3d_kit.geometry.camera import (
@@ -26,6 +26,7 @@ from show3d_kit.geometry.camera import (
 )
 from show3d_kit.training.dataset import FieldDataset, load_manifest
 from tests.handmade_mirror import random_rotation  # noqa: E402
+from tests.manifest_rows import camera_columns, frame_columns, hand_columns
 
 NATIVE_W, NATIVE_H = 64, 80
 STORE_W, STORE_H = 32, 40
@@ -53,30 +54,25 @@ def make_rows(
             rel[:3, :3] = random_rotation(rng) if rng.random() < 0.5 else np.eye(3)
             rel[:3, 3] = [60.0, 5.0, -3.0]
             T1 = T0 @ rel
-            row = {
-                "sample_id": make_sample_id(subject, scene, frame),
-                "subject_id": subject,
-                "scene_id": scene,
-                "object_alias": scene.split("_")[0],
-                "frame_index": frame,
-                "is_untracked": False,
-                "object_confidence": 1.0,
-                "object_R_world_from_object": np.eye(3).reshape(-1),
-                "object_t_world_mm": np.zeros(3),
-                "clip_id": f"{subject}/{scene}#0",
-            }
+            row = frame_columns(
+                subject,
+                scene,
+                frame,
+                R_world_from_object=np.eye(3),
+                t_world_mm=np.zeros(3),
+                object_confidence=1.0,
+                with_clip=True,
+            )
             for cam, T in (("cam0", T0), ("cam1", T1)):
-                row.update(
-                    {
-                        f"{cam}_fx_px": 50.0 + rng.random(),
-                        f"{cam}_fy_px": 51.0 + rng.random(),
-                        f"{cam}_cx_px": 31.5 + rng.normal(),
-                        f"{cam}_cy_px": 39.5 + rng.normal(),
-                        f"{cam}_width_px": NATIVE_W,
-                        f"{cam}_height_px": NATIVE_H,
-                        f"{cam}_T_world_from_cam_mm": T.reshape(-1),
-                        f"{cam}_is_synthesized": False,
-                    }
+                row |= camera_columns(
+                    cam,
+                    fx_px=50.0 + rng.random(),
+                    fy_px=51.0 + rng.random(),
+                    cx_px=31.5 + rng.normal(),
+                    cy_px=39.5 + rng.normal(),
+                    width_px=NATIVE_W,
+                    height_px=NATIVE_H,
+                    T_world_from_cam_mm=T,
                 )
             for h, hand in enumerate(("left", "right")):
                 joints_cam = rng.normal(scale=30.0, size=(NUM_JOINTS, 3)) + [
@@ -88,12 +84,11 @@ def make_rows(
                 field_world = rng.normal(scale=40.0, size=(NUM_JOINTS, 3))
                 missing = unlabelled_every and (k + h) % unlabelled_every == 0
                 both_missing = unlabelled_every and k % (2 * unlabelled_every) == 3
-                row[f"{hand}_confidence"] = 0.9
-                row[f"{hand}_landmarks_world_mm"] = (
-                    None if (h == 1 and missing) else joints_world.reshape(-1)
-                )
-                row[f"{hand}_to_object_mm"] = (
-                    None if (missing or both_missing) else field_world.reshape(-1)
+                row |= hand_columns(
+                    hand,
+                    confidence=0.9,
+                    landmarks_world_mm=None if (h == 1 and missing) else joints_world,
+                    to_object_mm=None if (missing or both_missing) else field_world,
                 )
             rows.append(row)
     return pd.DataFrame(rows)

@@ -27,6 +27,7 @@ from show3d_kit.report.overlays import GT_BGR, PRED_BGR, camera_of, draw_overlay
 from show3d_kit.report.report import choose_frames, make_report
 from show3d_kit.submission.predfile import write_predictions
 from tests.handmade_mirror import random_rotation
+from tests.manifest_rows import camera_columns, frame_columns, hand_columns
 from tests.test_dataset import NATIVE_H, NATIVE_W, STORE_H, STORE_W
 from tests.test_dataset import make_store as make_dataset_store
 
@@ -54,37 +55,35 @@ def make_rows(rng: np.random.Generator) -> pd.DataFrame:
             rel = np.eye(4)
             rel[:3, 3] = [60.0, 0.0, 0.0]
             T1 = T0 @ rel
-            row = {
-                "sample_id": make_sample_id(subject, scene, frame),
-                "subject_id": subject,
-                "scene_id": scene,
-                "object_alias": scene.split("_")[0],
-                "frame_index": frame,
-                "is_untracked": False,
-                "object_confidence": 1.0,
-                "object_R_world_from_object": np.eye(3).reshape(-1),
-                "object_t_world_mm": np.zeros(3),
-                "clip_id": f"{subject}/{scene}#0",
-            }
+            row = frame_columns(
+                subject,
+                scene,
+                frame,
+                R_world_from_object=np.eye(3),
+                t_world_mm=np.zeros(3),
+                object_confidence=1.0,
+                with_clip=True,
+            )
             for cam, T in (("cam0", T0), ("cam1", T1)):
-                row.update(
-                    {
-                        f"{cam}_fx_px": 50.0,
-                        f"{cam}_fy_px": 50.0,
-                        f"{cam}_cx_px": 31.5,
-                        f"{cam}_cy_px": 39.5,
-                        f"{cam}_width_px": NATIVE_W,
-                        f"{cam}_height_px": NATIVE_H,
-                        f"{cam}_T_world_from_cam_mm": T.reshape(-1),
-                        f"{cam}_is_synthesized": False,
-                    }
+                row |= camera_columns(
+                    cam,
+                    fx_px=50.0,
+                    fy_px=50.0,
+                    cx_px=31.5,
+                    cy_px=39.5,
+                    width_px=NATIVE_W,
+                    height_px=NATIVE_H,
+                    T_world_from_cam_mm=T,
                 )
             for h, hand in enumerate(HANDS):
                 joints_world = grid_joints_cam(h) @ T0[:3, :3].T + T0[:3, 3]
                 no_target = (r, k, h) == (1, 3, 1)  # one right hand without a target
-                row[f"{hand}_confidence"] = 0.9
-                row[f"{hand}_landmarks_world_mm"] = joints_world.reshape(-1)
-                row[f"{hand}_to_object_mm"] = None if no_target else rng.normal(scale=25.0, size=63)
+                row |= hand_columns(
+                    hand,
+                    confidence=0.9,
+                    landmarks_world_mm=joints_world,
+                    to_object_mm=None if no_target else rng.normal(scale=25.0, size=63),
+                )
             rows.append(row)
     return pd.DataFrame(rows)
 

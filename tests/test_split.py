@@ -15,6 +15,7 @@ from show3d_kit.constants import make_sample_id
 from show3d_kit.data.schema import read_manifest, write_manifest
 from show3d_kit.errors import KitError
 from show3d_kit.split import SplitConfig, check_split, hash_unit, load_split_config, split_manifest
+from tests.manifest_rows import frame_columns, hand_columns, official_camera
 
 STEP = 6  # 10 fps sampling of the 60 fps video
 
@@ -24,34 +25,23 @@ def make_rows(subject: str, scene: str, n_frames: int, rng: np.random.Generator)
     rows = []
     for k in range(n_frames):
         f = k * STEP
-        row = {
-            "sample_id": make_sample_id(subject, scene, f),
-            "subject_id": subject,
-            "scene_id": scene,
-            "object_alias": scene.split("_", 1)[0],
-            "frame_index": f,
-            "is_untracked": False,
-            "object_confidence": 0.9,
-            "object_R_world_from_object": np.eye(3).reshape(-1),
-            "object_t_world_mm": np.array([0.0, 0.0, 400.0]),
-        }
+        row = frame_columns(
+            subject,
+            scene,
+            f,
+            R_world_from_object=np.eye(3),
+            t_world_mm=np.array([0.0, 0.0, 400.0]),
+            object_confidence=0.9,
+        )
         for cam in ("cam0", "cam1"):
-            row.update(
-                {
-                    f"{cam}_fx_px": 450.0,
-                    f"{cam}_fy_px": 450.0,
-                    f"{cam}_cx_px": 511.5,
-                    f"{cam}_cy_px": 639.5,
-                    f"{cam}_width_px": 1024,
-                    f"{cam}_height_px": 1280,
-                    f"{cam}_T_world_from_cam_mm": np.eye(4).reshape(-1),
-                    f"{cam}_is_synthesized": False,
-                }
-            )
+            row |= official_camera(cam, T_world_from_cam_mm=np.eye(4))
         for hand in ("left", "right"):
-            row[f"{hand}_confidence"] = 0.9
-            row[f"{hand}_landmarks_world_mm"] = rng.normal(size=63) + 300.0
-            row[f"{hand}_to_object_mm"] = rng.normal(size=63) if rng.random() < 0.8 else None
+            row |= hand_columns(
+                hand,
+                confidence=0.9,
+                landmarks_world_mm=rng.normal(size=63) + 300.0,
+                to_object_mm=rng.normal(size=63) if rng.random() < 0.8 else None,
+            )
         rows.append(row)
     return rows
 
