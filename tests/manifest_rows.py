@@ -21,12 +21,15 @@ def frame_columns(
     scene: str,
     frame: int,
     *,
-    R_world_from_object: np.ndarray,
-    t_world_mm: np.ndarray,
-    object_confidence: float,
+    R_world_from_object: np.ndarray | None = None,
+    t_world_mm: np.ndarray | None = None,
+    object_confidence: float = 1.0,
     with_clip: bool = False,
 ) -> dict[str, Any]:
-    """The per-frame columns (ids, tracking, object pose); ``clip_id`` of a split's one clip."""
+    """The per-frame columns (ids, tracking, object pose: identity by default);
+    ``clip_id`` of a split's one clip."""
+    R = np.eye(3) if R_world_from_object is None else np.asarray(R_world_from_object)
+    t = np.zeros(3) if t_world_mm is None else np.asarray(t_world_mm)
     row: dict[str, Any] = {
         "sample_id": make_sample_id(subject, scene, frame),
         "subject_id": subject,
@@ -35,8 +38,8 @@ def frame_columns(
         "frame_index": frame,
         "is_untracked": False,
         "object_confidence": object_confidence,
-        "object_R_world_from_object": np.asarray(R_world_from_object).reshape(-1),
-        "object_t_world_mm": np.asarray(t_world_mm),
+        "object_R_world_from_object": R.reshape(-1),
+        "object_t_world_mm": t,
     }
     if with_clip:
         row["clip_id"] = f"{subject}/{scene}#0"

@@ -54,15 +54,7 @@ def make_rows(
             rel[:3, :3] = random_rotation(rng) if rng.random() < 0.5 else np.eye(3)
             rel[:3, 3] = [60.0, 5.0, -3.0]
             T1 = T0 @ rel
-            row = frame_columns(
-                subject,
-                scene,
-                frame,
-                R_world_from_object=np.eye(3),
-                t_world_mm=np.zeros(3),
-                object_confidence=1.0,
-                with_clip=True,
-            )
+            row = frame_columns(subject, scene, frame, with_clip=True)
             for cam, T in (("cam0", T0), ("cam1", T1)):
                 row |= camera_columns(
                     cam,

@@ -55,15 +55,7 @@ def make_rows(rng: np.random.Generator) -> pd.DataFrame:
             rel = np.eye(4)
             rel[:3, 3] = [60.0, 0.0, 0.0]
             T1 = T0 @ rel
-            row = frame_columns(
-                subject,
-                scene,
-                frame,
-                R_world_from_object=np.eye(3),
-                t_world_mm=np.zeros(3),
-                object_confidence=1.0,
-                with_clip=True,
-            )
+            row = frame_columns(subject, scene, frame, with_clip=True)
             for cam, T in (("cam0", T0), ("cam1", T1)):
                 row |= camera_columns(
                     cam,
