@@ -446,145 +446,37 @@ def test_cli_real_models_and_bad_input(tmp_path: Path) -> None:
     from show3d_kit.submission.predfile import read_predictions
 
     manifest, store, _ = make_split(tmp_path)
-    common = [
-        "--config",
-        str(REPO / "pipelines/train/smoke.toml"),
-        "--train",
-        str(manifest),
-        "--store",
-        str(store),
-    ]
-    res = _cli(
-        "train",
-        "--variant",
-        "dino_direct",
-        *common,
-        "--out",
-        str(tmp_path / "run"),
-        "--set",
-        "max_steps=2",
-        "--set",
-        "global_batch=4",
-        "--set",
-        "micro_batch=2",
-        "--workers",
-        "0",
-    )
+    common = ["--config", str(REPO / "pipelines/train/smoke.toml")]
+    common += ["--train", str(manifest), "--store", str(store)]
+
+    def train(variant: str, out: str, *sets: str, resume: bool = False) -> list[str]:
+        args = ["train", "--variant", variant, *common, "--out", str(tmp_path / out)]
+        return args + (["--resume"] if resume else []) + [a for kv in sets for a in ("--set", kv)]
+
+    def predict(out: str, *extra: str, store_dir: Path = store) -> list[str]:
+        args = ["predict", "--checkpoint", str(ck), "--manifest", str(manifest)]
+        return args + ["--store", str(store_dir), "--out", str(tmp_path / out), *extra]
+
+    two_steps = ("max_steps=2", "global_batch=4", "micro_batch=2")
+    res = _cli(*train("dino_direct", "run", *two_steps), "--workers", "0")
     assert res.exit_code == 0, res.output
     ck = tmp_path / "run" / "checkpoint.pt"
-    res = _cli(
-        "predict",
-        "--checkpoint",
-        str(ck),
-        "--manifest",
-        str(manifest),
-        "--store",
-        str(store),
-        "--out",
-        str(tmp_path / "p.npz"),
-        "--allow-incomplete",  # the run stopped at max_steps = 2
-    )
+    res = _cli(*predict("p.npz", "--allow-incomplete"))  # the run stopped at max_steps = 2
     assert res.exit_code == 0, res.output
     assert read_predictions(tmp_path / "p.npz").metadata["variant"] == "dino_direct"
     bad = [
+        (train("dino_indirect", "x"), "unknown variant"),
+        (predict("q.npz"), "checkpoint of an unfinished run (step 2 of"),
         (
-            ["train", "--variant", "dino_indirect", *common, "--out", str(tmp_path / "x")],
-            "unknown variant",
-        ),
-        (
-            [
-                "predict",
-                "--checkpoint",
-                str(ck),
-                "--manifest",
-                str(manifest),
-                "--store",
-                str(store),
-                "--out",
-                str(tmp_path / "q.npz"),
-            ],
-            "checkpoint of an unfinished run (step 2 of",
-        ),
-        (
-            [
-                "train",
-                "--variant",
-                "dino_direct",
-                *common,
-                "--out",
-                str(tmp_path / "run"),
-                "--resume",
-                "--set",
-                "max_steps=2",
-                "--set",
-                "global_batch=8",
-                "--set",
-                "micro_batch=2",
-            ],
+            train(
+                "dino_direct", "run", "max_steps=2", "global_batch=8", "micro_batch=2", resume=True
+            ),
             "train_config.global_batch: 4 -> 8",
         ),
-        (
-            [
-                "train",
-                "--variant",
-                "dino_direct",
-                *common,
-                "--out",
-                str(tmp_path / "x"),
-                "--set",
-                "lr=1",
-            ],
-            "unknown config key 'lr'",
-        ),
-        (
-            [
-                "train",
-                "--variant",
-                "temporal7",
-                *common,
-                "--out",
-                str(tmp_path / "run"),
-                "--resume",
-                "--set",
-                "max_steps=2",
-                "--set",
-                "global_batch=4",
-                "--set",
-                "micro_batch=2",
-            ],
-            "not 'temporal7'",
-        ),
-        (
-            [
-                "predict",
-                "--checkpoint",
-                str(ck),
-                "--manifest",
-                str(manifest),
-                "--store",
-                str(store),
-                "--out",
-                str(tmp_path / "q.npz"),
-                "--variant",
-                "full_jssr",
-            ],
-            "not 'full_jssr'",
-        ),
-        (
-            [
-                "predict",
-                "--checkpoint",
-                str(ck),
-                "--manifest",
-                str(manifest),
-                "--store",
-                str(tmp_path),
-                "--out",
-                str(tmp_path / "q.npz"),
-                "--allow-incomplete",
-            ],
-            "not a frame store",
-        ),
+        (train("dino_direct", "x", "lr=1"), "unknown config key 'lr'"),
+        (train("temporal7", "run", *two_steps, resume=True), "not 'temporal7'"),
+        (predict("q.npz", "--variant", "full_jssr"), "not 'full_jssr'"),
+        (predict("q.npz", "--allow-incomplete", store_dir=tmp_path), "not a frame store"),
     ]
     for args, message in bad:
         res = _cli(*args)
