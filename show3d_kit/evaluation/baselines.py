@@ -22,6 +22,16 @@ from show3d_kit.submission.frames import read_frame_list
 from show3d_kit.submission.predfile import Predictions, write_predictions
 
 BASELINE_KINDS: tuple[str, ...] = ("zeros", "train-mean")
+#: The row name of each baseline in tables and plots.
+BASELINE_ROW_NAMES: dict[str, str] = {
+    "zeros": "Zeros (reference)",
+    "train-mean": "Training mean (reference)",
+}
+
+
+def baseline_variant(kind: str) -> str:
+    """The ``variant`` a baseline's prediction file carries (``baseline_zeros``, ...)."""
+    return f"baseline_{kind.replace('-', '_')}"
 
 
 def train_mean_fields_mm(train_path: str | Path) -> dict[str, np.ndarray]:
@@ -45,7 +55,7 @@ def write_baseline(
     n = len(frames)
     meta: dict = {
         "made_by": f"baseline:{kind}",
-        "variant": f"baseline_{kind.replace('-', '_')}",
+        "variant": baseline_variant(kind),
         "manifest": {"path": str(manifest_path), "sha256": file_sha256(manifest_path)},
     }
     if kind == "zeros":

@@ -16,13 +16,19 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from show3d_kit.constants import ABLATION_ROW_NAMES, ACC_THRESHOLDS_MM, JOINT_NAMES
+from show3d_kit.evaluation.baselines import BASELINE_ROW_NAMES, baseline_variant
 
 DPI = 110
 
 
+#: A baseline's prediction file (its ``variant``) -> its row name in the tables.
+_BASELINE_LABELS = {baseline_variant(k): name for k, name in BASELINE_ROW_NAMES.items()}
+
+
 def label_of(name: str) -> str:
-    """The paper's row name of a variant (``tab:block-ablation``), else the name itself."""
-    return ABLATION_ROW_NAMES.get(name, name)
+    """The paper's row name of a variant (``tab:block-ablation``) or a baseline's table row
+    name, else the name itself."""
+    return ABLATION_ROW_NAMES.get(name) or _BASELINE_LABELS.get(name, name)
 
 
 def _colors(n: int) -> list:

@@ -31,6 +31,7 @@ from typing import Any
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.constants import ABLATION_ROW_NAMES, ABLATION_VARIANTS
 from show3d_kit.errors import KitError
+from show3d_kit.evaluation.baselines import BASELINE_ROW_NAMES
 from show3d_kit.models.registry import TRAIN_SCALES as SCALES
 from show3d_kit.models.registry import require_variant
 from show3d_kit.ownership import claim_folder
@@ -47,7 +48,7 @@ TRAIN_CONFIGS = {
     "smoke": PIPELINES_DIR / "train" / "smoke.toml",
     "full": PIPELINES_DIR / "train" / "full_1gpu.toml",
 }
-REFERENCE_ROWS = {"zeros": "Zeros (reference)", "train-mean": "Training mean (reference)"}
+REFERENCE_ROWS = BASELINE_ROW_NAMES
 COLUMNS = ("Method", "Left", "Right", "Mean ADE", "Acc@10")
 
 
