@@ -76,7 +76,10 @@ def test_science_end_to_end(tmp_path: Path) -> None:
     m = diag["mean"]
     assert len(diag["seeds"]) == 2 and -1.0 <= m["gamma_mean"] <= 1.0
     assert 0.0 <= m["support_valid_fraction"] <= 1.0
-    assert set(m["ade_mm"]) == {"dir", "coarse", "ray", "par", "surf", "final", "oracle_surf"}
+    assert set(m["ade_mm"]) == {
+        *("dir", "coarse", "ray", "par", "surf", "final", "target_surf", "oracle_surf")
+    }
+    assert 0.0 <= m["target_entropy_normalised"] <= 1.0
     assert all(np.isfinite(v) for v in m["ade_mm"].values())
     assert sum(m["gamma_histogram"]["counts"]) == sum(r["hands"] for r in diag["seeds"]) * 21
     res = json.loads((out / "resolvability.json").read_text())
@@ -113,3 +116,40 @@ def test_a_row_cut_by_max_steps_is_refused_before_any_work(tmp_path: Path) -> No
         run_science(config, tmp_path / "none.parquet", tmp_path / "none.parquet",
                     tmp_path / "store", tmp_path / "out")  # fmt: skip
     assert not (tmp_path / "out").exists()
+
+
+def test_diagnostics_target_of_a_support_holding_every_endpoint() -> None:
+    """Candidates exactly on the 21 true endpoints (500 mm apart) and the rest 10 m away: the
+    target π (σ = 35 mm) is one-hot, so the field it selects is exact and its entropy 0,
+    while a uniform P has the uniform's entropy (100 %)."""
+    import torch
+
+    from show3d_kit.constants import NUM_JOINTS
+    from show3d_kit.science.diagnostics import FIELDS, _Sums
+
+    n_cand = 945
+    joints_mm = torch.zeros(1, 2, NUM_JOINTS, 3)
+    joints_mm[..., 2] = 400.0
+    field_mm = torch.zeros(1, 2, NUM_JOINTS, 3)
+    field_mm[..., 0] = 500.0 * torch.arange(NUM_JOINTS, dtype=torch.float32)
+    cands_m = torch.full((1, 2, n_cand, 3), 10.0)
+    cands_m[:, :, :NUM_JOINTS] = (joints_mm + field_mm) / 1000.0
+    out = {name: field_mm + 7.0 for name in FIELDS.values()}
+    out |= {
+        "joints_cam0_mm": joints_mm,
+        "support_cam0_m": cands_m,
+        "support_valid": torch.ones(1, 2, n_cand, dtype=torch.bool),
+        "surface_prob": torch.full((1, 2, NUM_JOINTS, n_cand), 1.0 / n_cand),
+        "gamma": torch.zeros(1, 2, NUM_JOINTS),
+        "ray_valid": torch.ones(1, 2, NUM_JOINTS, 32, dtype=torch.bool),
+        "ray_prob": torch.full((1, 2, NUM_JOINTS, 32), 1.0 / 32),
+        "parent_weight": torch.full((1, 2, NUM_JOINTS), 0.5),
+    }
+    sums = _Sums()
+    sums.update({"has_target": torch.ones(1, 2), "field_cam0_mm": field_mm}, out)
+    r = sums.result()
+    # (the oracle's float32 cdist in metres, candidates up to 10 m away, is good to ~0.01 mm)
+    assert r["ade_mm"]["target_surf"] < 1e-3 and r["ade_mm"]["oracle_surf"] < 0.05
+    assert abs(r["ade_mm"]["final"] - 7.0 * 3**0.5) < 1e-4
+    assert r["target_entropy_normalised"] < 1e-6
+    assert abs(r["surface_entropy_normalised"] - 1.0) < 1e-5

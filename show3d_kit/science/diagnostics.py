@@ -10,7 +10,11 @@ Over the hands with a target, for each checkpoint (seed) and their mean:
   ``f̂final`` per joint, and of the *oracle* surface field (the best of the 945 candidates;
   ``f̂par`` where none is valid):
   if the oracle is no better than ``f̂par``, the support cannot hold the answer; if it is and
-  ``f̂surf`` is not, the selection fails; if ``f̂surf`` is better and ``f̂final`` is not, the gate does.
+  ``f̂surf`` is not, the selection fails; if ``f̂surf`` is better and ``f̂final`` is not, the gate does;
+- the selection's own training target ``π`` (``eq:soft-target``, σ = 35 mm, around the true
+  endpoint from the predicted joints): its entropy, and the ADE of the field it would select
+  (``target_surf``: ``P = π``). If ``π`` itself is broad and ``target_surf`` is far from the
+  oracle, a perfectly learnt ``P`` could not reach the oracle either.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import torch
 
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.constants import JOINT_NAMES, MM_PER_M
+from show3d_kit.models.losses import soft_target
 
 #: Field outputs of the full model and their names in the report.
 FIELDS: dict[str, str] = {
@@ -45,7 +50,7 @@ class _Sums:
     """Running sums over the target hands of one checkpoint."""
 
     def __init__(self) -> None:
-        self.err = {k: np.zeros(len(JOINT_NAMES)) for k in [*FIELDS, "oracle_surf"]}
+        self.err = {k: np.zeros(len(JOINT_NAMES)) for k in [*FIELDS, "target_surf", "oracle_surf"]}
         self.hands = 0
         self.gamma_hist = np.zeros(len(GAMMA_BINS) - 1)
         self.gamma_sum = 0.0
@@ -72,19 +77,27 @@ class _Sums:
         par = torch.linalg.norm(out["field_par_cam0_mm"].float() - f_gt, dim=-1)
         oracle = torch.where(torch.isfinite(oracle), oracle, par)
         self.err["oracle_surf"] += oracle[m].sum(0).double().numpy()
+        # the selection's target π and the field P = π would give (f̂par where no candidate is valid)
+        joints = out["joints_cam0_mm"].float()
+        pi = soft_target(cands, joints, f_gt, out["support_valid"])  # (B, 2, 21, 945)
+        f_target = MM_PER_M * (pi @ cands) - joints
+        any_valid = out["support_valid"].any(-1)[:, :, None, None]
+        f_target = torch.where(any_valid, f_target, out["field_par_cam0_mm"].float())
+        e_target = torch.linalg.norm(f_target - f_gt, dim=-1)[m]
+        self.err["target_surf"] += e_target.sum(0).double().numpy()
         gamma = out["gamma"].float()[m]  # (n, 21)
         self.gamma_sum += float(gamma.sum())
         self.gamma_hist += np.histogram(gamma.numpy().ravel(), bins=GAMMA_BINS)[0]
         valid = out["support_valid"][m].float()  # (n, 945)
         n_valid = valid.sum(-1, keepdim=True)  # (n, 1)
         h_surf = _entropy(out["surface_prob"].float()[m])  # (n, 21)
-        self.add("surface_entropy_nats", h_surf)
-        self.add(
-            "surface_entropy_normalised",
-            torch.where(
-                n_valid > 1, h_surf / torch.log(n_valid.clamp(min=2)), torch.zeros_like(h_surf)
-            ),
-        )
+        h_target = _entropy(pi[m])
+        for key, h in (("surface", h_surf), ("target", h_target)):
+            self.add(f"{key}_entropy_nats", h)
+            self.add(
+                f"{key}_entropy_normalised",
+                torch.where(n_valid > 1, h / torch.log(n_valid.clamp(min=2)), torch.zeros_like(h)),
+            )
         self.add("support_valid_fraction", valid.mean(-1))
         self.add("ray_valid_fraction", out["ray_valid"][m].float().mean(-1))
         self.add("ray_entropy_nats", _entropy(out["ray_prob"].float()[m]))
@@ -97,6 +110,8 @@ class _Sums:
         joint_scalars = (
             "surface_entropy_nats",
             "surface_entropy_normalised",
+            "target_entropy_nats",
+            "target_entropy_normalised",
             "ray_entropy_nats",
             "ray_valid_fraction",
             "parent_weight_direct",
@@ -167,7 +182,9 @@ def format_markdown(doc: dict[str, Any], title: str) -> str:
         "",
         f"- gate γ: mean {m['gamma_mean']:+.3f} (eq:final: f̂final = f̂par + γ (f̂surf − f̂par))",
         f"- entropy of P over the support: {m['surface_entropy_nats']:.2f} nats "
-        f"({100 * m['surface_entropy_normalised']:.1f} % of log #valid; 100 % = uniform)",
+        f"({100 * m['surface_entropy_normalised']:.1f} % of log #valid; 100 % = uniform); "
+        f"of its target π (eq:soft-target): {m['target_entropy_nats']:.2f} nats "
+        f"({100 * m['target_entropy_normalised']:.1f} %)",
         f"- valid support candidates: {100 * m['support_valid_fraction']:.1f} % of 945; valid ray depths: "
         f"{100 * m['ray_valid_fraction']:.1f} % of 32; ray entropy {m['ray_entropy_nats']:.2f} nats",
         f"- parent weight of f̂dir (f̂par = w f̂dir + (1 − w) f̂ray): {m['parent_weight_direct']:.3f}",
