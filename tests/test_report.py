@@ -414,11 +414,10 @@ def test_discovered_predictions_of_another_set_are_skipped(setup, tmp_path: Path
 
 def test_plot_labels_are_the_table_row_names() -> None:
     """Legends name variants and baselines as the ablation table does; other names stay."""
-    from show3d_kit.evaluation.baselines import baseline_variant
+    from show3d_kit.evaluation.baselines import BASELINE_ROW_NAMES, baseline_variant
     from show3d_kit.report.plots import label_of
-    from show3d_kit.training.ablation import REFERENCE_ROWS
 
     assert label_of("full_jssr") == "+ Full JSSR"
-    assert label_of(baseline_variant("zeros")) == REFERENCE_ROWS["zeros"] == "Zeros (reference)"
+    assert label_of(baseline_variant("zeros")) == BASELINE_ROW_NAMES["zeros"] == "Zeros (reference)"
     assert label_of("baseline_train_mean") == "Training mean (reference)"
     assert label_of("expert_ensemble") == "expert_ensemble"

@@ -29,9 +29,14 @@ BASELINE_ROW_NAMES: dict[str, str] = {
 }
 
 
+def baseline_key(kind: str) -> str:
+    """A baseline's name in file names and table keys (``zeros``, ``train_mean``)."""
+    return kind.replace("-", "_")
+
+
 def baseline_variant(kind: str) -> str:
     """The ``variant`` a baseline's prediction file carries (``baseline_zeros``, ...)."""
-    return f"baseline_{kind.replace('-', '_')}"
+    return f"baseline_{baseline_key(kind)}"
 
 
 def train_mean_fields_mm(train_path: str | Path) -> dict[str, np.ndarray]:
@@ -68,3 +73,15 @@ def write_baseline(
     fields = {h: np.broadcast_to(per_hand[h], (n, NUM_JOINTS, 3)).copy() for h in HANDS}
     masks = {h: np.ones(n, dtype=bool) for h in HANDS}
     return write_predictions(out_path, frames.sample_ids, fields, masks, meta)
+
+
+def write_reference_baselines(
+    eval_manifest: str | Path, train_manifest: str | Path, out_dir: Path
+) -> dict[str, Path]:
+    """Every baseline's predictions for the frames of ``eval_manifest``, written to
+    ``out_dir/<baseline_key>.npz``; ``kind -> path``, in :data:`BASELINE_KINDS` order."""
+    paths: dict[str, Path] = {}
+    for kind in BASELINE_KINDS:
+        paths[kind] = out_dir / f"{baseline_key(kind)}.npz"
+        write_baseline(kind, eval_manifest, paths[kind], train_path=train_manifest)
+    return paths

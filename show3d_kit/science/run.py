@@ -183,17 +183,15 @@ def _write_steps(
 def _reference_scores(train_manifest: Path, eval_manifest: Path, out: Path) -> dict[str, Any]:
     """Mean ADE and Acc@10 of the trivial predictors on the eval split (train-all's reference
     rows): a row that does not beat the training mean has learned nothing from the images."""
-    from show3d_kit.evaluation.baselines import write_baseline
+    from show3d_kit.evaluation.baselines import BASELINE_ROW_NAMES, write_reference_baselines
     from show3d_kit.evaluation.evaluate import evaluate
-    from show3d_kit.training.ablation import REFERENCE_ROWS
 
     scores: dict[str, Any] = {}
-    for kind, name in REFERENCE_ROWS.items():
-        pred = out / "predictions" / f"{kind.replace('-', '_')}.npz"
-        write_baseline(kind, eval_manifest, pred, train_path=train_manifest)
+    refs = write_reference_baselines(eval_manifest, train_manifest, out / "predictions")
+    for kind, pred in refs.items():
         paper = evaluate(pred, eval_manifest, by=())["paper"]
         scores[kind] = {
-            "method": name,
+            "method": BASELINE_ROW_NAMES[kind],
             "mean_ade_mm": float(paper["mean_ade_mm"]),
             "acc10_percent": float(paper["acc@10_percent"]),
         }

@@ -31,7 +31,11 @@ from typing import Any
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.constants import ABLATION_ROW_NAMES, ABLATION_VARIANTS
 from show3d_kit.errors import KitError
-from show3d_kit.evaluation.baselines import BASELINE_ROW_NAMES
+from show3d_kit.evaluation.baselines import (
+    BASELINE_ROW_NAMES,
+    baseline_key,
+    write_reference_baselines,
+)
 from show3d_kit.models.registry import TRAIN_SCALES as SCALES
 from show3d_kit.models.registry import require_variant
 from show3d_kit.ownership import claim_folder
@@ -48,7 +52,6 @@ TRAIN_CONFIGS = {
     "smoke": PIPELINES_DIR / "train" / "smoke.toml",
     "full": PIPELINES_DIR / "train" / "full_1gpu.toml",
 }
-REFERENCE_ROWS = BASELINE_ROW_NAMES
 COLUMNS = ("Method", "Left", "Right", "Mean ADE", "Acc@10")
 
 
@@ -216,7 +219,6 @@ def _train_all(
     is_main: bool,
     force: bool,
 ) -> Path:
-    from show3d_kit.evaluation.baselines import write_baseline
     from show3d_kit.training.predict import predict
 
     rows: list[dict[str, Any]] = []
@@ -224,14 +226,16 @@ def _train_all(
     timings: dict[str, Any] = {}
     # a request that stops the runs early (max_steps) predicts with their last checkpoints
     stopped_early = load_train_config(config_path, overrides).max_steps > 0
-    for kind, name in REFERENCE_ROWS.items() if is_main else ():
-        key = kind.replace("-", "_")
-        pred = out / "predictions" / f"{key}.npz"
-        write_baseline(kind, eval_manifest, pred, train_path=train_manifest)
+    references = (
+        write_reference_baselines(eval_manifest, train_manifest, out / "predictions")
+        if is_main
+        else {}
+    )
+    for kind, pred in references.items():
+        key = baseline_key(kind)
+        metrics = _evaluate(pred, eval_manifest, out / "metrics" / f"{key}.json")
         row_predictions.append(pred)
-        rows.append(
-            _row(name, key, _evaluate(pred, eval_manifest, out / "metrics" / f"{key}.json"), {})
-        )
+        rows.append(_row(BASELINE_ROW_NAMES[kind], key, metrics, {}))
     for variant in variants:
         run_dir = out / "runs" / variant
         checkpoint = run_dir / CHECKPOINT_NAME
