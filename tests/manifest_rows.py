@@ -12,7 +12,12 @@ from typing import Any
 
 import numpy as np
 
-from show3d_kit.constants import OFFICIAL_IMAGE_HEIGHT_PX, OFFICIAL_IMAGE_WIDTH_PX, make_sample_id
+from show3d_kit.constants import (
+    OFFICIAL_IMAGE_HEIGHT_PX,
+    OFFICIAL_IMAGE_WIDTH_PX,
+    make_sample_id,
+    object_alias_of_scene,
+)
 from show3d_kit.data.schema import confidence_column, label_column, landmarks_column
 
 
@@ -34,7 +39,7 @@ def frame_columns(
         "sample_id": make_sample_id(subject, scene, frame),
         "subject_id": subject,
         "scene_id": scene,
-        "object_alias": scene.split("_", 1)[0],
+        "object_alias": object_alias_of_scene(scene),
         "frame_index": frame,
         "is_untracked": False,
         "object_confidence": object_confidence,

@@ -124,16 +124,16 @@ def test_diagnostics_target_of_a_support_holding_every_endpoint() -> None:
     while a uniform P has the uniform's entropy (100 %)."""
     import torch
 
-    from show3d_kit.constants import NUM_JOINTS
+    from show3d_kit.constants import EPIPOLAR_CANDIDATES_K, MM_PER_M, NUM_JOINTS, SUPPORT_CANDIDATES
     from show3d_kit.science.diagnostics import FIELDS, _Sums
 
-    n_cand = 945
+    n_cand, k = SUPPORT_CANDIDATES, EPIPOLAR_CANDIDATES_K
     joints_mm = torch.zeros(1, 2, NUM_JOINTS, 3)
     joints_mm[..., 2] = 400.0
     field_mm = torch.zeros(1, 2, NUM_JOINTS, 3)
     field_mm[..., 0] = 500.0 * torch.arange(NUM_JOINTS, dtype=torch.float32)
     cands_m = torch.full((1, 2, n_cand, 3), 10.0)
-    cands_m[:, :, :NUM_JOINTS] = (joints_mm + field_mm) / 1000.0
+    cands_m[:, :, :NUM_JOINTS] = (joints_mm + field_mm) / MM_PER_M
     out = {name: field_mm + 7.0 for name in FIELDS.values()}
     out |= {
         "joints_cam0_mm": joints_mm,
@@ -141,8 +141,8 @@ def test_diagnostics_target_of_a_support_holding_every_endpoint() -> None:
         "support_valid": torch.ones(1, 2, n_cand, dtype=torch.bool),
         "surface_prob": torch.full((1, 2, NUM_JOINTS, n_cand), 1.0 / n_cand),
         "gamma": torch.zeros(1, 2, NUM_JOINTS),
-        "ray_valid": torch.ones(1, 2, NUM_JOINTS, 32, dtype=torch.bool),
-        "ray_prob": torch.full((1, 2, NUM_JOINTS, 32), 1.0 / 32),
+        "ray_valid": torch.ones(1, 2, NUM_JOINTS, k, dtype=torch.bool),
+        "ray_prob": torch.full((1, 2, NUM_JOINTS, k), 1.0 / k),
         "parent_weight": torch.full((1, 2, NUM_JOINTS), 0.5),
     }
     sums = _Sums()

@@ -69,7 +69,8 @@ class _Sums:
             e = torch.linalg.norm(out[name].float() - f_gt, dim=-1)[m]  # (n, 21)
             self.err[key] += e.sum(0).double().numpy()
         # oracle: the candidate closest to the true endpoint, as a field from the predicted joints
-        e_gt = (out["joints_cam0_mm"].float() + f_gt) / MM_PER_M  # (B, 2, 21, 3)
+        joints = out["joints_cam0_mm"].float()
+        e_gt = (joints + f_gt) / MM_PER_M  # (B, 2, 21, 3)
         cands = out["support_cam0_m"].float()  # (B, 2, 945, 3)
         d = torch.cdist(e_gt.flatten(0, 1), cands.flatten(0, 1)).unflatten(0, e_gt.shape[:2])
         d = torch.where(out["support_valid"][:, :, None, :], d, torch.full_like(d, float("inf")))
@@ -78,7 +79,6 @@ class _Sums:
         oracle = torch.where(torch.isfinite(oracle), oracle, par)
         self.err["oracle_surf"] += oracle[m].sum(0).double().numpy()
         # the selection's target π and the field P = π would give (f̂par where no candidate is valid)
-        joints = out["joints_cam0_mm"].float()
         pi = soft_target(cands, joints, f_gt, out["support_valid"])  # (B, 2, 21, 945)
         f_target = MM_PER_M * (pi @ cands) - joints
         any_valid = out["support_valid"].any(-1)[:, :, None, None]

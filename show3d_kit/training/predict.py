@@ -56,7 +56,7 @@ def predictor(
     config = dict(payload["model_config"])
     # A fine-tuned encoder is in the checkpoint: no backbone file is read. A frozen one is not:
     # its weights file names the encoder whose feature store the heads were trained on.
-    if config.get("weights") and config.get("encoder", "finetune") != "frozen":
+    if config.get("weights") and config.get("encoder") != "frozen":
         config["weights"] = None
     model = factory.build(payload["variant"], config)
     ckpt.load_model_state(model, payload["model"], path)
