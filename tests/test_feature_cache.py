@@ -13,8 +13,9 @@ from click.testing import CliRunner
 
 from show3d_kit.cli.main import cli
 from show3d_kit.errors import KitError
-from show3d_kit.models.feature_cache import FrozenEncoder, read_meta
-from show3d_kit.models.feature_extract import write_features
+from show3d_kit.features.extract import write_features
+from show3d_kit.features.store import read_meta
+from show3d_kit.models.encoder import FrozenEncoder
 from show3d_kit.models.model_config import load_model_config
 from show3d_kit.models.registry import build_model
 from show3d_kit.training.dataset import FieldDataset, load_manifest
@@ -102,20 +103,27 @@ def test_frozen_model_on_features_equals_the_image_model(cached: dict, variant: 
 
 
 def test_refusals(cached: dict) -> None:
+    """A frozen model knows its store by name only; the store is checked when the dataset opens it."""
     vit_path, _, vit_store = cached["configs"]["vit"]
     base = load_model_config(vit_path)
+    df = load_manifest(cached["manifest"])
+
+    def dataset(config):  # type: ignore[no-untyped-def]
+        return dataset_for(build_model("dino_direct", config), df, cached["store"])
+
     with pytest.raises(KitError, match="needs feature_store"):
         build_model("dino_direct", replace(base, encoder="frozen"))
     other = replace(base, encoder="frozen", feature_store=str(vit_store), backbone_depth=2)
     with pytest.raises(KitError, match="another encoder: overrides"):
-        build_model("dino_direct", other)
+        dataset(other)
     sized = replace(base, encoder="frozen", feature_store=str(vit_store), input_size_px=(16, 24))
     with pytest.raises(KitError, match="another encoder: input_size_px"):
-        build_model("dino_direct", sized)
+        dataset(sized)
+    not_a_store = replace(base, encoder="frozen", feature_store=str(cached["tmp"] / "nowhere"))
+    model = build_model("dino_direct", not_a_store)  # builds: the model reads no file
+    assert model.backbone.feature_store == str(cached["tmp"] / "nowhere")
     with pytest.raises(KitError, match="not a feature store"):
-        build_model(
-            "dino_direct", replace(base, encoder="frozen", feature_store=str(cached["tmp"]))
-        )
+        dataset(not_a_store)
 
 
 def test_cli_features_train_predict(cached: dict) -> None:

@@ -77,7 +77,7 @@ def features_cmd(
 ) -> None:
     """Run the encoder of --model-config once over every stored frame of both views of --store
     and write a feature store (with the encoder's identity) for encoder = "frozen" models."""
-    from show3d_kit.models.feature_extract import write_features
+    from show3d_kit.features.extract import write_features
 
     meta = write_features(
         store, model_config, out, weights=weights, batch_size=batch_size, force=force

@@ -3,7 +3,8 @@ processes both views; the official baseline's ResNet-50).
 
 Built with ``timm.create_model(name, pretrained=False)``: never a download. Weights
 come only from a local file (:mod:`show3d_kit.models.weights`); without one the
-encoder is randomly initialised. Input is grayscale in [0, 1], repeated to three
+encoder is randomly initialised (:func:`show3d_kit.models.encoder.build_image_encoder`
+builds an encoder and loads its file). Input is grayscale in [0, 1], repeated to three
 channels and ImageNet-normalised. Output: a dense feature map ``(N, C, h, w)``
 (ViT patch tokens reshaped to the patch grid; a CNN's last stage, or its deepest
 stage at ``feature_stride``) and the
@@ -25,7 +26,6 @@ from show3d_kit.errors import KitError
 
 if TYPE_CHECKING:
     from show3d_kit.models.model_config import ModelConfig
-    from show3d_kit.models.weights import LoadReport
 
 log = logging.getLogger(__name__)
 
@@ -68,8 +68,6 @@ class Backbone(nn.Module):
         #: The architecture's tensor names before any pruning (weights of pruned layers are ignored).
         self.unpruned_keys: tuple[str, ...] = tuple(self.net.state_dict())
         self.feature_index: int | None = None
-        #: What :func:`build_backbone` loaded (None: random initialisation).
-        self.weights_report: LoadReport | None = None
         if self.vit:
             ps = self.net.patch_embed.patch_size
             self.stride_px: int = int(ps[0] if isinstance(ps, (tuple, list)) else ps)
@@ -154,15 +152,3 @@ def encoder_of(config: ModelConfig) -> Backbone:
         feature_stride_px=config.feature_stride,
         grad_checkpointing=config.grad_checkpointing,
     )
-
-
-def build_backbone(config: ModelConfig) -> Backbone:
-    """The encoder of a model config with its weights file loaded (all tensors, or a KitError)."""
-    from show3d_kit.models.weights import load_encoder_weights
-
-    backbone = encoder_of(config)
-    if config.weights:
-        backbone.weights_report = load_encoder_weights(
-            backbone, config.weights, allow_partial=config.allow_partial_weights
-        )
-    return backbone

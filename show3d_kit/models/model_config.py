@@ -91,7 +91,7 @@ class ModelConfig:
     def __post_init__(self) -> None:
         if len(self.input_size_px) != 2 or min(self.input_size_px) <= 0:
             raise ValueError(f"input_size_px must be (width, height) > 0, got {self.input_size_px}")
-        from show3d_kit.models.registry import VARIANTS, unknown_variant
+        from show3d_kit.models.variants import VARIANTS, unknown_variant
 
         if self.variant and self.variant not in VARIANTS:
             raise ValueError(unknown_variant(self.variant))

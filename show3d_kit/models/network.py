@@ -31,8 +31,8 @@ from show3d_kit.constants import MM_PER_M
 from show3d_kit.geometry.camera import inverse_transform, project, transform_points
 from show3d_kit.models.batch import check_inputs, check_targets
 from show3d_kit.models.decoder import JointQueryDecoder
+from show3d_kit.models.encoder import batch_maps, make_encoder
 from show3d_kit.models.epipolar import EpipolarStage
-from show3d_kit.models.feature_cache import batch_maps, make_encoder
 from show3d_kit.models.gate import ResidualGate, gated_field
 from show3d_kit.models.heads import JointFieldHeads, mlp
 from show3d_kit.models.losses import masked_mean_l2, surface_loss

@@ -16,7 +16,7 @@ from torch import nn
 
 from show3d_kit.constants import NUM_JOINTS
 from show3d_kit.models.batch import check_inputs, check_targets, images_to_float
-from show3d_kit.models.feature_cache import FrozenEncoder, make_encoder
+from show3d_kit.models.encoder import FrozenEncoder, make_encoder
 from show3d_kit.models.heads import OUTPUT_SCALE_MM
 from show3d_kit.models.losses import masked_mean_l2
 from show3d_kit.models.model_config import ModelConfig

@@ -1,9 +1,8 @@
 """The variant registry: the five rows of Table 1, the one list of variant names.
 
-``VARIANTS`` (the paper's order, from ``constants.ABLATION_VARIANTS``) is what every
-command, config and table checks a name against: :func:`require_variant` (a KitError
-naming the five), :func:`variant_choice` (the ``click.Choice`` of the CLI: help text,
-completion and the error list come from it). ``build_model(variant, config)`` builds
+``VARIANTS`` (the paper's order, from ``constants.ABLATION_VARIANTS``) and its checks
+:func:`require_variant` and :func:`variant_choice` live in :mod:`show3d_kit.models.variants`
+(imported by the model config too) and are re-exported here. ``build_model(variant, config)`` builds
 one; each variant's configs are ``pipelines/variants/<variant>.<scale>.toml``:
 ``smoke`` (tiny, CPU), ``full`` (the paper's scale: DINOv3 ViT-B/16 at 512x512;
 ResNet-50 at 224x224 for the official row) and ``science`` (a pretrained
@@ -17,15 +16,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from show3d_kit.constants import ABLATION_VARIANTS
 from show3d_kit.errors import KitError
 from show3d_kit.models.model_config import ModelConfig, load_model_config
+from show3d_kit.models.variants import VARIANTS, require_variant, unknown_variant, variant_choice
 
 if TYPE_CHECKING:
-    import click
     from torch import nn
 
-VARIANTS: tuple[str, ...] = ABLATION_VARIANTS
 SCALES: tuple[str, ...] = ("smoke", "full", "science")
 #: The scales with train configs (pipelines/train/<scale>.toml, finetune_<scale>.toml).
 TRAIN_SCALES: tuple[str, ...] = ("smoke", "full")
@@ -48,30 +45,6 @@ __all__ = [
     "load_variant_config",
     "count_parameters",
 ]
-
-
-def unknown_variant(variant: str) -> str:
-    """The one message for a name that is not a variant."""
-    return f"unknown variant {variant!r}; expected one of {', '.join(VARIANTS)}"
-
-
-def require_variant(variant: str) -> None:
-    if variant not in VARIANTS:
-        raise KitError(unknown_variant(variant))
-
-
-def variant_choice() -> click.Choice:
-    """``click.Choice`` of :data:`VARIANTS`: the help text and shell completion list the
-    five; a name that is not one is the kit's one-line KitError naming them (exit 2)."""
-    import click
-
-    class VariantChoice(click.Choice):
-        def convert(self, value, param, ctx):  # type: ignore[no-untyped-def]
-            if value not in self.choices:
-                raise KitError(unknown_variant(str(value)))
-            return super().convert(value, param, ctx)
-
-    return VariantChoice(VARIANTS)
 
 
 #: The row with its own encoder (ResNet-50): train-all gives it ``--resnet-weights``.

@@ -142,7 +142,7 @@ def write_resolvability(
 ) -> dict[str, Any]:
     """``out/resolvability.json``: the candidate spreads at the feature store's input size and
     stride, and, for contrast, at the smoke regime's 128x160 px with 16-px patches."""
-    from show3d_kit.models.feature_cache import read_meta
+    from show3d_kit.features.store import read_meta
     from show3d_kit.models.model_config import load_model_config
     from show3d_kit.science.geometry import resolvability
 
@@ -167,7 +167,7 @@ def _write_steps(
     config: ScienceConfig,
 ) -> None:
     """Compare each row's seed mean with the row above's (``steps/<key>.json``, ``row["step"]``)."""
-    from show3d_kit.science.steps import step_comparisons
+    from show3d_kit.evaluation.steps import step_comparisons
 
     keys = [r["key"] for r in rows]
     steps = step_comparisons(

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from show3d_kit.atomic import write_text_atomic
-from show3d_kit.science.steps import STEP_CSV_COLUMNS, step_cells, step_csv
+from show3d_kit.evaluation.steps import STEP_CSV_COLUMNS, step_cells, step_csv
 
 #: Columns of ``ablation.csv``.
 CSV_COLUMNS: tuple[str, ...] = (

@@ -2,7 +2,7 @@
 
 :class:`FeatureDataset` is :class:`~show3d_kit.training.dataset.FieldDataset`
 (same rows, cameras and targets) whose samples carry ``features (T, 2, C, h, w)``
-float32 from the feature store (:mod:`show3d_kit.models.feature_cache`) in
+float32 from the feature store (:mod:`show3d_kit.features.store`) in
 place of ``images``; the temporal window follows the frame store's rule.
 :func:`dataset_for` picks the dataset a model needs.
 """
@@ -17,7 +17,8 @@ import pandas as pd
 import torch
 
 from show3d_kit.errors import KitError
-from show3d_kit.models.feature_cache import FeatureStore, FrozenEncoder
+from show3d_kit.features.store import FeatureStore
+from show3d_kit.models.encoder import FrozenEncoder
 from show3d_kit.training.dataset import FieldDataset
 
 
@@ -31,12 +32,14 @@ class FeatureDataset(FieldDataset):
         window: int,
         input_size_px: tuple[int, int],
         targets_only: bool = True,
+        identity: dict[str, Any] | None = None,
     ) -> None:
         super().__init__(
             df, store, window=window, input_size_px=input_size_px, targets_only=targets_only
         )
         self.features_path = Path(features)
-        self._features: FeatureStore | None = FeatureStore(self.features_path)
+        # refused here when made by another encoder than the model's (``identity``)
+        self._features: FeatureStore | None = FeatureStore(self.features_path, identity)
         for sid, (subject, scene), frame in zip(self.sample_ids, self.recordings, self.frame_index):
             if not self.features.has(subject, scene, int(frame)):
                 raise KitError(
@@ -77,5 +80,7 @@ def dataset_for(
     }
     encoder = getattr(model, "backbone", None)
     if isinstance(encoder, FrozenEncoder):
-        return FeatureDataset(df, store, features=encoder.feature_store, **kwargs)
+        return FeatureDataset(
+            df, store, features=encoder.feature_store, identity=encoder.identity, **kwargs
+        )
     return FieldDataset(df, store, **kwargs)

@@ -1,5 +1,5 @@
 """``show3d-kit features``: run a model config's encoder once over a frame store (the feature store
-of :mod:`show3d_kit.models.feature_cache`).
+of :mod:`show3d_kit.features.store`).
 
 Every stored frame of both views is resized to the model's input size exactly as
 the training dataset does (:meth:`show3d_kit.training.dataset.FieldDataset.images`:
@@ -24,16 +24,17 @@ from show3d_kit.constants import VIEWS
 from show3d_kit.data.frame_store import FRAMES_FILE as STORE_FRAMES_FILE
 from show3d_kit.data.frame_store import StoreMeta
 from show3d_kit.errors import KitError
-from show3d_kit.models.feature_cache import (
+from show3d_kit.features.store import (
     FEATURES_FILE,
     FEATURES_META,
     FORMAT_NAME,
     FORMAT_VERSION,
     FRAMES_FILE,
-    RANDOM_INIT_SEED,
-    build_image_encoder,
-    encoder_identity,
 )
+from show3d_kit.models.encoder import build_image_encoder, encoder_identity
+
+#: torch seed under which a randomly initialised encoder is built (and its identity taken).
+RANDOM_INIT_SEED = 0
 
 
 def model_inputs(frames_u8: np.ndarray, input_size_px: tuple[int, int]) -> np.ndarray:
