@@ -23,13 +23,12 @@ FPS       ?= $(if $(filter $(OUT)/mirror,$(MIRROR)),30,10)
 VIEW_RULE ?= headset0
 WORKERS   ?= 2
 SCALE     ?= smoke
-# The frame store follows SCALE. smoke: 256 px longest side, plain uint8 (.npy).
-# full: 640 px longest side, so 1024x1280 frames are stored at 512x640, never below the
-# 512x512 input of the DINOv3 rows (pipelines/variants/*.full.toml), as visually lossless
-# JPEG (q95; docs/data.md "Store formats": the official train set in about 15-23 GB, where
-# plain uint8 takes 88 GB and lossless PNG 30-48 GB). STORE_FORMAT=png for lossless.
-MAX_SIDE  ?= $(if $(filter full,$(SCALE)),640,256)
-STORE_FORMAT ?= $(if $(filter full,$(SCALE)),jpeg,npy)
+# The frame store follows SCALE: its longest side and format are pipelines/store.toml (why
+# 256 px npy for smoke, 640 px jpeg for full), the file `show3d-kit rehearse` reads too.
+# STORE_FORMAT=png for lossless.
+store_setting = $(shell $(PYTHON) -c 'import tomllib; print(tomllib.load(open("pipelines/store.toml", "rb"))["$(if $(filter full,$(SCALE)),full,smoke)"]["$(1)"])')
+MAX_SIDE  ?= $(call store_setting,max_side_px)
+STORE_FORMAT ?= $(call store_setting,format)
 STORE_DIR ?= $(OUT)/store$(if $(filter full,$(SCALE)),_full)
 # Backbone weights of train-all (local files): WEIGHTS for the four DINOv3 rows, RESNET_WEIGHTS
 # for the official row; SCALE=full refuses to train without them unless ALLOW_RANDOM_INIT=1.
@@ -164,7 +163,7 @@ demo: $(STAMP) ## set up and run the whole loop on the synthetic default, then p
 REHEARSE_RUN ?= $(OUT)/rehearse
 REHEARSE_GLOBAL_BATCH ?= 1
 rehearse-full: $(STAMP) ## rehearse the full-scale path end to end on this CPU (real architectures)
-	$(PY) -m show3d_kit.rehearse --run $(REHEARSE_RUN) --global-batch $(REHEARSE_GLOBAL_BATCH)
+	$(KIT) rehearse --run $(REHEARSE_RUN) --global-batch $(REHEARSE_GLOBAL_BATCH)
 
 # --- make science: the ablation on a frozen pretrained encoder (docs/science.md) ---------------
 SCI       := $(OUT)/science

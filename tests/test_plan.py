@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 
 from show3d_kit.constants import ABLATION_VARIANTS, PAPER_TRAIN_TARGETS
-from show3d_kit.rehearse import (
+from show3d_kit.fullscale.rehearse import (
     SHRINK,  # width and depth only: input, window, settings at full scale
 )
 from show3d_kit.training.plan import (

@@ -34,6 +34,7 @@ AREAS = (
     "training",
     "finetune",
     "plan",
+    "fullscale",
     "submission",
     "report",
 )

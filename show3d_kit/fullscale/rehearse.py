@@ -1,11 +1,13 @@
-"""`make rehearse-full`: the whole full-scale path, on this CPU, before a GPU is rented.
+"""``show3d-kit rehearse`` (``make rehearse-full``): the whole full-scale path, on this CPU,
+before a GPU is rented.
 
 On a small mirror at the official resolution (``pipelines/synth_rehearse.toml``:
 1024 x 1280 portrait, two training recordings and one test recording), each stage
 runs as the user would run it, one ``show3d-kit`` process each:
 
 synth -> random-init weights files of the real encoders -> ingest (train, test) ->
-extract at the full-scale store settings -> train each of the five variants with its
+extract at the full-scale store settings (``pipelines/store.toml``, the Makefile's
+``SCALE=full``) -> train each of the five variants with its
 full configs (``pipelines/variants/<V>.full.toml`` + ``pipelines/train/full_1gpu.toml``;
 DINOv3 ViT-B/16 at 512x512, window 7 where the row has it) changed only by ``--set``:
 micro-batch 1, the global batch (``--global-batch``), 2 optimizer steps, CPU, no loader
@@ -23,7 +25,6 @@ flattens the encoders (width and depth only; tests/test_full_path.py).
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -31,14 +32,12 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import show3d_kit
 from show3d_kit.constants import ABLATION_VARIANTS
+from show3d_kit.fullscale.settings import load_store_settings, pipelines_dir
 
-REPO = Path(__file__).resolve().parents[1]
-PIPELINES = REPO / "pipelines"
-SYNTH_CONFIG = PIPELINES / "synth_rehearse.toml"
-#: The full-scale store (the Makefile's SCALE=full: MAX_SIDE 640, STORE_FORMAT jpeg; a test
-#: holds the two equal): 512 x 640 frames, at least the 512x512 input (never upsampled).
-FULL_STORE_ARGS: tuple[str, ...] = ("--max-side", "640", "--format", "jpeg")
+#: The mirror's settings (in :func:`pipelines_dir`) unless ``synth_config`` names others.
+SYNTH_CONFIG_NAME = "synth_rehearse.toml"
 #: The two systems of the ensemble (the Makefile's SYSTEM_A, SYSTEM_B).
 SYSTEM_A, SYSTEM_B = "full_jssr", "twoview_endpoints"
 TRAIN_STEPS = 2
@@ -100,28 +99,31 @@ def stages(
     *,
     global_batch: int,
     shrink: bool,
-    synth_config: Path = SYNTH_CONFIG,
+    synth_config: Path | None = None,
     mirror: Path | None = None,
 ) -> list[tuple[str, list[str]]]:
     """``(name, argv)`` of every stage, in order (no synth stage with an existing ``mirror``)."""
+    pipelines = pipelines_dir()
+    synth_config = synth_config or pipelines / SYNTH_CONFIG_NAME
+    store_args = load_store_settings("full").extract_args()
     given = mirror is not None
     mirror, store = (mirror or run / "mirror"), run / "store"
     raw, test_raw = run / "raw.parquet", run / "test.parquet"
     out: list[tuple[str, list[str]]] = [
         ("synth", _kit("synth", "--out", str(mirror), "--config", str(synth_config), "--force", "--workers", "1")),
-        ("weights", [sys.executable, "-m", "show3d_kit.rehearse", "--run", str(run), "--make-weights", *(["--shrink"] if shrink else [])]),
+        ("weights", _kit("rehearse", "--run", str(run), "--make-weights", *(["--shrink"] if shrink else []))),
         ("ingest", _kit("ingest", "--root", str(mirror), "--manifest", str(mirror / "train_manifest.jsonl"), "--fps", "10", "--out", str(raw))),
         ("ingest-test", _kit("ingest", "--root", str(mirror), "--manifest", str(mirror / "test_manifest.jsonl"), "--out", str(test_raw))),
-        ("extract", _kit("extract", "--manifest", str(raw), "--out", str(store), *FULL_STORE_ARGS, "--workers", "1")),
-        ("extract-test", _kit("extract", "--manifest", str(test_raw), "--out", str(store), *FULL_STORE_ARGS, "--workers", "1")),
+        ("extract", _kit("extract", "--manifest", str(raw), "--out", str(store), *store_args, "--workers", "1")),
+        ("extract-test", _kit("extract", "--manifest", str(test_raw), "--out", str(store), *store_args, "--workers", "1")),
     ]  # fmt: skip
     if given:
         out = out[1:]
     for v in ABLATION_VARIANTS:
         train = _kit(
             "train", "--variant", v,
-            "--config", str(PIPELINES / "train" / "full_1gpu.toml"),
-            "--model-config", str(PIPELINES / "variants" / f"{v}.full.toml"),
+            "--config", str(pipelines / "train" / "full_1gpu.toml"),
+            "--model-config", str(pipelines / "variants" / f"{v}.full.toml"),
             "--train", str(raw), "--store", str(store), "--out", str(run / "runs" / v),
             *_cpu_sets(global_batch, TRAIN_STEPS),
             f"--set=model.weights={_weights(run, v)}",
@@ -135,7 +137,7 @@ def stages(
         ("finetune", _kit(
             "finetune", "--base", str(run / "runs" / SYSTEM_A / "checkpoint.pt"), "--object", "mug",
             "--train", str(raw), "--store", str(store), "--out", str(a_experts / "mug"),
-            "--config", str(PIPELINES / "train" / "finetune_full.toml"),
+            "--config", str(pipelines / "train" / "finetune_full.toml"),
             *_cpu_sets(global_batch, FINETUNE_STEPS),
         )),
         (f"predict {SYSTEM_A}+experts", _predict(run, SYSTEM_A, test_raw, store, experts=a_experts)),
@@ -169,19 +171,21 @@ def _predict(
 
 
 def run_stage(name: str, argv: list[str], log: Path) -> StageResult:
-    """Run one stage as its own process; its wall time and peak resident memory."""
+    """Run one stage as its own process (importing this copy of the kit); its wall time and
+    peak resident memory."""
     import subprocess
 
     log.parent.mkdir(parents=True, exist_ok=True)
+    kit_parent = str(Path(show3d_kit.__file__).resolve().parents[1])
     env = dict(
         os.environ,
-        PYTHONPATH=os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")])),
+        PYTHONPATH=os.pathsep.join(filter(None, [kit_parent, os.environ.get("PYTHONPATH")])),
     )
     started = time.perf_counter()
     with open(log, "w", encoding="utf-8") as f:
         f.write(" ".join(argv) + "\n")
         f.flush()
-        proc = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, env=env, cwd=REPO)
+        proc = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, env=env, cwd=kit_parent)
         _, status, usage = os.wait4(proc.pid, 0)
         proc.returncode = os.waitstatus_to_exitcode(status)
     return StageResult(
@@ -238,7 +242,7 @@ def rehearse(
     global_batch: int,
     shrink: bool,
     resume: bool,
-    synth_config: Path = SYNTH_CONFIG,
+    synth_config: Path | None = None,
     mirror: Path | None = None,
 ) -> int:
     """Run every stage; 0 when all succeed, 1 at the first failure."""
@@ -256,7 +260,7 @@ def rehearse(
         "micro_batch": 1,
         "train_steps": TRAIN_STEPS,
         "shrink": shrink,
-        "synth_config": str(synth_config),
+        "synth_config": str(synth_config or pipelines_dir() / SYNTH_CONFIG_NAME),
         "mirror": str(mirror) if mirror else "synthesized into RUN/mirror",
     }
     run.mkdir(parents=True, exist_ok=True)
@@ -290,56 +294,3 @@ def rehearse(
     if status == 0:
         print(f"[rehearse] every stage passed; {run / 'submission.zip'} validated")
     return status
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        prog="python -m show3d_kit.rehearse", description=__doc__.split("\n\n")[0]
-    )
-    p.add_argument(
-        "--run",
-        type=Path,
-        default=REPO / "work" / "rehearse",
-        help="RUN folder [default: work/rehearse]",
-    )
-    p.add_argument(
-        "--global-batch",
-        type=int,
-        default=1,
-        help="global batch of each step (micro-batch 1; 2 accumulates two) [default: 1]",
-    )
-    p.add_argument(
-        "--shrink", action="store_true", help="narrow, shallow encoders (width and depth only)"
-    )
-    p.add_argument(
-        "--resume", action="store_true", help="skip the stages a previous rehearsal in RUN finished"
-    )
-    p.add_argument(
-        "--synth-config",
-        type=Path,
-        default=SYNTH_CONFIG,
-        help="the mirror's settings [default: pipelines/synth_rehearse.toml]",
-    )
-    p.add_argument(
-        "--mirror",
-        type=Path,
-        default=None,
-        help="an existing small mirror instead of synthesizing one",
-    )
-    p.add_argument("--make-weights", action="store_true", help=argparse.SUPPRESS)
-    args = p.parse_args(argv)
-    if args.make_weights:
-        make_weights(args.run, args.shrink)
-        return 0
-    return rehearse(
-        args.run.resolve(),
-        global_batch=args.global_batch,
-        shrink=args.shrink,
-        resume=args.resume,
-        synth_config=args.synth_config.resolve(),
-        mirror=args.mirror.resolve() if args.mirror else None,
-    )
-
-
-if __name__ == "__main__":
-    sys.exit(main())

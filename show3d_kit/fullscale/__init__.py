@@ -1,0 +1,3 @@
+"""Full-scale tools that run the kit's own commands: the rehearsal of the whole full-scale
+path on a CPU (:mod:`.rehearse`, ``show3d-kit rehearse``, ``make rehearse-full``) and the
+settings it shares with the Makefile (:mod:`.settings`)."""
