@@ -1,5 +1,5 @@
-"""Test-wide settings: the labels cache goes to a temporary folder, never the user's cache;
-a run refuses to start on a disk too full for it (one line, not dozens of ENOSPC errors)."""
+"""Test-wide settings: a run refuses to start on a disk too full for it (one line, not dozens
+of ENOSPC errors)."""
 
 from __future__ import annotations
 
@@ -22,10 +22,3 @@ def pytest_sessionstart(session: pytest.Session) -> None:
             f"{MIN_FREE_TMP_BYTES / 2**30:.0f} GiB there (it writes about 0.5 GB)",
             returncode=3,
         )
-
-
-@pytest.fixture(autouse=True)
-def _labels_cache_in_tmp(
-    tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    monkeypatch.setenv("SHOW3D_KIT_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "kit-cache"))

@@ -1,4 +1,4 @@
-"""The official reader's and evaluator's semantics, exactly (issue 11), and the readers that agree with them.
+"""The official reader's and evaluator's semantics, exactly (issue 11), and the kit's one reader of rows.
 
 The official starter kit (read side by side, never imported here): its reader
 strips each line and ``json.loads`` it as one object, ignoring other keys; its
@@ -19,10 +19,7 @@ from show3d_kit.cli.main import cli
 from show3d_kit.errors import KitError
 from show3d_kit.evaluation.evaluate import evaluate
 from show3d_kit.submission.frames import read_frame_list
-from show3d_kit.submission.jsonl import format_rows, parse_rows, write_rows
-from show3d_kit.submission.jsonl_bulk import bulk_rows
-from show3d_kit.submission.jsonl_exact import scan_rows
-from show3d_kit.submission.jsonl_fast import fast_rows
+from show3d_kit.submission.jsonl import parse_rows, scan_rows, write_rows
 from tests.official_reference import KEYS, official_like
 from tests.shared_paths import TEST_MANIFEST
 
@@ -199,48 +196,7 @@ def test_validate_refuses_what_the_official_reader_takes_quietly(
 def test_validate_warns_of_keys_it_does_not_read(tmp_path: Path) -> None:
     _, pred, ids = _small_set(tmp_path, extra_key=True)
     code, out = _validate(tmp_path, pred.read_bytes(), ids)
-    assert code == 0 and "'confidence' is not read" in out, out
-
-
-def _rows_equal(a, b) -> None:
-    assert a[0].tolist() == b.sample_ids.tolist()
-    for h in HANDS:
-        assert np.array_equal(a[1][h], b.fields_mm[h], equal_nan=True)
-        assert (a[2][h] == b.present[h]).all()
-
-
-def test_fast_readers_agree_with_the_exact_one(tmp_path: Path) -> None:
-    rng = np.random.default_rng(9)
-    n = 30
-    ids = np.asarray([f"AAA001/mug_x_00:{k:06d}" for k in range(n)])
-    fields = {
-        h: rng.normal(0, 80, (n, 21, 3)) * 10.0 ** rng.integers(-8, 8, (n, 21, 3)) for h in HANDS
-    }
-    present = {h: np.ones(n, bool) for h in HANDS}
-    layouts = {
-        "orjson": format_rows(ids, fields, present),
-        "json.dumps sorted (official writer)": "".join(
-            json.dumps(
-                {"sample_id": s, **{KEYS[j]: fields[h][i].tolist() for j, h in enumerate(HANDS)}},
-                sort_keys=True,
-            )
-            + "\n"
-            for i, s in enumerate(ids.tolist())
-        ).encode(),
-    }
-    for name, data in layouts.items():
-        exact, problems, _ = scan_rows(data, name)
-        assert not problems
-        bulk = bulk_rows(data)
-        assert bulk is not None, name
-        _rows_equal(bulk, exact)
-        fast = fast_rows(data)
-        assert fast is not None, name
-        _rows_equal(fast, exact)
-    present["right"][3] = False  # a null hand: the bulk reader leaves it to the per-line one
-    data = format_rows(ids, fields, present)
-    assert bulk_rows(data) is None
-    _rows_equal(fast_rows(data), scan_rows(data, "x")[0])
+    assert code == 0 and "unknown key not read" in out and "'confidence' (16 rows" in out, out
 
 
 @pytest.mark.parametrize(
@@ -257,7 +213,7 @@ def test_fast_readers_agree_with_the_exact_one(tmp_path: Path) -> None:
         (":000000", ':0"0000'),
     ],
 )
-def test_fast_readers_never_accept_what_the_exact_one_refuses(old: str, new: str) -> None:
+def test_the_reader_refuses_numbers_that_move_or_merge(old: str, new: str) -> None:
     ids = np.asarray([f"AAA001/mug_x_00:{k:06d}" for k in range(3)])
     fields = {h: np.full((3, 21, 3), 12.5) for h in HANDS}
     lines = [
@@ -266,9 +222,7 @@ def test_fast_readers_never_accept_what_the_exact_one_refuses(old: str, new: str
     ]
     lines[0] = lines[0].replace(old, new, 1)
     data = ("\n".join(lines) + "\n").encode()
-    assert scan_rows(data, "x")[1], "the exact reader must refuse this case"
-    assert bulk_rows(data) is None
-    assert fast_rows(data) is None
+    assert scan_rows(data, "x")[1], "the reader must refuse this case"
     with pytest.raises(KitError, match="line 1"):
         parse_rows(data, "x")
 
@@ -282,5 +236,5 @@ def test_a_number_cannot_move_from_one_field_to_another() -> None:
     lines[0] = lines[0].replace("], [", "]7, [", 1)  # a 64th number in the first field
     lines[1] = lines[1].replace("[[12.5, ", "[[, ", 1)  # a 62nd in the second
     data = ("\n".join(lines) + "\n").encode()
-    assert scan_rows(data, "x")[1]
-    assert bulk_rows(data) is None and fast_rows(data) is None
+    problems = scan_rows(data, "x")[1]
+    assert [p.split(": ")[1] for p in problems] == ["line 1", "line 2"], problems

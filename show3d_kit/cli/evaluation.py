@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
@@ -76,8 +75,8 @@ def evaluate_cmd(
     with the official metrics (ADE, acc@10/50/100mm, recall per field; the paper's columns;
     temporal ACC; breakdowns). Predictions without a label are ignored and counted, as the
     official evaluator does. Prints a table; --json writes the metrics."""
-    from show3d_kit.atomic import write_text_atomic
     from show3d_kit.evaluation.evaluate import evaluate, format_table
+    from show3d_kit.strict_json import write_json
 
     chosen = tuple(s.strip() for s in subjects.split(",") if s.strip()) if subjects else None
     result = evaluate(
@@ -93,9 +92,7 @@ def evaluate_cmd(
         )
     click.echo(format_table(result), nl=False)
     if json_out is not None:
-        write_text_atomic(
-            json_out, json.dumps(result, indent=2, sort_keys=False, default=str) + "\n"
-        )
+        write_json(json_out, result, default=str)
         click.echo(f"wrote {json_out}")
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
@@ -126,12 +125,12 @@ def validate_cmd(
     """Check a submission .zip or predictions.jsonl against the manifest and list every
     problem at once. Exit 0 when it is valid, 1 when it is not (or cannot be read), 2 on bad
     input (the manifest)."""
-    from show3d_kit.atomic import write_text_atomic
+    from show3d_kit.strict_json import write_json
     from show3d_kit.submission.validate import validate_submission
 
     report = validate_submission(submission, manifest, require_complete=not allow_incomplete)
     if json_out is not None:
-        write_text_atomic(json_out, json.dumps(report, indent=2) + "\n")
+        write_json(json_out, report)
     for line in report["warnings"]:
         click.echo(f"warning: {line}", err=True)
     if show_all:

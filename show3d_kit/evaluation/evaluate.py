@@ -13,6 +13,11 @@ known without a target: a row of the parquet manifest whose hands have no
 target, or a frame of the optional ``manifest``. No prediction matching any
 label is always an error (labels of another split). ``subjects`` restricts the
 labels to those subjects (the official script's ``--subjects``).
+
+Metrics that are not finite (a predicted value of ``1e308`` makes its joint
+errors overflow to infinity, in the official evaluator too) are ``None`` in the
+result, and ``non_finite_metrics`` names them with the reason, so that every
+JSON written of the result is strict JSON (:mod:`show3d_kit.strict_json`).
 """
 
 from __future__ import annotations
@@ -39,8 +44,15 @@ from show3d_kit.evaluation.reference_labels import (
     split_sample_ids,
     subset,
 )
+from show3d_kit.strict_json import finite_or_null
 from show3d_kit.submission.ids import index_of
 from show3d_kit.submission.predfile import Predictions
+
+#: Why ``non_finite_metrics`` lists a metric (its value is null in the result).
+NON_FINITE_REASON = (
+    "not finite (infinite or NaN: predicted or reference values so large that an error "
+    "overflows float64, as in the official evaluator); written as null, which is not zero"
+)
 
 
 def _recording_codes(subject: np.ndarray, scene: np.ndarray) -> np.ndarray:
@@ -90,6 +102,23 @@ def score(
     strict: bool = False,
 ) -> dict[str, Any]:
     """The metrics dict of :func:`evaluate` for already loaded predictions and labels."""
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow: named in non_finite_metrics
+        out = _score(preds, labels, by=by, known_ids=known_ids, pred_name=pred_name, strict=strict)
+    out, non_finite = finite_or_null(out)
+    if non_finite:
+        out["non_finite_metrics"] = {"metrics": non_finite, "reason": NON_FINITE_REASON}
+    return out
+
+
+def _score(
+    preds: Predictions,
+    labels: LabelSet,
+    *,
+    by: tuple[str, ...],
+    known_ids: np.ndarray | None,
+    pred_name: str,
+    strict: bool,
+) -> dict[str, Any]:
     for b in by:
         if b not in BREAKDOWNS:
             raise KitError(f"unknown breakdown {b!r}; expected some of {', '.join(BREAKDOWNS)}")
@@ -121,7 +150,7 @@ def score(
         {h: preds.field(h) for h in HANDS},
         {h: preds.predicted(h) for h in HANDS},
     )
-    acc_labels = labels.acc_m_s2 or temporal_acc_m_s2(
+    acc_labels = temporal_acc_m_s2(
         _recording_codes(labels.subject_ids, labels.scene_ids),
         labels.frame_index,
         labels.fields_mm,
@@ -247,4 +276,9 @@ def format_table(result: dict[str, Any]) -> str:
                 f"{name:<22}{_fmt(e['mean_ade_mm']):>9}{_fmt(lt['ade_mm']):>9}{_fmt(rt['ade_mm']):>9}"
                 f"{_fmt(acc10):>8}{_fmt(e['mean_recall']):>8}{lt['num_targets'] + rt['num_targets']:>9}"
             )
+    bad = result.get("non_finite_metrics")
+    if bad:
+        names = bad["metrics"]
+        shown = ", ".join(names[:4]) + (f", ... {len(names) - 4} more" if len(names) > 4 else "")
+        lines += ["", f"note: {len(names)} metric(s) shown as - are {bad['reason']}: {shown}"]
     return "\n".join(lines) + "\n"

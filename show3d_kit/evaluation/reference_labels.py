@@ -5,8 +5,9 @@ target": label rows look like submission rows): one line per frame with at
 least one target, ``{"sample_id", "left_to_object": 21x3 or null,
 "right_to_object": 21x3 or null}``, ``null`` for a hand without a target,
 numbers written as their shortest round-trip text (they read back as the same
-float64). Parsed ``labels.jsonl`` files are cached by content
-(:mod:`show3d_kit.evaluation.labels_cache`).
+float64). It is read by the kit's one reader of rows
+(:mod:`show3d_kit.submission.jsonl`), every time: there is no cache of parsed
+labels (one could serve other scores than the file's).
 """
 
 from __future__ import annotations
@@ -34,8 +35,6 @@ class LabelSet:
     has_target: dict[str, np.ndarray]
     path: str
     source_kind: str  # "parquet" or "jsonl"
-    #: The labels' own temporal ACC (``temporal_acc_m_s2``), when already known (cached).
-    acc_m_s2: dict[str, float | None] | None = None
 
     def __len__(self) -> int:
         return int(self.sample_ids.shape[0])
@@ -72,7 +71,6 @@ def subset(labels: LabelSet, keep: np.ndarray) -> LabelSet:
         object_alias=labels.object_alias[keep],
         fields_mm={h: v[keep] for h, v in labels.fields_mm.items()},
         has_target={h: v[keep] for h, v in labels.has_target.items()},
-        acc_m_s2=None,
     )
 
 
@@ -81,7 +79,7 @@ def _aliases(scenes: np.ndarray) -> np.ndarray:
     return np.asarray([object_alias_of_scene(s) for s in uniq.tolist()], dtype=str)[inv]
 
 
-def read_labels(path: str | Path, *, use_cache: bool = True) -> LabelSet:
+def read_labels(path: str | Path) -> LabelSet:
     """Labels of a parquet manifest with labels (raw, clean, train, eval) or of a ``labels.jsonl``."""
     path = Path(path)
     if not path.is_file():
@@ -102,46 +100,19 @@ def read_labels(path: str | Path, *, use_cache: bool = True) -> LabelSet:
             path=str(path),
             source_kind="parquet",
         )
-    from show3d_kit.evaluation.labels_cache import cached
-
-    def build(raw: bytes) -> tuple[dict[str, np.ndarray], dict]:
-        return _jsonl_arrays(raw, path)
-
-    data = path.read_bytes()
-    arrays, derived = cached(path, data, build) if use_cache else build(data)
+    rows = parse_rows(path.read_bytes(), path)
+    subj, scene, frame = split_sample_ids(rows.sample_ids, path)
     return LabelSet(
-        sample_ids=arrays["sample_ids"],
-        subject_ids=arrays["subject_ids"],
-        scene_ids=arrays["scene_ids"],
-        frame_index=arrays["frame_index"],
-        object_alias=arrays["object_alias"],
-        fields_mm={h: arrays[f"{h}_mm"] for h in HANDS},
-        has_target={h: arrays[f"{h}_present"] for h in HANDS},
+        sample_ids=rows.sample_ids,
+        subject_ids=subj,
+        scene_ids=scene,
+        frame_index=frame,
+        object_alias=_aliases(scene),
+        fields_mm=rows.fields_mm,
+        has_target=rows.present,
         path=str(path),
         source_kind="jsonl",
-        acc_m_s2=derived.get("acc_m_s2"),
     )
-
-
-def _jsonl_arrays(data: bytes, path: Path) -> tuple[dict[str, np.ndarray], dict]:
-    """The arrays of a ``labels.jsonl`` (what the cache keeps) and its derived values."""
-    from show3d_kit.evaluation.metrics import temporal_acc_m_s2
-
-    rows = parse_rows(data, path)
-    subj, scene, frame = split_sample_ids(rows.sample_ids, path)
-    arrays = {
-        "sample_ids": rows.sample_ids,
-        "subject_ids": subj,
-        "scene_ids": scene,
-        "frame_index": frame,
-        "object_alias": _aliases(scene),
-    }
-    for hand in HANDS:
-        arrays[f"{hand}_mm"] = rows.fields_mm[hand]
-        arrays[f"{hand}_present"] = rows.present[hand]
-    recording = np.char.add(np.char.add(subj, "/"), scene)
-    acc = temporal_acc_m_s2(recording, frame, rows.fields_mm, rows.present)
-    return arrays, {"acc_m_s2": acc}
 
 
 def write_labels(manifest_path: str | Path, out_path: str | Path) -> dict[str, int]:

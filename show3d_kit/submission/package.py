@@ -23,13 +23,12 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import io
-import json
 import logging
 import zipfile
 from pathlib import Path
 from typing import Any
 
-from show3d_kit import __version__
+from show3d_kit import __version__, strict_json
 from show3d_kit.constants import HANDS, SUBMISSION_MEMBER
 from show3d_kit.errors import KitError
 from show3d_kit.ownership import refuse_foreign_file
@@ -132,7 +131,7 @@ def package(
         "git_commit": git_commit(),
         "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
-    text = json.dumps(report, indent=2, sort_keys=True, default=str) + "\n"
+    text = strict_json.dumps(report, indent=2, sort_keys=True, default=str) + "\n"
     write_unit({out_path: archive, report_path: text.encode("utf-8")})
     return report
 

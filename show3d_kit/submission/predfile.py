@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from show3d_kit import strict_json
 from show3d_kit.atomic import atomic_path
 from show3d_kit.constants import HANDS, NUM_JOINTS
 from show3d_kit.errors import KitError
@@ -215,7 +216,9 @@ def save_predictions(path: str | Path, preds: Predictions) -> None:
         "format": np.asarray(FORMAT_NAME),
         "format_version": np.asarray(FORMAT_VERSION, dtype=np.int64),
         "sample_ids": preds.sample_ids.astype(str),
-        "metadata": np.asarray(json.dumps(preds.metadata, sort_keys=True, default=str)),
+        "metadata": np.asarray(
+            strict_json.dumps(preds.metadata, indent=None, sort_keys=True, default=str)
+        ),
     }
     for hand in HANDS:
         arrays[field_key(hand)] = preds.field(hand)

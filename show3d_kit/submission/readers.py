@@ -7,19 +7,24 @@
 
 The kind is told by the suffix (``.npz``, ``.jsonl``, ``.zip``), otherwise by
 the content. Rows of a jsonl/zip become :class:`Predictions` with the metadata
-``{"frame": "world", "units": "mm", "made_by": "jsonl", "source": path}``.
+``{"frame": "world", "units": "mm", "made_by": "jsonl", "source": path}``, and
+``"ignored_keys": {key: rows holding it}`` when rows hold keys that are not read
+(one warning names and counts them).
 """
 
 from __future__ import annotations
 
+import logging
 import zipfile
 from pathlib import Path
 
 from show3d_kit.constants import SUBMISSION_MEMBER
 from show3d_kit.errors import KitError
-from show3d_kit.submission.jsonl import Rows, parse_rows
+from show3d_kit.submission.jsonl import Rows, ignored_keys_warning, parse_rows
 from show3d_kit.submission.predfile import Predictions, read_predictions
 from show3d_kit.submission.zipfile_safe import read_submission_member
+
+log = logging.getLogger(__name__)
 
 
 def kind_of(path: str | Path) -> str:
@@ -48,9 +53,14 @@ def read_rows_bytes(path: str | Path) -> tuple[bytes, str]:
 
 
 def read_rows(path: str | Path) -> Rows:
-    """Parsed rows of a ``.jsonl`` or submission ``.zip`` (bulk reader, first problem raises)."""
+    """Parsed rows of a ``.jsonl`` or submission ``.zip`` (the first problem raises); keys not
+    read give one warning."""
     data, name = read_rows_bytes(path)
-    return parse_rows(data, name)
+    rows = parse_rows(data, name)
+    warning = ignored_keys_warning(rows.ignored_keys, name)
+    if warning:
+        log.warning("%s", warning)
+    return rows
 
 
 def rows_to_predictions(rows: Rows, source: str) -> Predictions:
@@ -59,13 +69,21 @@ def rows_to_predictions(rows: Rows, source: str) -> Predictions:
     They hold what ``make_predictions`` checks already (unique non-empty ids, finite
     (21, 3) fields where present, NaN elsewhere), so the arrays are taken as they are.
     """
+    metadata: dict[str, object] = {
+        "frame": "world",
+        "units": "mm",
+        "made_by": "jsonl",
+        "source": source,
+    }
+    if rows.ignored_keys:
+        metadata["ignored_keys"] = {k: count for k, (count, _) in rows.ignored_keys.items()}
     return Predictions(
         sample_ids=rows.sample_ids,
         left_to_object_mm=rows.fields_mm["left"],
         right_to_object_mm=rows.fields_mm["right"],
         left_predicted=rows.present["left"],
         right_predicted=rows.present["right"],
-        metadata={"frame": "world", "units": "mm", "made_by": "jsonl", "source": source},
+        metadata=metadata,
     )
 
 

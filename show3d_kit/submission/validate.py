@@ -1,12 +1,13 @@
 """Check a submission (``.zip`` or ``predictions.jsonl``) against a manifest; list every problem.
 
 Rules (FORMAT.md "Submission"): ``predictions.jsonl`` at the root of the zip;
-the rows are read by the exact per-line reader
-(:mod:`show3d_kit.submission.jsonl_exact`: the official reader's rules, so a
-UTF-8 byte-order mark, two objects on one line and a row spread over several
-lines are invalid, as there), plus the kit's refusals of what the official
-reader accepts quietly (NaN, booleans or strings as numbers, a key twice; each
-problem says so); keys it ignores are warnings. A ``sample_id`` not in the
+the rows are read by the kit's one reader of rows
+(:mod:`show3d_kit.submission.jsonl`, which ``evaluate`` uses too: the official
+reader's rules, so a UTF-8 byte-order mark, two objects on one line, a row
+spread over several lines and numbers such as ``.5`` are invalid, as there),
+plus the kit's refusals of what the official reader accepts quietly (NaN,
+booleans or strings as numbers, a key twice; each problem says so); keys it
+ignores are one warning. A ``sample_id`` not in the
 manifest, a duplicate ``sample_id`` and a field whose shape is not (21, 3) are
 rejected. A frame of the manifest without a row, or a hand that is ``null`` or
 missing, is allowed by the challenge but lowers recall: the kit counts it as a
@@ -27,7 +28,7 @@ from show3d_kit.constants import FIELD_KEYS, HANDS, SUBMISSION_MEMBER
 from show3d_kit.errors import KitError
 from show3d_kit.submission.frames import FrameList, read_frame_list
 from show3d_kit.submission.ids import index_of
-from show3d_kit.submission.jsonl_exact import scan_rows
+from show3d_kit.submission.jsonl import scan_rows
 from show3d_kit.submission.problems import Problems
 from show3d_kit.submission.readers import kind_of
 from show3d_kit.submission.zipfile_safe import read_submission_member
