@@ -1,24 +1,30 @@
-"""Benchmark: ``evaluate`` of a complete 20,042-frame predictions.jsonl against labels.jsonl, as processes.
+"""Benchmark: ``evaluate`` of a 20,042-frame predictions.jsonl as a whole process, against the
+official evaluator's script on the same files in the same run (goal: at least 2x faster,
+identical numbers).
 
-Writes, in a temporary folder, the frames of the official test manifest with
-random fields (about 4 % of the frames without any target, left out of
-labels.jsonl as the starter kit does; every frame predicted), then times whole
-processes, interleaved, best of ``--repeat``:
+Writes, in a temporary folder, the frames of the official test manifest with random
+fields (about 4 % of the frames without any target, left out of labels.jsonl as the
+starter kit does; every frame predicted), then times whole processes, interleaved,
+best of ``--repeat``:
 
-- the baseline: a per-line ``json.loads`` loop with numpy (the official
-  evaluator's way of reading), as its own script;
-- the kit's CLI, ``python -m show3d_kit.cli.main evaluate P --labels L --json M``,
-  with the labels cache warm (the second evaluate of the same labels) and cold
-  (``SHOW3D_KIT_CACHE_DIR=off``);
-- the evaluate command alone (``python -c "from show3d_kit.cli.evaluation ..."``),
-  which shows the CLI's own import cost apart;
-- with ``--official DIR`` (a checkout of the starter kit), its evaluator too,
-  side by side, by hand only.
+- the official evaluator's script, ``python -m show3d.interaction_field.baseline.evaluate
+  --labels L --predictions P``, from a checkout of the starter kit given by ``--official``
+  (never part of the kit nor of its tests; make one from a clone with
+  ``git --git-dir=REPO/.git archive HEAD show3d | tar -x -C DIR``);
+- the kit's CLI, ``python -m show3d_kit.cli.main evaluate P --labels L --json M``, with its
+  default breakdowns (by object, subject, joint) and with ``--by none``.
 
-Wall and CPU (user + sys of the child) seconds are printed, with the ratios to
-the baseline, and the metrics of every process are checked to agree to 1e-6.
+Numbers: the official script prints ADE to 0.01 mm, recall and acc@ to 0.001; the kit's
+numbers, rounded the same way, must print the same. Then, untimed, the official
+library's ``evaluate_label_jsonl`` on the same files gives every number at full precision,
+and the kit's must agree to 1e-9 (the sums run in another order). The official script's
+ACC line is not compared: it groups by scene at ``--fps 10``, the kit's ACC is per
+recording at 60 fps frame indices (docs/evaluate.md).
 
-    .venv/bin/python benchmarks/bench_evaluate.py [--repeat R] [--official DIR]
+Wall and CPU (user + sys of the child) seconds are printed with the ratios, and the load
+average before and after (the ratio of CPU seconds is the steadier one on a shared machine).
+
+    .venv/bin/python benchmarks/bench_evaluate.py --official DIR [--repeat R]
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import resource
 import subprocess
 import sys
@@ -44,51 +51,23 @@ if not TEST_MANIFEST.is_file():
     TEST_MANIFEST = Path("/work/shared/show3d-official/test_manifest_5fps_202607.jsonl")
 KEYS = ("left_to_object", "right_to_object")
 METRICS = ("ade_mm", "acc@10mm", "acc@50mm", "acc@100mm", "recall")
+GOAL = 2.0
 
-BASELINE = """
-import json, sys
-import numpy as np
-KEYS = ("left_to_object", "right_to_object")
-pred_path, labels_path, out_path = sys.argv[1:4]
-labels = {}
-with open(labels_path) as fh:
-    for line in fh:
-        if line.strip():
-            d = json.loads(line)
-            labels[d["sample_id"]] = {k: None if d.get(k) is None else np.asarray(d[k], dtype=np.float64) for k in KEYS}
-preds = {}
-with open(pred_path) as fh:
-    for line in fh:
-        if line.strip():
-            d = json.loads(line)
-            preds[d["sample_id"]] = d
-out = {}
-for k in KEYS:
-    err, joints, w10, w50, w100, predicted, targets = 0.0, 0, 0, 0, 0, 0, 0
-    for sid, lab in labels.items():
-        if lab[k] is None:
-            continue
-        targets += 1
-        p = preds.get(sid, {}).get(k)
-        if p is None:
-            continue
-        e = np.linalg.norm(np.asarray(p, dtype=np.float64) - lab[k], axis=1)
-        err += e.sum(); joints += e.size; predicted += 1
-        w10 += int((e <= 10).sum()); w50 += int((e <= 50).sum()); w100 += int((e <= 100).sum())
-    out[k] = {"ade_mm": err / joints, "acc@10mm": w10 / joints, "acc@50mm": w50 / joints,
-              "acc@100mm": w100 / joints, "recall": predicted / targets}
-json.dump({"fields": out}, open(out_path, "w"))
-"""
-
-OFFICIAL = """
+#: Calls the official library (from --official) once, untimed: every number at full precision.
+OFFICIAL_NUMBERS = """
 import json, sys
 from show3d.interaction_field import evaluate_label_jsonl
-res = evaluate_label_jsonl(sys.argv[2], sys.argv[1])
+res = evaluate_label_jsonl(sys.argv[1], sys.argv[2])
 out = {k: {"ade_mm": m.ade_mm, "recall": m.recall,
            **{f"acc@{t:g}mm": v for t, v in m.accuracy_by_threshold_mm.items()}}
        for k, m in res.fields.items()}
-json.dump({"fields": out}, open(sys.argv[3], "w"))
+json.dump(out, open(sys.argv[3], "w"))
 """
+
+_PRINTED = re.compile(
+    r"^\s*(\w+_to_object)\s*: ADE ([\d.]+) mm \| recall ([\d.]+) \(\d+/\d+\) \| "
+    r"acc@10mm=([\d.]+) acc@50mm=([\d.]+) acc@100mm=([\d.]+)\s*$"
+)
 
 
 def make_files(tmp: Path) -> tuple[Path, Path, int]:
@@ -106,86 +85,133 @@ def make_files(tmp: Path) -> tuple[Path, Path, int]:
     return tmp / "predictions.jsonl", tmp / "labels.jsonl", n
 
 
-def run(cmd: list[str], env: dict[str, str]) -> tuple[float, float]:
-    """``(wall s, CPU s)`` of one child process."""
+def run(cmd: list[str], env: dict[str, str]) -> tuple[float, float, str]:
+    """``(wall s, CPU s, stdout)`` of one child process."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    done = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
     wall = time.perf_counter() - t
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu, done.stdout
 
 
-def commands(tmp: Path, pred: Path, labels: Path, official: Path | None) -> dict[str, tuple]:
-    env = {**os.environ, "PYTHONPATH": str(REPO), "SHOW3D_KIT_CACHE_DIR": str(tmp / "cache")}
-    cold = {**env, "SHOW3D_KIT_CACHE_DIR": "off"}
-    (tmp / "baseline.py").write_text(BASELINE)
-    py = sys.executable
-    kit = ["evaluate", str(pred), "--labels", str(labels)]
-    cmds: dict[str, tuple] = {
-        "baseline (per-line json.loads loop)": (
-            [py, str(tmp / "baseline.py"), str(pred), str(labels), str(tmp / "base.json")],
-            env,
-            tmp / "base.json",
-        ),
-        "kit CLI, labels cache warm": (
-            [py, "-m", "show3d_kit.cli.main", *kit, "--json", str(tmp / "warm.json")],
-            env,
-            tmp / "warm.json",
-        ),
-        "kit CLI, no labels cache": (
-            [py, "-m", "show3d_kit.cli.main", *kit, "--json", str(tmp / "cold.json")],
-            cold,
-            tmp / "cold.json",
-        ),
-        "evaluate command alone, cache warm": (
-            [py, "-c", "from show3d_kit.cli.evaluation import evaluate_cmd; evaluate_cmd()"]
-            + kit[1:]
-            + ["--json", str(tmp / "cmd.json")],
-            env,
-            tmp / "cmd.json",
-        ),
+def printed_official(stdout: str) -> dict[str, dict[str, str]]:
+    """The official script's per-field numbers, as printed."""
+    out = {}
+    for line in stdout.splitlines():
+        m = _PRINTED.match(line)
+        if m:
+            out[m.group(1)] = dict(zip(("ade_mm", "recall", *METRICS[1:4]), m.groups()[1:]))
+    if set(out) != set(KEYS):
+        raise SystemExit(f"could not read the official script's numbers from:\n{stdout}")
+    return out
+
+
+def printed_like_official(fields: dict) -> dict[str, dict[str, str]]:
+    """The kit's numbers rounded as the official script prints them."""
+    return {
+        k: {
+            "ade_mm": f"{fields[k]['ade_mm']:.2f}",
+            "recall": f"{fields[k]['recall']:.3f}",
+            **{m: f"{fields[k][m]:.3f}" for m in METRICS[1:4]},
+        }
+        for k in KEYS
     }
-    if official is not None:
-        (tmp / "official.py").write_text(OFFICIAL)
-        off_env = {**os.environ, "PYTHONPATH": str(official)}
-        cmds["official evaluator (starter kit)"] = (
-            [py, str(tmp / "official.py"), str(pred), str(labels), str(tmp / "off.json")],
-            off_env,
-            tmp / "off.json",
-        )
-    return cmds
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--official",
+        type=Path,
+        required=True,
+        help="a checkout of the official starter kit (the folder holding show3d/)",
+    )
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--official", type=Path, default=None, help="a checkout of the starter kit")
     args = ap.parse_args()
+    if not (args.official / "show3d" / "interaction_field" / "baseline" / "evaluate.py").is_file():
+        raise SystemExit(f"{args.official}: not a checkout of the starter kit (no show3d/ there)")
+    py = sys.executable
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
         pred, labels, n = make_files(tmp)
+        with open(labels) as fh:
+            n_labels = sum(1 for _ in fh)
         print(
-            f"{n} predictions, {sum(1 for _ in open(labels))} labels, {pred.stat().st_size / 1e6:.1f} MB + {labels.stat().st_size / 1e6:.1f} MB"
+            f"{n} predictions, {n_labels} labels, "
+            f"{pred.stat().st_size / 1e6:.1f} MB + {labels.stat().st_size / 1e6:.1f} MB"
         )
-        cmds = commands(tmp, pred, labels, args.official)
-        run(cmds["kit CLI, labels cache warm"][0], cmds["kit CLI, labels cache warm"][1])  # warm it
+        kit_env = {**os.environ, "PYTHONPATH": str(REPO)}
+        off_env = {**os.environ, "PYTHONPATH": str(args.official)}
+        kit = [py, "-m", "show3d_kit.cli.main", "evaluate", str(pred), "--labels", str(labels)]
+        official_name = "official script (baseline/evaluate.py)"
+        cmds: dict[str, tuple[list[str], dict[str, str]]] = {
+            official_name: (
+                [py, "-m", "show3d.interaction_field.baseline.evaluate"]
+                + ["--labels", str(labels), "--predictions", str(pred)],
+                off_env,
+            ),
+            "kit evaluate (default breakdowns)": (
+                [*kit, "--json", str(tmp / "kit.json")],
+                kit_env,
+            ),
+            "kit evaluate --by none": (
+                [*kit, "--by", "none", "--json", str(tmp / "kit_none.json")],
+                kit_env,
+            ),
+        }
+        load_before = os.getloadavg()
         best: dict[str, tuple[float, float]] = {}
+        official_stdout = ""
         for _ in range(args.repeat):
-            for name, (cmd, env, _) in cmds.items():
-                wall, cpu = run(cmd, env)
+            for name, (cmd, env) in cmds.items():
+                wall, cpu, stdout = run(cmd, env)
+                if name == official_name:
+                    official_stdout = stdout
                 w0, c0 = best.get(name, (wall, cpu))
                 best[name] = (min(w0, wall), min(c0, cpu))
-        ref = json.loads(cmds["baseline (per-line json.loads loop)"][2].read_text())["fields"]
-        base_wall, base_cpu = best["baseline (per-line json.loads loop)"]
+        load_after = os.getloadavg()
+
+        printed = printed_official(official_stdout)
+        (tmp / "official_numbers.py").write_text(OFFICIAL_NUMBERS)
+        subprocess.run(
+            [py, str(tmp / "official_numbers.py"), str(labels), str(pred), str(tmp / "off.json")],
+            env=off_env,
+            check=True,
+        )
+        full = json.loads((tmp / "off.json").read_text())
+        worst = 0.0
+        for out in ("kit.json", "kit_none.json"):
+            fields = json.loads((tmp / out).read_text())["fields"]
+            if printed_like_official(fields) != printed:
+                raise SystemExit(f"{out}: printed numbers differ: {fields} vs {printed}")
+            diff = max(abs(fields[k][m] - full[k][m]) for k in KEYS for m in METRICS)
+            worst = max(worst, diff)
+            if diff > 1e-9:
+                raise SystemExit(f"{out}: differs from the official numbers by {diff:.2e}")
+        ades = ", ".join(f"{k} ADE {printed[k]['ade_mm']} mm" for k in KEYS)
+        print(
+            f"numbers: identical to the official script's as printed ({ades}); "
+            f"full precision max |diff| {worst:.1e} (official library, untimed)"
+        )
+        off_wall, off_cpu = best[official_name]
         for name, (wall, cpu) in best.items():
-            got = json.loads(cmds[name][2].read_text())["fields"]
-            worst = max(abs(got[k][m] - ref[k][m]) for k in KEYS for m in METRICS)
-            assert worst < 1e-6, (name, worst)
             print(
-                f"{name:38s} wall {wall:6.2f} s ({base_wall / wall:4.1f}x)  "
-                f"CPU {cpu:6.2f} s ({base_cpu / cpu:4.1f}x)  max metric diff {worst:.1e}"
+                f"{name:40s} wall {wall:6.2f} s ({off_wall / wall:4.1f}x)  "
+                f"CPU {cpu:6.2f} s ({off_cpu / cpu:4.1f}x)"
             )
+        headline = best["kit evaluate (default breakdowns)"]
+        wall_x, cpu_x = off_wall / headline[0], off_cpu / headline[1]
+        print(
+            f"ratio official / kit evaluate: wall {wall_x:.1f}x, CPU {cpu_x:.1f}x "
+            f"(goal >= {GOAL:g}x); best of {args.repeat}; load average "
+            f"{load_before[0]:.1f} before, {load_after[0]:.1f} after, on {os.cpu_count()} CPUs"
+        )
+        if min(wall_x, cpu_x) < GOAL:
+            raise SystemExit(1)
 
 
 if __name__ == "__main__":

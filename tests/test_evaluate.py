@@ -320,3 +320,28 @@ def test_prediction_for_manifest_frame_without_target_is_fine(data: dict) -> Non
     res3 = evaluate(data["npz"], data["labels"])  # the official rule: ignored, counted
     assert res3["fields"] == res["fields"]
     assert res3["ignored_predictions"] == 1 and res["ignored_predictions"] == 0
+
+
+def test_labels_edited_in_place_are_read_anew(data: dict) -> None:
+    """No parsed-labels cache (issue 20): labels edited in place, with their size and mtime
+    put back, give the edited file's scores, as the official evaluator would."""
+    import os
+
+    labels = data["labels"]
+    before = evaluate(data["jsonl"], labels, by=())["fields"]
+    stat = labels.stat()
+    text = labels.read_text()
+    row = json.loads(text.splitlines()[0])
+    key = "left_to_object" if row["left_to_object"] is not None else "right_to_object"
+    old = json.dumps(row[key][0][0])
+    at = 1 if old.startswith("-") else 0  # its first digit, another non-zero one: same size
+    new = old[:at] + ("9" if old[at] != "9" else "8") + old[at + 1 :]
+    labels.write_text(text.replace(old, new, 1))
+    os.utime(labels, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+    assert labels.stat().st_size == stat.st_size
+    after = evaluate(data["jsonl"], labels, by=())["fields"]
+    assert after != before
+    ref = official_like(labels, data["jsonl"])
+    for k, metrics in ref.items():
+        for name, value in metrics.items():
+            assert after[k][name] == pytest.approx(value, abs=1e-9), (k, name)
