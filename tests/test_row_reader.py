@@ -84,6 +84,8 @@ CASES: dict[str, tuple[str, bool, bool]] = {
     "true": (_first_number("true"), True, False),
     "string": (_first_number('"12.5"'), True, False),
     "null number": (_first_number("null"), True, False),
+    "object as a number": (_first_number("{}"), False, False),
+    "list as a number": (_first_number("[12.5]"), False, False),
     "BOM": ("\ufeff" + GOOD, False, False),
     "two rows on one line": (_joined(" "), False, False),
     "row over two lines": (GOOD.replace(f', "{KEYS[1]}"', f',\n"{KEYS[1]}"', 1), False, False),
@@ -108,6 +110,7 @@ CASES: dict[str, tuple[str, bool, bool]] = {
         True,
     ),
     "an unknown key": (GOOD.replace("{", '{"confidence": [true, "x"], ', 1), True, True),
+    "an unknown key, null": (GOOD.replace("{", '{"note": null, ', 1), True, True),
     "null hand": (GOOD.replace(f'"{KEYS[1]}": [[', f'"{KEYS[1]}": null, "x": [[', 1), True, True),
 }
 

@@ -5,8 +5,7 @@ FORMAT.md "Submission": one JSON object per line,
 "right_to_object": [...]}``, world frame, millimetres, lines in any order. A
 missing field or ``null`` is a hand without a value (not predicted / no target).
 Reference labels (``labels.jsonl``) use the same rows. ``evaluate``, ``validate``,
-``ensemble``, ``package`` and ``compare`` all read rows here, through
-:func:`scan_rows`, so they accept exactly the same lines.
+``ensemble``, ``package`` and ``compare`` all read them with :func:`scan_rows`.
 
 Line rules, the official reader's (the starter kit opens the file as UTF-8
 text, strips each line, skips an empty one and ``json.loads`` the rest as one
@@ -26,16 +25,15 @@ there), a field whose shape is not (21, 3), a row without a non-empty
 ignored, as there, and counted (:attr:`Rows.ignored_keys`;
 :func:`ignored_keys_warning` is the one warning line that names them).
 
-Writing (:func:`format_rows`): orjson's shortest round-trip text of every
-float64 (it reads back as the same float64), compact separators, ``null`` for
-an absent hand; the same arrays always give the same bytes.
+Writing (:func:`format_rows`): orjson's shortest round-trip text of every float64
+(it reads back the same), compact, ``null`` for an absent hand; same arrays, same bytes.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -48,18 +46,9 @@ from show3d_kit.errors import KitError
 
 KEYS: tuple[str, ...] = ("sample_id", *(FIELD_KEYS[h] for h in HANDS))
 BOM = "\ufeff"
-_KEY_LITERALS = tuple(f'"{k}"' for k in KEYS)
+_KEYSET = frozenset(KEYS)
+_FIELD_NAMES = tuple(FIELD_KEYS[h] for h in HANDS)
 _FIELD_SHAPE = (NUM_JOINTS, 3)
-
-__all__ = [
-    "KEYS",
-    "Rows",
-    "format_rows",
-    "ignored_keys_warning",
-    "parse_rows",
-    "scan_rows",
-    "write_rows",
-]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,24 +66,15 @@ class Rows:
         return int(self.sample_ids.shape[0])
 
 
-# --------------------------------------------------------------------------
-# why a line is refused (only ever run on a line that is refused, or suspect)
-# --------------------------------------------------------------------------
-
-
-class _Duplicate(ValueError):
-    pass
-
-
-class _NonFinite(ValueError):
-    pass
+class _Refused(ValueError):
+    """A key twice or a non-finite constant: json.loads would take them, the kit does not."""
 
 
 def _pairs_no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k, v in pairs:
         if k in out:
-            raise _Duplicate(
+            raise _Refused(
                 f"key {k!r} appears twice (the official reader would keep the last one; refused)"
             )
         out[k] = v
@@ -102,7 +82,7 @@ def _pairs_no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 
 
 def _reject_constant(name: str) -> float:
-    raise _NonFinite(
+    raise _Refused(
         f"non-finite number {name}: not JSON (the official reader would accept it; refused)"
     )
 
@@ -115,7 +95,7 @@ def _why_not_strict(text: str, err: Exception) -> str:
         )
     try:
         json.loads(text, object_pairs_hook=_pairs_no_duplicates, parse_constant=_reject_constant)
-    except (_Duplicate, _NonFinite) as why:
+    except _Refused as why:
         return str(why)
     except RecursionError:
         return "is nested too deeply to be a row"
@@ -140,10 +120,10 @@ def _duplicate_key(text: str) -> str | None:
     """Why ``text`` (already parsed by orjson, which keeps a key's last value) holds a key twice."""
     try:
         json.loads(text, object_pairs_hook=_pairs_no_duplicates)
-    except _Duplicate as why:
+    except _Refused as why:
         return str(why)
     except (ValueError, RecursionError):
-        return None
+        pass
     return None
 
 
@@ -160,14 +140,9 @@ def _number_problem(x: Any) -> str | None:
         )
     if x is None:
         return "holds null where a number belongs (the official reader would read NaN; refused)"
-    if not isinstance(x, (int, float)):
-        return f"holds {json.dumps(x)[:40]}, expected numbers"
-    try:
-        if math.isfinite(float(x)):
-            return None
-    except OverflowError:
-        pass
-    return "holds a non-finite number"
+    if isinstance(x, (int, float)):
+        return None  # finite: orjson refuses NaN, Infinity and what overflows to them
+    return f"holds {json.dumps(x)[:40]}, expected numbers"
 
 
 def field_problem(value: Any) -> str | None:
@@ -189,11 +164,6 @@ def field_problem(value: Any) -> str | None:
     return None
 
 
-# --------------------------------------------------------------------------
-# the reader
-# --------------------------------------------------------------------------
-
-
 def split_lines(data: bytes) -> list[bytes]:
     """Lines as the official reader's text mode sees them (``\\n``, ``\\r\\n``, ``\\r``)."""
     if b"\r" in data:
@@ -204,20 +174,19 @@ def split_lines(data: bytes) -> list[bytes]:
 def _as_fields(values: list[Any]) -> np.ndarray | None:
     """``(M, 21, 3)`` float64 of parsed fields, or None when one is not a (21, 3) array of numbers.
 
-    numpy reads nested lists of numbers as numbers, and anything else (a string,
-    ``null``, a list of another length) as another dtype or shape; booleans,
-    which it would take as numbers, are looked for before (:func:`scan_rows`).
+    A list of another length or depth, or an object, fails here; a string, a boolean or
+    ``null`` where a number belongs, which numpy would convert, was looked for line by
+    line before (``_Scan.add``).
     """
     if not values:
         return np.zeros((0, *_FIELD_SHAPE))
     try:
-        arr = np.array(values)
+        arr = np.array(values, dtype=np.float64)
     except (ValueError, TypeError, OverflowError):
         return None
-    if arr.shape != (len(values), *_FIELD_SHAPE) or arr.dtype.kind not in "fiu":
+    if arr.shape != (len(values), *_FIELD_SHAPE) or not np.isfinite(arr).all():
         return None
-    arr = arr.astype(np.float64, copy=False)
-    return arr if np.isfinite(arr).all() else None
+    return arr
 
 
 class _Scan:
@@ -237,9 +206,20 @@ class _Scan:
         self.problems.append((lineno, msg))
 
     def add(self, lineno: int, text: str, obj: dict[str, Any]) -> None:
-        extra = [k for k in obj if k not in KEYS] if len(obj) > 0 else []
-        if "\\" in text or extra or any(text.count(k) > 1 for k in _KEY_LITERALS):
-            # A key could be there twice (orjson keeps the last): ask the pairs.
+        extra = [k for k in obj if k not in _KEYSET] if obj.keys() - _KEYSET else []
+        # Without a backslash every string is spelled out: a line with the quotes its keys and
+        # sample_id need holds no key twice (orjson keeps the last) nor a string as a number;
+        # with as many nulls as null hands, no null as a number; numpy would take a boolean as
+        # a number. A line that may hold any of them is checked value by value.
+        nulls = sum(obj.get(k, 0) is None for k in _FIELD_NAMES)
+        suspect = (
+            "\\" in text
+            or text.count('"') != 2 * len(obj) + 2
+            or text.count("null") != nulls
+            or "true" in text
+            or "false" in text
+        )
+        if suspect:
             why = _duplicate_key(text)
             if why:
                 self.problem(lineno, why)
@@ -251,14 +231,13 @@ class _Scan:
         if sid in self.seen:
             self.problem(lineno, f"duplicate sample_id {sid!r} (first on line {self.seen[sid]})")
             return
-        check_each = "true" in text or "false" in text  # numpy would take a boolean as a number
         row = len(self.ids)
         got: list[tuple[str, Any]] = []
         for hand in HANDS:
             value = obj.get(FIELD_KEYS[hand])
             if value is None:
                 continue
-            why = field_problem(value) if check_each else None
+            why = field_problem(value) if suspect else None
             if why:
                 self.problem(lineno, f"sample {sid!r}: {FIELD_KEYS[hand]} {why}")
                 return
@@ -277,35 +256,30 @@ class _Scan:
         (its problem recorded)."""
         n = len(self.ids)
         keep = np.ones(n, dtype=bool)
-        arrays: dict[str, np.ndarray] = {}
-        for hand in HANDS:
-            arr = _as_fields(self.values[hand])
-            if arr is None:  # some field is not (21, 3) numbers: find which, line by line
-                ok = []
-                for value, row in zip(self.values[hand], self.rows_of[hand]):
-                    why = field_problem(value)
-                    if why:
-                        keep[row] = False
-                        self.problem(
-                            self.lines[row], f"sample {self.ids[row]!r}: {FIELD_KEYS[hand]} {why}"
-                        )
-                    ok.append(why is None)
-                good = [v for v, g in zip(self.values[hand], ok) if g]
-                arr = np.full((len(ok), *_FIELD_SHAPE), np.nan)
-                if good:
-                    arr[np.asarray(ok)] = np.asarray(good, dtype=np.float64)
-            arrays[hand] = arr
         fields: dict[str, np.ndarray] = {}
         present: dict[str, np.ndarray] = {}
         for hand in HANDS:
             rows = np.asarray(self.rows_of[hand], dtype=np.int64)
-            field = np.full((n, *_FIELD_SHAPE), np.nan)
-            field[rows] = arrays[hand]
-            mask = np.zeros(n, dtype=bool)
-            mask[rows] = True
-            fields[hand] = field[keep]
-            present[hand] = mask[keep]
-        return keep, fields, present
+            arr = _as_fields(self.values[hand])
+            if arr is None:  # some field is not (21, 3) numbers: find which, line by line
+                arr = np.full((rows.size, *_FIELD_SHAPE), np.nan)
+                for i, (value, row) in enumerate(zip(self.values[hand], rows.tolist())):
+                    why = field_problem(value)
+                    if why is None:
+                        arr[i] = np.asarray(value, dtype=np.float64)
+                        continue
+                    keep[row] = False
+                    where = f"sample {self.ids[row]!r}: {FIELD_KEYS[hand]} {why}"
+                    self.problem(self.lines[row], where)
+            fields[hand] = np.full((n, *_FIELD_SHAPE), np.nan)
+            fields[hand][rows] = arr
+            present[hand] = np.zeros(n, dtype=bool)
+            present[hand][rows] = True
+        return (
+            keep,
+            {h: f[keep] for h, f in fields.items()},
+            {h: m[keep] for h, m in present.items()},
+        )
 
 
 def scan_rows(
@@ -314,26 +288,32 @@ def scan_rows(
     """Read every line (module docstring); return ``(good rows, problems, warnings)``, one line
     each, problems in line order. ``max_problems`` stops reading lines once that many are found."""
     scan = _Scan(path)
-    loads, decode_error = orjson.loads, orjson.JSONDecodeError
-    for lineno, raw in enumerate(split_lines(data), 1):
-        if max_problems is not None and len(scan.problems) >= max_problems:
-            break
-        try:
-            text = raw.decode("utf-8").strip()
-        except UnicodeDecodeError:
-            scan.problem(lineno, "is not UTF-8 (the official reader refuses the file)")
-            continue
-        if not text:
-            continue
-        try:
-            obj = loads(text)
-        except decode_error as err:
-            scan.problem(lineno, _why_not_strict(text, err))
-            continue
-        if type(obj) is not dict:
-            scan.problem(lineno, f"must be a JSON object, got {type(obj).__name__}")
-            continue
-        scan.add(lineno, text, obj)
+    collecting = gc.isenabled()
+    gc.disable()  # millions of new floats and lists, no cycle: 2.3 s, not 3.1 (20,042 rows)
+    try:
+        loads, decode_error = orjson.loads, orjson.JSONDecodeError
+        for lineno, raw in enumerate(split_lines(data), 1):
+            if max_problems is not None and len(scan.problems) >= max_problems:
+                break
+            try:
+                text = raw.decode("utf-8").strip()
+            except UnicodeDecodeError:
+                scan.problem(lineno, "is not UTF-8 (the official reader refuses the file)")
+                continue
+            if not text:
+                continue
+            try:
+                obj = loads(text)
+            except decode_error as err:
+                scan.problem(lineno, _why_not_strict(text, err))
+                continue
+            if type(obj) is not dict:
+                scan.problem(lineno, f"must be a JSON object, got {type(obj).__name__}")
+                continue
+            scan.add(lineno, text, obj)
+    finally:
+        if collecting:
+            gc.enable()
     keep, fields, present = scan.fields()
     problems = [
         str(KitError(msg, path=path, where=f"line {lineno}"))
@@ -376,11 +356,6 @@ def ignored_keys_warning(ignored: dict[str, tuple[int, int]], path: str | Path) 
             path=path,
         )
     )
-
-
-# --------------------------------------------------------------------------
-# the writer
-# --------------------------------------------------------------------------
 
 
 def format_rows(
