@@ -198,12 +198,10 @@ def test_make_rehearse_full_drives_the_cli() -> None:
 
 # --- imports: no cycle between modules or between rooms; models/ imports nothing of data/ ---
 
-#: Module cycles that other branches remove (issue 19: the one reader of the official rows
-#: replaces jsonl.py and jsonl_exact.py). The lead empties this set after merging; a cycle
-#: not listed fails, and so does a listed one that is gone (the set only shrinks).
-KNOWN_MODULE_CYCLES: set[frozenset[str]] = {
-    frozenset({"show3d_kit.submission.jsonl", "show3d_kit.submission.jsonl_exact"}),
-}
+#: Module cycles still to be removed: none since the one reader of the official rows
+#: (issue 19). A cycle not listed fails, and so does a listed one that is gone (the set
+#: only shrinks).
+KNOWN_MODULE_CYCLES: set[frozenset[str]] = set()
 
 
 def module_name(path: Path, package_root: Path) -> str:
