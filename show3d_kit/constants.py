@@ -151,6 +151,8 @@ SURF_LOSS_KL_WEIGHT: Final = 0.02
 SURF_LOSS_ADE_WEIGHT: Final = 0.05
 SURF_LOSS_ADE_SCALE_MM: Final = 100.0
 SURF_LOSS_GATE_WEIGHT: Final = 0.05
+#: Optimizer steps at the start during which only L_surf trains (the paper: none).
+SELECTOR_WARMUP_STEPS: Final = 0
 #: epsilon of the best convex coefficient (eq:gate-target).
 GATE_TARGET_EPS: Final = 1e-6
 #: Millimetres per metre: candidates live in metres, fields in millimetres.

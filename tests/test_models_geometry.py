@@ -18,7 +18,12 @@ from show3d_kit.constants import (
     SUPPORT_RADIUS_MIN,
 )
 from show3d_kit.geometry.camera import backproject, project
-from show3d_kit.models.epipolar import depth_multipliers, epipolar_search, ray_candidates
+from show3d_kit.models.epipolar import (
+    EpipolarStage,
+    depth_multipliers,
+    epipolar_search,
+    ray_candidates,
+)
 from show3d_kit.models.gate import ResidualGate, gated_field
 from show3d_kit.models.losses import gate_target, kl_to_selection, soft_target
 from show3d_kit.models.sampling import project_to_views, sample_at_pixels
@@ -115,6 +120,78 @@ def test_epipolar_search_finds_the_true_depth() -> None:
             ).norm()
         )
         assert float((ray.endpoint_cam0_m[0, 0, j] - truth[j]).norm()) < step
+
+
+def test_epipolar_ray_goes_through_the_given_camera0_pixel() -> None:
+    """The paper's rule: the ray through the predicted camera-0 2D endpoint; the depths
+    around the coarse endpoint's camera-0 depth. None keeps the coarse endpoint's pixel."""
+    K, T = intrinsics(), rig()
+    torch.manual_seed(0)
+    stage = EpipolarStage(dim=8, hidden=16, log_half_range=0.5)
+    coarse = torch.tensor([0.02, -0.01, 0.50]).expand(1, 2, NUM_JOINTS, 3).clone()
+    uv_coarse, z_coarse = project(K[0, 0], coarse)
+    uv_view0 = uv_coarse + torch.tensor([7.0, -4.0])
+    args = (
+        torch.randn(1, 2, NUM_JOINTS, 8),
+        coarse,
+        torch.zeros(1, 2, NUM_JOINTS, 3),
+        torch.zeros(1, 2, NUM_JOINTS, 3),
+        torch.randn(1, 2, 8, H // 8, W // 8),
+        K,
+        T,
+        (W, H),
+    )
+    for uv_in, uv_want in ((uv_view0, uv_view0), (None, uv_coarse)):
+        ray, _, _, _ = stage(*args, ray_uv0_px=uv_in)
+        px, z = project(K[0, 0], ray.candidates_cam0_m)
+        torch.testing.assert_close(px, uv_want[..., None, :].expand_as(px), atol=1e-3, rtol=0)
+        mid = z[..., EPIPOLAR_CANDIDATES_K // 2 - 1 : EPIPOLAR_CANDIDATES_K // 2 + 1]
+        assert bool((mid.min(-1).values < z_coarse).all() & (z_coarse < mid.max(-1).values).all())
+
+
+def test_auxiliary_ray_logit_favouring_the_true_depth_improves_f_ray(tmp_path) -> None:
+    """The D4RT hook on the 32 ray depths, fed from a file keyed by sample id: a synthetic
+    auxiliary logit that favours the candidate nearest the true endpoint makes f̂ray better;
+    the flag off, the logits are ignored."""
+    from show3d_kit.models.aux_logits import read_aux_ray_logits
+
+    K, T = intrinsics(), rig()
+    truth = torch.tensor([0.03, -0.02, 0.55])
+    joints_mm = torch.zeros(1, 2, NUM_JOINTS, 3)
+    field_gt_mm = 1000.0 * truth.expand(1, 2, NUM_JOINTS, 3)
+    coarse = truth.expand(1, 2, NUM_JOINTS, 3) * torch.tensor([1.0, 1.0, 0.8])  # off in depth
+    uv0, _ = project(K[0, 0], truth.expand(1, 2, NUM_JOINTS, 3))
+    torch.manual_seed(0)
+    maps = torch.randn(1, 2, 8, H // 8, W // 8)  # uninformative features
+    rep = torch.randn(1, 2, NUM_JOINTS, 8)
+    mult = depth_multipliers(EPIPOLAR_CANDIDATES_K, 0.5)
+    nearest = int(torch.argmin((0.8 * mult - 1.0).abs()))
+    logits = np.zeros((3, 2, NUM_JOINTS, EPIPOLAR_CANDIDATES_K), dtype=np.float32)
+    logits[1, :, :, nearest] = 8.0  # sample "s/b:000001" favours the true depth
+    ids = np.array(["s/a:000000", "s/b:000001", "s/c:000002"])
+    np.savez(tmp_path / "aux.npz", sample_ids=ids, logits=logits)
+    aux = read_aux_ray_logits(tmp_path / "aux.npz")
+    favour = aux.for_samples(["s/b:000001"])
+    neutral = aux.for_samples(["s/a:000000"])
+    assert favour.shape == (1, 2, NUM_JOINTS, EPIPOLAR_CANDIDATES_K)
+
+    def ray_error_mm(stage: EpipolarStage, aux_logits: torch.Tensor) -> float:
+        _, field_ray, _, _ = stage(
+            rep, coarse, joints_mm, joints_mm, maps, K, T, (W, H), uv0, aux_logits
+        )
+        return float((field_ray - field_gt_mm).norm(dim=-1).mean().detach())
+
+    torch.manual_seed(1)
+    on = EpipolarStage(dim=8, hidden=16, log_half_range=0.5, use_aux_logits=True)
+    torch.manual_seed(1)
+    off = EpipolarStage(dim=8, hidden=16, log_half_range=0.5)
+    base = ray_error_mm(on, neutral)
+    better = ray_error_mm(on, favour)
+    assert better < 0.5 * base
+    assert better < 15.0  # about one depth step (3.3 % of 0.44 m) from the truth
+    assert ray_error_mm(off, favour) == pytest.approx(base)
+    with pytest.raises(KeyError, match="s/x:000009"):
+        aux.for_samples(["s/x:000009"])
 
 
 def expected_validity(cands: np.ndarray, K: np.ndarray, T: np.ndarray) -> np.ndarray:
@@ -222,24 +299,6 @@ def test_every_joint_can_select_any_candidate() -> None:
     prob, endpoint = select_from_support(logits, sup.valid, sup.candidates_cam0_m)
     torch.testing.assert_close(endpoint[0, 0, 0], parent[0, 0, 20], atol=1e-6, rtol=0)
     assert float(prob[0, 0, 0, 904]) > 0.999
-    # through the learned selector, with the auxiliary descriptor logits switched on
-    K, T = intrinsics(), rig(yaw_deg=-5.0)
-    sel = SurfaceSelector(dim=8, hidden=16, use_aux_candidate_logits=True)
-    aux = torch.zeros(1, 2, NUM_JOINTS, 945)
-    aux[0, 1, 0, 3 * 45 + 4] = 1e4  # right hand, joint 0 -> joint 3's candidate
-    aux[0, 1, 20, 4] = 1e4  # joint 20 -> joint 0's candidate
-    res = sel(
-        torch.randn(1, 2, NUM_JOINTS, 8),
-        sup,
-        torch.randn(1, 2, 8, H // 8, W // 8),
-        K,
-        T,
-        (W, H),
-        aux,
-    )
-    assert res.valid[0, 1, 3 * 45 + 4] and res.valid[0, 1, 4]
-    torch.testing.assert_close(res.endpoint_cam0_m[0, 1, 0], parent[0, 1, 3], atol=1e-5, rtol=0)
-    torch.testing.assert_close(res.endpoint_cam0_m[0, 1, 20], parent[0, 1, 0], atol=1e-5, rtol=0)
 
 
 def test_surface_selector_masks_candidates_outside_either_view() -> None:

@@ -126,19 +126,22 @@ def test_full_jssr_gate_is_zero_when_no_candidate_is_valid() -> None:
     assert torch.isfinite(out["field_cam0_mm"]).all()
 
 
-def test_auxiliary_candidate_logits_reorder_the_selection() -> None:
+def test_auxiliary_candidate_logits_reorder_the_ray_depths() -> None:
+    """The D4RT hook sits on the 32 ray depths of the epipolar stage (not the 945 support
+    candidates): it changes the ray's P; the flag off, the input is ignored."""
     model = smoke_model("full_jssr", use_aux_candidate_logits=True).eval()
     batch = synthetic_batch(1, 7, model.input_size_px, seed=5, with_aux=True)
     with torch.no_grad():
-        a = model(batch)["surface_prob"]
+        a = model(batch)["ray_prob"]
         batch["candidate_logits_aux"] = 3.0 * batch["candidate_logits_aux"]
-        b = model(batch)["surface_prob"]
+        b = model(batch)["ray_prob"]
+    assert a.shape[-1] == batch["candidate_logits_aux"].shape[-1]
     assert not torch.allclose(a, b)
     off = smoke_model("full_jssr").eval()  # flag off: the input is ignored
     with torch.no_grad():
-        c = off(batch)["surface_prob"]
+        c = off(batch)["ray_prob"]
         del batch["candidate_logits_aux"]
-        d = off(batch)["surface_prob"]
+        d = off(batch)["ray_prob"]
     assert torch.equal(c, d)
 
 

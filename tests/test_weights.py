@@ -89,12 +89,20 @@ def test_missing_tensors_are_named_and_refused(tmp_path: Path) -> None:
 
 
 def test_meta_checks_that_timm_would_pass_silently(tmp_path: Path) -> None:
-    """Meta's bfloat16 RoPE periods are accepted; periods of another schedule, a non-zero
-    QKV bias for a model without one, and another patch size are refused."""
+    """Meta's bfloat16 RoPE periods are accepted, and so is a non-zero K bias (masked: no
+    model uses it); periods of another schedule, a non-zero Q or V bias for a model without
+    one, and another patch size are refused."""
     sd, net = smoke_vit_state()
     meta = to_meta_dinov3(sd, net)
+    masked_k = torch.zeros_like(meta["blocks.1.attn.qkv.bias"])
+    dim = masked_k.shape[0] // 3
+    masked_k[dim : 2 * dim] = 0.7
+    v_only = torch.zeros_like(masked_k)
+    v_only[2 * dim :] = 0.7
     cases = {
         "bf16": ({"rope_embed.periods": meta["rope_embed.periods"].bfloat16()}, None),
+        "masked_k": ({"blocks.1.attn.qkv.bias": masked_k}, None),
+        "v_bias": ({"blocks.1.attn.qkv.bias": v_only}, "QKV"),
         "base": ({"rope_embed.periods": meta["rope_embed.periods"] * 3.0}, "RoPE periods"),
         "qkvb": (
             {"blocks.1.attn.qkv.bias": torch.ones_like(meta["blocks.1.attn.qkv.bias"])},

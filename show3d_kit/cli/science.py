@@ -1,4 +1,5 @@
-"""CLI commands of the science area: compare (paired ΔADE with a bootstrap CI), features (frozen-encoder cache)."""
+"""CLI commands of the science area: compare (paired ΔADE with a BCa CI and a sign-flip
+p-value), features (frozen-encoder cache), science (the table), diagnose (the JSSR stage)."""
 
 from __future__ import annotations
 
@@ -128,6 +129,65 @@ def science_cmd(
     click.echo(f"wrote {path}")
 
 
+@click.command("diagnose")
+@click.argument("checkpoints", nargs=-1, required=True, type=_PATH)
+@click.option("--manifest", required=True, type=_PATH, help="Samples to diagnose (parquet).")
+@click.option("--store", required=True, type=_PATH, help="Frame store.")
+@click.option("--out", type=_PATH, default=None, help="Folder for diagnostics.md / .json.")
+@click.option(
+    "--selector-only",
+    is_flag=True,
+    help="Freeze the trunk and train only the selection (phi, q, r) on KL(pi || P) alone.",
+)
+@click.option("--samples", type=int, default=64, show_default=True, help="Selector-only: samples.")
+@click.option("--steps", type=int, default=400, show_default=True, help="Selector-only: steps.")
+@click.option("--lr", type=float, default=3e-3, show_default=True, help="Selector-only: Adam lr.")
+@click.option(
+    "--sigma-mm",
+    type=float,
+    default=None,
+    help="Selector-only: width of the target pi [default: the checkpoint's surface_sigma_mm].",
+)
+@click.option("--json", "json_out", type=_PATH, default=None, help="Selector-only: result JSON.")
+def diagnose_cmd(
+    checkpoints: tuple[Path, ...],
+    manifest: Path,
+    store: Path,
+    out: Path | None,
+    selector_only: bool,
+    samples: int,
+    steps: int,
+    lr: float,
+    sigma_mm: float | None,
+    json_out: Path | None,
+) -> None:
+    """The JSSR-stage diagnostics of full_jssr CHECKPOINTS on --manifest (into --out), or,
+    with --selector-only, the selection trained alone on its target (one checkpoint)."""
+    from show3d_kit.atomic import write_text_atomic
+    from show3d_kit.errors import KitError
+
+    if not selector_only:
+        from show3d_kit.science.diagnostics import write_diagnostics
+
+        if out is None:
+            raise KitError("diagnose: pass --out (or --selector-only)")
+        path = write_diagnostics(list(checkpoints), manifest, store, out, title=checkpoints[0].name)
+        click.echo(path.read_text(), nl=False)
+        click.echo(f"wrote {path}")
+        return
+    from show3d_kit.science.selector import format_selector_only, selector_only_check
+
+    if len(checkpoints) != 1:
+        raise KitError("diagnose --selector-only: pass one checkpoint")
+    result = selector_only_check(
+        checkpoints[0], manifest, store, samples=samples, steps=steps, lr=lr, sigma_mm=sigma_mm
+    )
+    click.echo(format_selector_only(result), nl=False)
+    if json_out is not None:
+        write_text_atomic(json_out, json.dumps(result, indent=2) + "\n")
+        click.echo(f"wrote {json_out}")
+
+
 @click.command("subsample")
 @click.argument("manifest", type=_PATH)
 @click.option(
@@ -142,4 +202,10 @@ def subsample_cmd(manifest: Path, every: int, out: Path) -> None:
     click.echo(f"wrote {out}: {kept} of {total} rows (frame index a multiple of {every})")
 
 
-COMMANDS: list[click.Command] = [compare_cmd, features_cmd, science_cmd, subsample_cmd]
+COMMANDS: list[click.Command] = [
+    compare_cmd,
+    features_cmd,
+    science_cmd,
+    diagnose_cmd,
+    subsample_cmd,
+]

@@ -126,9 +126,9 @@ def synthetic_batch(
         "has_joints": has_joints,
     }
     if with_aux:
-        from show3d_kit.constants import SUPPORT_CANDIDATES
+        from show3d_kit.constants import EPIPOLAR_CANDIDATES_K
 
         batch["candidate_logits_aux"] = torch.randn(
-            B, 2, NUM_JOINTS, SUPPORT_CANDIDATES, generator=g
+            B, 2, NUM_JOINTS, EPIPOLAR_CANDIDATES_K, generator=g
         )
     return batch

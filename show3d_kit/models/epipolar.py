@@ -1,16 +1,22 @@
 """Calibrated epipolar search along the camera-0 endpoint ray (``eq:epipolar``),
 and the direct-epipolar parent field.
 
-The ray goes through the coarse endpoint's camera-0 pixel (the fused two-view
-endpoint projected into camera 0). ``K = 32`` candidate depths are log-spaced
-around the coarse endpoint's camera-0 depth ``z0``: ``c_jk = backproject(K0, uv0_j, z0_j m_k)``
+The ray goes through the predicted camera-0 2D endpoint (the paper: the view-0
+soft 2D endpoint of the two-view stage; ``epipolar_ray = "view0_endpoint"``, the
+default) or, with ``epipolar_ray = "coarse_endpoint"``, through the fused two-view
+endpoint projected into camera 0 (the kit's rule before issue 18). Either way ``K = 32``
+candidate depths are log-spaced around the coarse endpoint's camera-0 depth ``z0``:
+``c_jk = backproject(K0, uv0_j, z0_j m_k)``
 with ``m_k = exp(linspace(-r, r, K))``, ``r = epipolar_log_depth_half_range``
 (design choice; 0.5 covers x0.61 to x1.65 with a constant 3.3 % step). Features
 of both views are sampled at each candidate's projection and scored by
 
     s_jk = 1/(2 sqrt(d)) sum_v <q_j, x^v_jk> + cos(x^L_jk, x^R_jk),
 
-masked (non-finite, behind a camera, outside an image) before the softmax;
+plus, with ``use_aux_candidate_logits``, ``s_aux * aux_jk`` (the paper's D4RT descriptor
+logit, which "only reorders these fixed candidates": ``aux (B, H, J, 32)``, one per ray
+depth, learned scale ``s_aux`` initialised to 1), masked (non-finite, behind a camera,
+outside an image) before the softmax;
 ``ê_ray_j = sum_k P_jk c_jk``. The candidate geometry is built from detached
 inputs: gradients reach the ray estimate through ``P`` (the features and
 queries), not through the positions the features are read at.
@@ -78,10 +84,12 @@ def epipolar_search(
     T_cam0_from_cam_m: torch.Tensor,
     image_size_px: tuple[int, int],
     multipliers: torch.Tensor,
+    aux_logits: torch.Tensor | None = None,
 ) -> RayResult:
     """``eq:epipolar`` for every joint at once (no loop over joints or candidates).
 
-    ``q (B, H, J, d)`` joint queries; ``current_maps (B, V=2, d, h, w)``."""
+    ``q (B, H, J, d)`` joint queries; ``current_maps (B, V=2, d, h, w)``; ``aux_logits
+    (B, H, J, K)``, already scaled, added to the scores (None: none)."""
     B, H, J, d = q.shape
     cands = ray_candidates(uv0_px, depth0_m, K_px[:, 0], multipliers)  # (B, H, J, K, 3)
     Kc = cands.shape[3]
@@ -92,6 +100,8 @@ def epipolar_search(
     feats = feats.reshape(B, V, H, J, Kc, d).permute(0, 2, 3, 1, 4, 5)  # (B, H, J, V, K, d)
     valid = valid_v.all(dim=1).reshape(B, H, J, Kc)
     scores = epipolar_scores(q, feats)
+    if aux_logits is not None:
+        scores = scores + aux_logits
     prob = masked_softmax(scores, valid)
     safe = torch.where(valid[..., None], cands, torch.zeros_like(cands))
     endpoint = (prob[..., None] * safe).sum(dim=-2)
@@ -102,10 +112,16 @@ class EpipolarStage(nn.Module):
     """Joint queries, the search, and the convex direct-epipolar parent."""
 
     def __init__(
-        self, dim: int, hidden: int, log_half_range: float, k: int = EPIPOLAR_CANDIDATES_K
+        self,
+        dim: int,
+        hidden: int,
+        log_half_range: float,
+        k: int = EPIPOLAR_CANDIDATES_K,
+        use_aux_logits: bool = False,
     ):
         super().__init__()
         self.query = nn.Linear(dim, dim)
+        self.aux_scale = nn.Parameter(torch.ones(())) if use_aux_logits else None
         self.parent_weight = mlp(dim, hidden, 1)
         self.register_buffer("multipliers", depth_multipliers(k, log_half_range), persistent=False)
 
@@ -119,10 +135,21 @@ class EpipolarStage(nn.Module):
         K_px: torch.Tensor,
         T_cam0_from_cam_m: torch.Tensor,
         image_size_px: tuple[int, int],
+        ray_uv0_px: torch.Tensor | None = None,
+        aux_logits: torch.Tensor | None = None,
     ) -> tuple[RayResult, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Returns the search, ``f̂ray`` (mm), the parent weight ``w`` and ``f̂par`` (mm)."""
+        """Returns the search, ``f̂ray`` (mm), the parent weight ``w`` and ``f̂par`` (mm).
+
+        ``ray_uv0_px (B, H, J, 2)``: the camera-0 pixel the ray goes through (detached
+        here); None: the coarse endpoint's projection. ``aux_logits (B, H, J, K)``: the
+        per-depth auxiliary logits (ignored unless the stage was built to use them)."""
         coarse = coarse_cam0_m.detach()
         uv0, z0 = project(K_px[:, 0, None, None], coarse)
+        if ray_uv0_px is not None:
+            uv0 = ray_uv0_px.detach()
+        aux = None
+        if self.aux_scale is not None and aux_logits is not None:
+            aux = self.aux_scale * aux_logits
         ray = epipolar_search(
             self.query(rep),
             uv0,
@@ -132,6 +159,7 @@ class EpipolarStage(nn.Module):
             T_cam0_from_cam_m,
             image_size_px,
             self.multipliers,
+            aux,
         )
         field_ray = MM_PER_M * ray.endpoint_cam0_m - joints_cam0_mm
         w = torch.sigmoid(self.parent_weight(rep)[..., 0])

@@ -107,19 +107,25 @@ def surface_loss(
     field_surf_mm: torch.Tensor,
     gamma: torch.Tensor,
     has_target: torch.Tensor,
+    sigma_mm: float = SOFT_TARGET_SIGMA_MM,
+    kl_weight: float = SURF_LOSS_KL_WEIGHT,
 ) -> dict[str, torch.Tensor]:
     """``eq:surface-loss``: ``0.02 KL(π||P) + 0.05 ADE(f̂surf, f^gt)/100 + 0.05 SmoothL1(γ, α)``.
 
-    Averaged over hands with a target and at least one valid candidate. Returns
-    the weighted total ``surf`` and its raw parts."""
+    ``sigma_mm`` (π's width) and ``kl_weight`` default to the paper's 35 mm and 0.02
+    (model config ``surface_sigma_mm``, ``surface_kl_weight``). Averaged over hands with a
+    target and at least one valid candidate. Returns the weighted total ``surf`` and its
+    raw parts."""
     mask = has_target & candidate_valid.any(-1)
-    pi = soft_target(candidates_cam0_m, joints_pred_cam0_mm, field_gt_cam0_mm, candidate_valid)
+    pi = soft_target(
+        candidates_cam0_m, joints_pred_cam0_mm, field_gt_cam0_mm, candidate_valid, sigma_mm
+    )
     kl = _masked_mean(kl_to_selection(pi, logits, candidate_valid).mean(-1), mask)
     ade = masked_mean_l2(field_surf_mm, field_gt_cam0_mm, mask)
     alpha = gate_target(field_gt_cam0_mm, field_par_mm, field_surf_mm)
     gate = _masked_mean(F.smooth_l1_loss(gamma, alpha, reduction="none").mean(-1), mask)
     total = (
-        SURF_LOSS_KL_WEIGHT * kl
+        kl_weight * kl
         + SURF_LOSS_ADE_WEIGHT * ade / SURF_LOSS_ADE_SCALE_MM
         + SURF_LOSS_GATE_WEIGHT * gate
     )

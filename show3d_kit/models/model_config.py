@@ -14,7 +14,18 @@ from pathlib import Path
 from typing import Any
 
 from show3d_kit.config import in_range, load_config
-from show3d_kit.constants import OFFICIAL_BASELINE_DROPOUT, OFFICIAL_BASELINE_MLP
+from show3d_kit.constants import (
+    OFFICIAL_BASELINE_DROPOUT,
+    OFFICIAL_BASELINE_MLP,
+    SELECTOR_WARMUP_STEPS,
+    SOFT_TARGET_SIGMA_MM,
+    SURF_LOSS_KL_WEIGHT,
+)
+
+#: Where the epipolar ray goes through (``epipolar_ray``): "view0_endpoint" (the paper: the
+#: predicted camera-0 2D endpoint) or "coarse_endpoint" (the fused two-view endpoint projected
+#: into camera 0; the kit's rule before issue 18).
+EPIPOLAR_RAYS: tuple[str, ...] = ("view0_endpoint", "coarse_endpoint")
 
 #: Strides a CNN encoder's feature map may be taken at (``feature_stride``).
 FEATURE_STRIDES: tuple[int, ...] = (4, 8, 16, 32)
@@ -70,8 +81,18 @@ class ModelConfig:
     depth_prior_m: float = field(default=0.4, metadata=in_range(gt=0.0))
     #: Epipolar candidates: depths z0 * exp(linspace(-r, r, 32)).
     epipolar_log_depth_half_range: float = field(default=0.5, metadata=in_range(gt=0.0))
-    #: Add batch["candidate_logits_aux"] (D4RT-style descriptor logits) to the surface logits.
+    #: The pixel the camera-0 ray goes through (EPIPOLAR_RAYS; docs/models.md "Epipolar search").
+    epipolar_ray: str = "view0_endpoint"
+    #: Add batch["candidate_logits_aux"] (D4RT-style descriptor logits, one per ray depth:
+    #: (B, 2, 21, 32)) to the epipolar scores, with a learned scale.
     use_aux_candidate_logits: bool = False
+    #: Width σ of the selection's soft target π (eq:soft-target), mm; the paper's 35.
+    surface_sigma_mm: float = field(default=SOFT_TARGET_SIGMA_MM, metadata=in_range(gt=0.0))
+    #: Weight of KL(π || P) in L_surf (eq:surface-loss); the paper's 0.02.
+    surface_kl_weight: float = field(default=SURF_LOSS_KL_WEIGHT, metadata=in_range(ge=0.0))
+    #: Optimizer steps at the start during which only the weighted L_surf trains (the main
+    #: terms are reported, not trained); the paper's 0 (full_jssr only).
+    selector_warmup_steps: int = field(default=SELECTOR_WARMUP_STEPS, metadata=in_range(ge=0))
     #: The official baseline's MLP and dropout (FORMAT.md "Reference numbers").
     official_mlp: tuple[int, ...] = OFFICIAL_BASELINE_MLP
     official_dropout: float = field(
@@ -101,6 +122,10 @@ class ModelConfig:
             )
         if not self.main_loss_scale_mm > 0:  # also refuses NaN
             raise ValueError(f"main_loss_scale_mm must be positive, got {self.main_loss_scale_mm}")
+        if self.epipolar_ray not in EPIPOLAR_RAYS:
+            raise ValueError(
+                f"epipolar_ray must be one of {', '.join(EPIPOLAR_RAYS)}, got {self.epipolar_ray!r}"
+            )
         if self.encoder not in ("finetune", "frozen"):
             raise ValueError(f"encoder must be 'finetune' or 'frozen', got {self.encoder!r}")
         if self.embed_dim % 4 or self.embed_dim % self.decoder_heads:

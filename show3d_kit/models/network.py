@@ -65,6 +65,9 @@ class StereoJointNet(nn.Module):
         self.variant = variant
         self.config = config
         self.window, use_twoview, use_geometry = VARIANT_STAGES[variant]
+        #: The optimizer step being trained (set by the training loop); the selector
+        #: warm-up (``selector_warmup_steps``) compares it with the config.
+        self.training_step = 0
         self.input_size_px = tuple(config.input_size_px)
         D, hidden = config.embed_dim, config.mlp_hidden
         self.backbone, self.weights_report = make_encoder(config)
@@ -89,11 +92,12 @@ class StereoJointNet(nn.Module):
         self.coarse_weight = mlp(D, hidden, 1) if use_twoview and not use_geometry else None
         if use_geometry:
             self.epipolar: EpipolarStage | None = EpipolarStage(
-                D, hidden, config.epipolar_log_depth_half_range
+                D,
+                hidden,
+                config.epipolar_log_depth_half_range,
+                use_aux_logits=config.use_aux_candidate_logits,
             )
-            self.surface: SurfaceSelector | None = SurfaceSelector(
-                D, hidden, config.use_aux_candidate_logits
-            )
+            self.surface: SurfaceSelector | None = SurfaceSelector(D, hidden)
             self.gate: ResidualGate | None = ResidualGate(D, hidden)
         else:
             self.epipolar = self.surface = self.gate = None
@@ -168,8 +172,19 @@ class StereoJointNet(nn.Module):
             return out
 
         assert self.surface is not None and self.gate is not None
+        aux = batch.get("candidate_logits_aux")
+        view0 = self.config.epipolar_ray == "view0_endpoint"
         ray, field_ray, w, field_par = self.epipolar(
-            rep, tv.endpoint_cam0_m, joints, field_dir, current, K_px, T_cam0, image_size
+            rep,
+            tv.endpoint_cam0_m,
+            joints,
+            field_dir,
+            current,
+            K_px,
+            T_cam0,
+            image_size,
+            ray_uv0_px=tv.uv_px[..., 0, :] if view0 else None,
+            aux_logits=None if aux is None else aux.float(),
         )
         out["ray_prob"] = ray.prob
         out["ray_valid"] = ray.valid
@@ -178,10 +193,7 @@ class StereoJointNet(nn.Module):
         out["field_par_cam0_mm"] = field_par
         parent_m = (joints + field_par) / MM_PER_M
         support = build_support(parent_m)
-        aux = batch.get("candidate_logits_aux")
-        surf = self.surface(
-            rep, support, current, K_px, T_cam0, image_size, None if aux is None else aux.float()
-        )
+        surf = self.surface(rep, support, current, K_px, T_cam0, image_size)
         field_surf = MM_PER_M * surf.endpoint_cam0_m - joints
         gamma = self.gate(rep, surf.pooled, surf.entropy, surf.expected_score, surf.any_valid)
         out["support_cam0_m"] = support.candidates_cam0_m
@@ -241,13 +253,18 @@ class StereoJointNet(nn.Module):
                 field_surf_mm=outputs["field_surf_cam0_mm"],
                 gamma=outputs["gamma"],
                 has_target=has_t,
+                sigma_mm=cfg.surface_sigma_mm,
+                kl_weight=cfg.surface_kl_weight,
             )
             parts.update(surf)
             total = total + cfg.aux_field_loss_weight * (
                 parts["field_par_mm"] + parts["field_coarse_mm"]
             )
             parts["main"] = total / cfg.main_loss_scale_mm
-            total = parts["main"] + cfg.surface_loss_weight * surf["surf"]
+            if self.training_step < cfg.selector_warmup_steps:  # only L_surf trains
+                total = cfg.surface_loss_weight * surf["surf"]
+            else:
+                total = parts["main"] + cfg.surface_loss_weight * surf["surf"]
         else:
             parts["main"] = total = total / cfg.main_loss_scale_mm
         parts["total"] = total

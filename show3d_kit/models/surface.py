@@ -9,11 +9,9 @@ from the two current-frame maps at its projections, and
     a_jk = <q_j, z_k> / sqrt(48) + r(z_k)  [+ s_aux * aux_jk]
     P_jk = masked softmax_k a_jk,    ê_surf_j = sum_k P_jk c_k.
 
-``z_k`` in ``g_k`` is the candidate's camera-0 depth. The optional auxiliary
-logit (the paper's D4RT descriptor, which "only reorders these fixed
-candidates") is ``batch["candidate_logits_aux"] (B, 2, 21, 945)``, added with a
-learned scale ``s_aux`` (initialised to 1) when ``use_aux_candidate_logits`` is on;
-otherwise it is ignored.
+``z_k`` in ``g_k`` is the candidate's camera-0 depth. The paper's D4RT auxiliary
+logit is not added here: it "only reorders" the epipolar stage's 32 ray depths
+(:mod:`show3d_kit.models.epipolar`).
 """
 
 from __future__ import annotations
@@ -62,12 +60,11 @@ def select_from_support(
 
 
 class SurfaceSelector(nn.Module):
-    def __init__(self, dim: int, hidden: int, use_aux_candidate_logits: bool = False):
+    def __init__(self, dim: int, hidden: int):
         super().__init__()
         self.phi = mlp(3 * dim + 5, hidden, PAIR_FEATURE_DIM)
         self.query = nn.Linear(dim, PAIR_FEATURE_DIM)
         self.quality = nn.Linear(PAIR_FEATURE_DIM, 1)
-        self.aux_scale = nn.Parameter(torch.ones(())) if use_aux_candidate_logits else None
 
     def forward(
         self,
@@ -77,7 +74,6 @@ class SurfaceSelector(nn.Module):
         K_px: torch.Tensor,
         T_cam0_from_cam_m: torch.Tensor,
         image_size_px: tuple[int, int],
-        aux_logits: torch.Tensor | None = None,
     ) -> SurfaceResult:
         cands = support.candidates_cam0_m  # (B, H, N, 3)
         B, H, N, _ = cands.shape
@@ -107,8 +103,6 @@ class SurfaceSelector(nn.Module):
             q @ z.transpose(-1, -2) / math.sqrt(PAIR_FEATURE_DIM)
             + self.quality(z)[..., 0][:, :, None, :]
         )
-        if self.aux_scale is not None and aux_logits is not None:
-            logits = logits + self.aux_scale * aux_logits
         prob, endpoint = select_from_support(logits, valid, cands)
         pooled = prob @ z
         logp = torch.log(prob.clamp(min=1e-30))

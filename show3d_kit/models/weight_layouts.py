@@ -121,9 +121,9 @@ def convert_meta_dinov3(sd: dict[str, torch.Tensor], net: nn.Module) -> Conversi
     nonzero = []
     for k, v in sd.items():
         if k.endswith("attn.qkv.bias") and not has_q_bias:
-            if torch.count_nonzero(v):
+            if torch.count_nonzero(_used_qkv_bias(v, sd.get(k + "_mask"))):
                 nonzero.append(k)
-            out.dropped[k] = "all-zero QKV bias (the model has none)"
+            out.dropped[k] = "QKV bias zero in its used Q and V parts (the model has none)"
     if nonzero:
         out.problems.append(
             f"{len(nonzero)} non-zero QKV biases ({nonzero[0]} ...) but the model has none "
@@ -140,6 +140,17 @@ def convert_meta_dinov3(sd: dict[str, torch.Tensor], net: nn.Module) -> Conversi
     if probe:
         out.state.pop("reg_token", None)
     return out
+
+
+def _used_qkv_bias(bias: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """The parts of a Meta ``qkv.bias (3D,)`` a model would use: Q and V (timm's Eva has no
+    K bias, and Meta masks it), times ``bias_mask`` where the file has one."""
+    dim = bias.shape[-1] // 3
+    used = bias.clone()
+    used[..., dim : 2 * dim] = 0
+    if mask is not None and mask.shape == bias.shape:
+        used = used * mask.to(used.dtype)
+    return used
 
 
 def to_meta_dinov3(sd: dict[str, torch.Tensor], net: nn.Module) -> dict[str, torch.Tensor]:

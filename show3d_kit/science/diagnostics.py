@@ -11,7 +11,8 @@ Over the hands with a target, for each checkpoint (seed) and their mean:
   ``f̂par`` where none is valid):
   if the oracle is no better than ``f̂par``, the support cannot hold the answer; if it is and
   ``f̂surf`` is not, the selection fails; if ``f̂surf`` is better and ``f̂final`` is not, the gate does;
-- the selection's own training target ``π`` (``eq:soft-target``, σ = 35 mm, around the true
+- the selection's own training target ``π`` (``eq:soft-target``, σ = the checkpoint's
+  ``surface_sigma_mm``, the paper's 35 mm by default, around the true
   endpoint from the predicted joints): its entropy, and the ADE of the field it would select
   (``target_surf``: ``P = π``). If ``π`` itself is broad and ``target_surf`` is far from the
   oracle, a perfectly learnt ``P`` could not reach the oracle either.
@@ -27,7 +28,7 @@ import numpy as np
 import torch
 
 from show3d_kit.atomic import write_text_atomic
-from show3d_kit.constants import JOINT_NAMES, MM_PER_M
+from show3d_kit.constants import JOINT_NAMES, MM_PER_M, SOFT_TARGET_SIGMA_MM
 from show3d_kit.models.losses import soft_target
 
 #: Field outputs of the full model and their names in the report.
@@ -49,7 +50,8 @@ def _entropy(prob: torch.Tensor) -> torch.Tensor:
 class _Sums:
     """Running sums over the target hands of one checkpoint."""
 
-    def __init__(self) -> None:
+    def __init__(self, sigma_mm: float = SOFT_TARGET_SIGMA_MM) -> None:
+        self.sigma_mm = sigma_mm
         self.err = {k: np.zeros(len(JOINT_NAMES)) for k in [*FIELDS, "target_surf", "oracle_surf"]}
         self.hands = 0
         self.gamma_hist = np.zeros(len(GAMMA_BINS) - 1)
@@ -79,7 +81,7 @@ class _Sums:
         oracle = torch.where(torch.isfinite(oracle), oracle, par)
         self.err["oracle_surf"] += oracle[m].sum(0).double().numpy()
         # the selection's target π and the field P = π would give (f̂par where no candidate is valid)
-        pi = soft_target(cands, joints, f_gt, out["support_valid"])  # (B, 2, 21, 945)
+        pi = soft_target(cands, joints, f_gt, out["support_valid"], self.sigma_mm)  # (B,2,21,945)
         f_target = MM_PER_M * (pi @ cands) - joints
         any_valid = out["support_valid"].any(-1)[:, :, None, None]
         f_target = torch.where(any_valid, f_target, out["field_par_cam0_mm"].float())
@@ -149,10 +151,10 @@ def diagnose_checkpoint(
     if payload["variant"] != "full_jssr":
         raise KitError("diagnostics need a full_jssr checkpoint", path=checkpoint)
     ds = dataset_for(model, load_manifest(eval_manifest), store, targets_only=True)
-    sums = _Sums()
+    sums = _Sums(float(model.config.surface_sigma_mm))  # type: ignore[union-attr]
     for batch in make_loader(ds, batch_size=batch_size, workers=0, seed=0, pin_memory=False):
         sums.update(batch, model(batch))
-    return {"checkpoint": str(checkpoint), **sums.result()}
+    return {"checkpoint": str(checkpoint), "sigma_mm": sums.sigma_mm, **sums.result()}
 
 
 def _mean_of(results: list[dict[str, Any]]) -> dict[str, Any]:

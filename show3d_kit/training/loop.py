@@ -287,6 +287,7 @@ def _step(run: Run, batches: Iterator[dict[str, Any]], step: int) -> dict[str, t
     flips = flips[world.rank * per_rank : (world.rank + 1) * per_rank]
     use_bf16 = config.bf16 and device.type == "cuda"
     run.optimizer.zero_grad(set_to_none=True)
+    run.model.training_step = step  # the full model's selector warm-up reads it
     totals: dict[str, torch.Tensor] = {}
     for m in range(run.accumulation):
         batch = _to_device(next(batches), device)

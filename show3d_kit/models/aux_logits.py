@@ -1,0 +1,70 @@
+"""Precomputed auxiliary logits of the 32 epipolar ray depths (the paper's D4RT hook).
+
+The paper adds "a reliability-weighted D4RT descriptor" logit to the epipolar scores,
+one per ray depth ("only reorders these fixed candidates"). The kit computes no D4RT
+descriptor; it reads such logits from a side file keyed by sample id, made by any tool:
+an ``.npz`` with
+
+- ``sample_ids (N,)``: official sample ids (``<subject>/<scene>:<frame, 6 digits>``), unique;
+- ``logits (N, 2, 21, 32)``: float, per hand (left, right), joint and ray depth
+  (in the order of ``models/epipolar.py``: depth multipliers ``exp(linspace(-r, r, 32))``).
+
+With ``use_aux_candidate_logits`` on, the model reads ``batch["candidate_logits_aux"]
+(B, 2, 21, 32)``; :meth:`AuxRayLogits.for_samples` builds it from the batch's ids.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from show3d_kit.constants import EPIPOLAR_CANDIDATES_K, NUM_JOINTS
+from show3d_kit.errors import KitError
+
+#: Shape of one sample's logits.
+AUX_RAY_LOGITS_SHAPE: tuple[int, int, int] = (2, NUM_JOINTS, EPIPOLAR_CANDIDATES_K)
+
+
+@dataclass(frozen=True)
+class AuxRayLogits:
+    sample_ids: np.ndarray  # (N,) str
+    logits: np.ndarray  # (N, 2, 21, 32) float32
+    path: Path
+
+    def for_samples(self, sample_ids: Sequence[str]) -> torch.Tensor:
+        """``(B, 2, 21, 32)`` float32 logits of ``sample_ids``; KeyError naming a missing id."""
+        index = {sid: i for i, sid in enumerate(self.sample_ids.tolist())}
+        rows = []
+        for sid in sample_ids:
+            if sid not in index:
+                raise KeyError(f"{self.path}: no auxiliary ray logits for sample {sid}")
+            rows.append(index[sid])
+        return torch.from_numpy(self.logits[np.asarray(rows, dtype=np.int64)])
+
+
+def read_aux_ray_logits(path: str | Path) -> AuxRayLogits:
+    """Read and check a side file (module docstring); KitError on bad input."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            ids = np.asarray(z["sample_ids"]).astype(str)
+            logits = np.asarray(z["logits"], dtype=np.float32)
+    except (OSError, ValueError, KeyError) as err:
+        raise KitError(
+            f"not an auxiliary ray-logit file (npz with sample_ids and logits): {err}", path=path
+        ) from None
+    if ids.ndim != 1 or logits.shape != (len(ids), *AUX_RAY_LOGITS_SHAPE):
+        raise KitError(
+            f"auxiliary ray logits must be (N, {', '.join(map(str, AUX_RAY_LOGITS_SHAPE))}) for "
+            f"N = {len(ids)} sample ids, got {logits.shape}",
+            path=path,
+        )
+    if len(np.unique(ids)) != len(ids):
+        raise KitError("auxiliary ray logits: sample ids repeat", path=path)
+    if not np.isfinite(logits).all():
+        raise KitError("auxiliary ray logits hold non-finite values", path=path)
+    return AuxRayLogits(ids, logits, path)
