@@ -38,6 +38,13 @@ def _config(tmp: Path, model: Path, train: Path) -> Path:
             f'[[rows]]\nkey = "{key}"\nname = "{key} (tiny ViT, frozen)"\nvariant = "{variant}"\n'
             f'model_config = "{model}"\ntrain_config = "{train}"\nfrozen = true\n\n'
         )
+    # issue 18: a sharper selection target, one seed, compared with the paper's σ and Direct
+    rows += (
+        f'[[rows]]\nkey = "jssr_s10"\nname = "jssr σ 10"\nvariant = "full_jssr"\n'
+        f'model_config = "{model}"\ntrain_config = "{train}"\nfrozen = true\n'
+        "model_overrides = { surface_sigma_mm = 10.0 }\nseeds = [0]\n"
+        'compare_with = ["jssr", "direct"]\n\n'
+    )
     path = tmp / "science.toml"
     path.write_text(f'seeds = [0, 1]\nn_boot = 300\ndiagnose = "jssr"\n\n{rows}')
     return path
@@ -61,11 +68,24 @@ def test_science_end_to_end(tmp_path: Path) -> None:
     assert refs["zeros"]["mean_ade_mm"] > 0 and refs["train-mean"]["mean_ade_mm"] > 0
     with open(out / "ablation.csv") as f:
         table = list(csv.DictReader(f))
-    assert [r["key"] for r in table] == ["direct", "jssr"]
+    assert [r["key"] for r in table] == ["direct", "jssr", "jssr_s10"]
     assert table[0]["step_delta_mean_ade_mm"] == "" and table[1]["step_delta_mean_ade_mm"] != ""
+    assert [r["seeds"] for r in table] == ["2", "2", "1"]
     step = json.loads((out / "steps" / "jssr.json").read_text())
     lo, hi = step["ci95_mean_ade_mm"]
     assert lo <= step["delta_mean_ade_mm"] <= hi
+    assert step["ci_method"] == "BCa" and 0.0 < step["p_value"] <= 1.0
+    # the σ = 10 mm row: trained with it (run.json), compared with the paper's σ and with Direct
+    run = json.loads((out / "runs" / "jssr_s10" / "seed0" / "run.json").read_text())
+    assert run["model_config"]["surface_sigma_mm"] == 10.0
+    assert not (out / "runs" / "jssr_s10" / "seed1").exists()
+    paper = json.loads((out / "runs" / "jssr" / "seed0" / "run.json").read_text())
+    assert paper["model_config"]["surface_sigma_mm"] == 35.0
+    vs_paper = json.loads((out / "steps" / "jssr_s10_vs_jssr.json").read_text())
+    vs_direct = json.loads((out / "steps" / "jssr_s10_vs_direct.json").read_text())
+    assert (vs_paper["a"], vs_paper["b"], vs_direct["a"]) == ("jssr", "jssr_s10", "direct")
+    assert json.loads((out / "steps" / "jssr_s10.json").read_text()) == vs_paper
+    assert "jssr σ 10 vs direct (tiny ViT, frozen): ΔADE" in text and "| p |" in text
     # the step compares the seed means, and the seed mean is the mean of the seeds' fields
     seeds = [read_predictions(out / "predictions" / f"jssr_seed{s}.npz") for s in (0, 1)]
     mean = read_predictions(out / "predictions" / "jssr_mean.npz")
@@ -85,6 +105,24 @@ def test_science_end_to_end(tmp_path: Path) -> None:
     res = json.loads((out / "resolvability.json").read_text())
     assert res["science"]["feature_stride_px"] == 8
     assert res["science"]["support_view0"]["distinct_cells"]["median"] >= 1
+    # the selector-only check through the CLI, on a training checkpoint
+    from click.testing import CliRunner
+
+    from show3d_kit.cli.main import cli
+
+    ckpt = out / "runs" / "jssr" / "seed0" / "checkpoint.pt"
+    sel_json = tmp_path / "selector.json"
+    args = ["diagnose", str(ckpt), "--manifest", str(manifest), "--store", str(store)]
+    r = CliRunner().invoke(
+        cli, [*args, "--selector-only", "--samples", "4", "--steps", "6", "--json", str(sel_json)]
+    )
+    assert r.exit_code == 0, r.output
+    assert "| selector only |" in r.output
+    sel = json.loads(sel_json.read_text())
+    assert sel["sigma_mm"] == 35.0 and sel["samples"] == 4 and sel["gradient_reached_selection"]
+    assert sel["after"]["kl_pi_p"] < sel["before"]["kl_pi_p"]
+    r = CliRunner().invoke(cli, [*args, "--selector-only", "--steps", "-1"])
+    assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1, r.output
     # resuming does not train again
     before = (out / "runs" / "jssr" / "seed0" / "checkpoint.pt").stat().st_mtime
     run_science(config, manifest, manifest, store, out, features=features)

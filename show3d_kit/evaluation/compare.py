@@ -9,14 +9,19 @@ manifest knows it), and the per-joint errors come from
 :func:`show3d_kit.evaluation.metrics.field_sums`: the ADE of a resample is the
 official formula (error sum / joint count) on its groups' sums.
 
-The 95 % interval is the percentile interval of ``n_boot`` resamples of the
-groups (recordings, clips or subjects) with replacement; a resample is a row of
-a multinomial count matrix, so the whole bootstrap is two matrix products per
-field. ``p_b_better`` is the share of resamples whose mean ΔADE is below 0.
+The 95 % interval is the BCa interval (``scipy.stats.bootstrap``, ``n_boot``
+resamples, paired over the groups: recordings, clips or subjects): each resample's ADE is
+the pooled formula on its groups' (error sum, joint count). BCa corrects the percentile
+interval's bias and skew, which matter with few groups (10 held-out clips); where every
+resample gives the same value (``compare A A``) the interval is ``[Δ, Δ]``.
+``p_value`` is the two-sided sign-flip permutation test over groups
+(:func:`sign_flip_p_value`): exact (all ``2^G`` flips) up to ``EXACT_FLIPS_MAX_GROUPS`` = 16
+groups, else ``SAMPLED_FLIPS`` = 20,000 random flips seeded by ``seed``.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,6 +40,12 @@ from show3d_kit.submission.predfile import Predictions
 GROUPINGS: tuple[str, ...] = ("recording", "clip", "subject")
 DEFAULT_N_BOOT = 2000
 CI_LEVEL = 0.95
+#: Interval methods of :func:`bootstrap`: BCa (the default) and the plain percentile interval.
+CI_METHODS: tuple[str, ...] = ("BCa", "percentile")
+#: Up to this many groups the sign-flip test enumerates all 2^G flips (65,536 at 16).
+EXACT_FLIPS_MAX_GROUPS = 16
+#: Beyond it, this many random flips (seeded by ``--seed``).
+SAMPLED_FLIPS = 20_000
 
 
 @dataclass(frozen=True)
@@ -140,7 +151,8 @@ def _nanmean_rows(values: list[np.ndarray]) -> np.ndarray:
 
 
 def bootstrap_counts(num_groups: int, n_boot: int, seed: int) -> np.ndarray:
-    """``(n_boot, G)`` multinomial counts: how often each group is drawn in each resample."""
+    """``(n_boot, G)`` multinomial counts: how often each group is drawn in each resample
+    (the percentile method's resamples; ``method="percentile"``)."""
     rng = np.random.default_rng(seed)
     return rng.multinomial(num_groups, np.full(num_groups, 1.0 / num_groups), size=n_boot).astype(
         np.float64
@@ -156,29 +168,132 @@ def _interval(draws: np.ndarray) -> list[float] | None:
     return [float(lo), float(hi)]
 
 
-def bootstrap(sums: PairedSums, n_boot: int, seed: int) -> dict[str, Any]:
-    """Point estimates, intervals and ``p_b_better`` of ΔADE from the group sums."""
+def _used_groups(sums: PairedSums, hands: tuple[str, ...]) -> np.ndarray:
+    """``(G,)`` bool: groups with at least one common joint of ``hands``."""
+    used = np.zeros(len(sums.groups), dtype=bool)
+    for hand in hands:
+        used |= sums.num_joints[hand] > 0
+    return used
+
+
+def _delta_of_groups(sums: PairedSums, hands: tuple[str, ...], idx: np.ndarray) -> np.ndarray:
+    """Mean over ``hands`` of ΔADE on the groups ``idx (..., n)`` (indices, repeats allowed)."""
+    per_hand = []
+    for hand in hands:
+        joints = sums.num_joints[hand][idx].sum(-1)
+        per_hand.append(
+            _ade(sums.error_sum_b_mm[hand][idx].sum(-1), joints)
+            - _ade(sums.error_sum_a_mm[hand][idx].sum(-1), joints)
+        )
+    return _nanmean_rows(per_hand)
+
+
+def bca_interval(sums: PairedSums, hands: tuple[str, ...], n_boot: int, seed: int) -> list[float]:
+    """The BCa interval (``scipy.stats.bootstrap``, paired over groups) of the mean over ``hands``
+    of ΔADE, each resample's ADE the pooled formula on its groups' (error sum, joint count).
+
+    Degenerate resamples (every draw the same value, e.g. ``compare A A``): ``[Δ, Δ]``."""
+    from scipy import stats
+
+    groups = np.flatnonzero(_used_groups(sums, hands))  # a group without joints adds nothing
+    point = float(_delta_of_groups(sums, hands, groups))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # scipy warns on a degenerate distribution
+        res = stats.bootstrap(
+            (groups,),
+            lambda idx, axis=-1: _delta_of_groups(
+                sums, hands, np.moveaxis(idx, axis, -1).astype(np.int64)
+            ),
+            n_resamples=n_boot,
+            confidence_level=CI_LEVEL,
+            method="BCa",
+            vectorized=True,
+            rng=np.random.default_rng(seed),
+        )
+    lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    dist = res.bootstrap_distribution[np.isfinite(res.bootstrap_distribution)]
+    if dist.size == 0 or np.ptp(dist) == 0.0 or not (np.isfinite(lo) and np.isfinite(hi)):
+        if dist.size and np.ptp(dist) > 0.0:  # BCa undefined on a non-degenerate distribution
+            ci = _interval(dist)
+            assert ci is not None
+            return ci
+        return [point, point]
+    return [lo, hi]
+
+
+def _flip_signs(num_groups: int, seed: int) -> tuple[np.ndarray, bool]:
+    """``(F, G)`` signs ±1: all ``2^G`` flips up to :data:`EXACT_FLIPS_MAX_GROUPS` groups (exact),
+    else :data:`SAMPLED_FLIPS` random flips with ``seed``."""
+    if num_groups <= EXACT_FLIPS_MAX_GROUPS:
+        codes = np.arange(2**num_groups, dtype=np.int64)[:, None]
+        bits = (codes >> np.arange(num_groups, dtype=np.int64)[None, :]) & 1
+        return 1.0 - 2.0 * bits.astype(np.float64), True
+    rng = np.random.default_rng(seed)
+    return rng.choice(np.array([-1.0, 1.0]), size=(SAMPLED_FLIPS, num_groups)), False
+
+
+def sign_flip_p_value(
+    sums: PairedSums, hands: tuple[str, ...], seed: int
+) -> tuple[float | None, int, bool]:
+    """Two-sided sign-flip permutation test of ΔADE over groups: ``(p, flips, exact)``.
+
+    Under the null A and B are exchangeable within each group, so each group's A and B sums
+    may swap. The joint counts of a group are the same for A and B (the common targets), so
+    a swap flips the sign of the group's term ``w_g = mean over hands of (sum_B − sum_A) /
+    (hand's joints)``, and the statistic is ``T(s) = Σ_g s_g w_g``; ``p`` is the share of the
+    flips with ``|T(s)| ≥ |T(1)|`` (exact: all ``2^G``, the identity among them; sampled:
+    ``(1 + count) / (1 + flips)``)."""
+    terms = []
+    for hand in hands:
+        total = sums.num_joints[hand].sum()
+        if total > 0:
+            terms.append((sums.error_sum_b_mm[hand] - sums.error_sum_a_mm[hand]) / total)
+    if not terms:
+        return None, 0, True
+    w = np.mean(terms, axis=0)[_used_groups(sums, hands)]
+    signs, exact = _flip_signs(len(w), seed)
+    observed = abs(float(w.sum()))
+    stats_ = np.abs(signs @ w)
+    # Ties within rounding count as at least as extreme (compare A A: every flip gives 0).
+    extreme = int((stats_ >= observed - 1e-9 * max(observed, 1.0)).sum())
+    flips = int(signs.shape[0])
+    p = extreme / flips if exact else (1 + extreme) / (1 + flips)
+    return float(min(p, 1.0)), flips, exact
+
+
+def bootstrap(sums: PairedSums, n_boot: int, seed: int, method: str = "BCa") -> dict[str, Any]:
+    """Point estimates, intervals (``method``: "BCa", the default, or "percentile") and the
+    sign-flip ``p_value`` of ΔADE from the group sums."""
     if n_boot < 1:
         raise KitError(f"--n-boot must be at least 1, got {n_boot}")
-    counts = bootstrap_counts(len(sums.groups), n_boot, seed)
+    if method not in CI_METHODS:
+        raise KitError(f"interval method {method!r}: expected one of {', '.join(CI_METHODS)}")
+    counts = bootstrap_counts(len(sums.groups), n_boot, seed) if method == "percentile" else None
     fields: dict[str, Any] = {}
     point_deltas, draw_deltas, ade_a, ade_b = [], [], [], []
     for hand in HANDS:
         joints = sums.num_joints[hand]
         a_hat = _ade(np.array([sums.error_sum_a_mm[hand].sum()]), np.array([joints.sum()]))[0]
         b_hat = _ade(np.array([sums.error_sum_b_mm[hand].sum()]), np.array([joints.sum()]))[0]
-        boot_joints = counts @ joints
-        draws = _ade(counts @ sums.error_sum_b_mm[hand], boot_joints) - _ade(
-            counts @ sums.error_sum_a_mm[hand], boot_joints
-        )
         delta = b_hat - a_hat
+        ci = None
+        if counts is not None:
+            boot_joints = counts @ joints
+            draws = _ade(counts @ sums.error_sum_b_mm[hand], boot_joints) - _ade(
+                counts @ sums.error_sum_a_mm[hand], boot_joints
+            )
+            draw_deltas.append(draws)
+            ci = _interval(draws) if np.isfinite(delta) else None
+        elif np.isfinite(delta):
+            ci = bca_interval(sums, (hand,), n_boot, seed)
+        p_hand, _, _ = sign_flip_p_value(sums, (hand,), seed)
         point_deltas.append(np.array([delta]))
-        draw_deltas.append(draws)
         ade_a.append(np.array([a_hat]))
         ade_b.append(np.array([b_hat]))
         fields[FIELD_KEYS[hand]] = {
             "delta_ade_mm": None if not np.isfinite(delta) else float(delta),
-            "ci95_ade_mm": _interval(draws) if np.isfinite(delta) else None,
+            "ci95_ade_mm": ci,
+            "p_value": p_hand if np.isfinite(delta) else None,
             "ade_a_mm": None if not np.isfinite(a_hat) else float(a_hat),
             "ade_b_mm": None if not np.isfinite(b_hat) else float(b_hat),
             "num_common_targets": int(joints.sum() // 21),
@@ -188,12 +303,17 @@ def bootstrap(sums: PairedSums, n_boot: int, seed: int) -> dict[str, Any]:
         raise KitError(
             "A and B score no common target (no hand predicted by both on a labelled frame)"
         )
-    mean_draws = _nanmean_rows(draw_deltas)
-    ok = mean_draws[np.isfinite(mean_draws)]
+    if counts is not None:
+        mean_ci = _interval(_nanmean_rows(draw_deltas))
+    else:
+        mean_ci = bca_interval(sums, HANDS, n_boot, seed)
+    p, flips, exact = sign_flip_p_value(sums, HANDS, seed)
     return {
         "delta_mean_ade_mm": mean_delta,
-        "ci95_mean_ade_mm": _interval(mean_draws),
-        "p_b_better": float((ok < 0).mean()) if ok.size else None,
+        "ci95_mean_ade_mm": mean_ci,
+        "ci_method": method,
+        "p_value": p,
+        "permutation": {"test": "sign-flip over groups, two-sided", "flips": flips, "exact": exact},
         "mean_ade_a_mm": float(_nanmean_rows(ade_a)[0]),
         "mean_ade_b_mm": float(_nanmean_rows(ade_b)[0]),
         "fields": fields,
@@ -287,8 +407,8 @@ def format_comparison(result: dict[str, Any]) -> str:
     lines = [
         f"A: {result['a']}",
         f"B: {result['b']}",
-        f"ΔADE = ADE(B) - ADE(A), mm; 95 % CI by bootstrap over {result['groups']} {result['by']}s "
-        f"({result['n_boot']} draws, seed {result['seed']})",
+        f"ΔADE = ADE(B) - ADE(A), mm; 95 % {result['ci_method']} CI by bootstrap over "
+        f"{result['groups']} {result['by']}s ({result['n_boot']} draws, seed {result['seed']})",
         "",
         f"{'field':<18}{'ADE A':>9}{'ADE B':>9}{'ΔADE':>9}  95 % CI",
     ]
@@ -300,6 +420,12 @@ def format_comparison(result: dict[str, Any]) -> str:
         f"{'mean':<18}{result['mean_ade_a_mm']:>9.3f}{result['mean_ade_b_mm']:>9.3f}"
         f"{_f(result['delta_mean_ade_mm']):>9}  {_ci(result['ci95_mean_ade_mm'])}"
     )
-    p = result["p_b_better"]
-    lines += ["", f"B better in {'-' if p is None else f'{100 * p:.1f}'} % of the bootstrap draws"]
+    p = result["p_value"]
+    perm = result["permutation"]
+    how = "exact" if perm["exact"] else "sampled"
+    lines += [
+        "",
+        f"p = {'-' if p is None else f'{p:.4f}'} (two-sided sign-flip test over the "
+        f"{result['groups']} {result['by']}s, {perm['flips']} flips, {how})",
+    ]
     return "\n".join(lines) + "\n"

@@ -1,13 +1,15 @@
 """The settings of ``show3d-kit science`` (``pipelines/science/science.toml``), as frozen dataclasses.
 
 One ``[[rows]]`` table per row of the ablation, in the table's order; each step
-of the table compares a row with the row above it.
+of the table compares a row with the row above it, or with the rows it names
+(``compare_with``: the first is its step, the others are extra comparisons below the table).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Any
 
 from show3d_kit.config import load_config
 from show3d_kit.constants import ABLATION_VARIANTS
@@ -27,12 +29,27 @@ class ScienceRow:
     train_config: str
     #: Give the model config feature_store = the science feature store (its encoder is frozen).
     frozen: bool = False
+    #: Model-config keys set on top of ``model_config`` (e.g. ``{ surface_sigma_mm = 10.0 }``).
+    model_overrides: dict[str, Any] = field(default_factory=dict)
+    #: This row's training seeds (empty: the table's ``seeds``).
+    seeds: tuple[int, ...] = ()
+    #: Row keys (above this row) to compare with: the first is the table's step, the others
+    #: extra comparisons; empty: the row above.
+    compare_with: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.variant not in ABLATION_VARIANTS:
             raise ValueError(
                 f"row {self.key!r}: unknown variant {self.variant!r}; expected one of {', '.join(ABLATION_VARIANTS)}"
             )
+        from show3d_kit.models.model_config import ModelConfig
+
+        if not isinstance(self.model_overrides, dict):
+            raise ValueError(f"row {self.key!r}: model_overrides must be a table")
+        known = {f.name for f in fields(ModelConfig)}
+        for name in self.model_overrides:
+            if name not in known:
+                raise ValueError(f"row {self.key!r}: model_overrides: unknown model key {name!r}")
 
 
 @dataclass(frozen=True)
@@ -54,6 +71,12 @@ class ScienceConfig:
         keys = [r.key for r in self.rows]
         if len(set(keys)) != len(keys):
             raise ValueError(f"science: row keys must be unique, got {keys}")
+        for i, row in enumerate(self.rows):
+            for other in row.compare_with:
+                if other not in keys[:i]:
+                    raise ValueError(
+                        f"science: row {row.key!r} compares with {other!r}, not a row above it"
+                    )
         if self.diagnose and self.diagnose not in keys:
             raise ValueError(f"science: diagnose = {self.diagnose!r} is not a row key")
 

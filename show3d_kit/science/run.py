@@ -68,11 +68,11 @@ def _run_row_seed(
     from show3d_kit.training.predict import predict
 
     run_dir = out / "runs" / row.key / f"seed{seed}"
-    model_overrides: dict[str, Any] = {}
+    model_overrides: dict[str, Any] = dict(row.model_overrides)
     if row.frozen:
         if features is None:
             raise KitError(f"row {row.key!r} is frozen: pass the feature store (--features)")
-        model_overrides = {"encoder": "frozen", "feature_store": str(features)}
+        model_overrides |= {"encoder": "frozen", "feature_store": str(features)}
     if not run_complete(run_dir):  # complete runs are not trained again
         train(
             row.variant,
@@ -166,18 +166,28 @@ def _write_steps(
     out: Path,
     config: ScienceConfig,
 ) -> None:
-    """Compare each row's seed mean with the row above's (``steps/<key>.json``, ``row["step"]``)."""
-    from show3d_kit.science.steps import step_comparisons
+    """Compare the last row's seed mean with the row above's, or with its ``compare_with``
+    rows (``steps/<key>.json`` and ``row["step"]``: the first; ``steps/<key>_vs_<other>.json``
+    and ``row["comparisons"]``: all)."""
+    from show3d_kit.science.steps import row_comparisons
 
     keys = [r["key"] for r in rows]
-    steps = step_comparisons(
-        means, keys, eval_manifest, n_boot=config.n_boot, seed=config.bootstrap_seed
+    key, row_doc = keys[-1], rows[-1]
+    others = next(r for r in config.rows if r.key == key).compare_with or tuple(keys[-2:-1])
+    results = row_comparisons(
+        dict(zip(keys, means)),
+        [(other, key) for other in others],
+        eval_manifest,
+        n_boot=config.n_boot,
+        seed=config.bootstrap_seed,
     )
-    for row_doc, step in zip(rows, steps):
-        if step is not None:
-            path = out / "steps" / f"{row_doc['key']}.json"
-            write_text_atomic(path, json.dumps(step, indent=2) + "\n")
-            row_doc["step"] = step
+    row_doc["comparisons"] = results
+    for other, result in zip(others, results):
+        path = out / "steps" / f"{key}_vs_{other}.json"
+        write_text_atomic(path, json.dumps(result, indent=2) + "\n")
+    if results:
+        write_text_atomic(out / "steps" / f"{key}.json", json.dumps(results[0], indent=2) + "\n")
+        row_doc["step"] = results[0]
 
 
 def _reference_scores(train_manifest: Path, eval_manifest: Path, out: Path) -> dict[str, Any]:
@@ -224,7 +234,7 @@ def run_science(
     means: list[Path] = []
     for row in config.rows:
         preds, metrics, secs = [], [], []
-        for seed in config.seeds:
+        for seed in row.seeds or config.seeds:
             pred, sec = _run_row_seed(
                 row, seed, train_manifest, eval_manifest, store, features, out, workers
             )

@@ -2,9 +2,11 @@
 
 Each row: mean ADE and Acc@10 as mean ± std over seeds (the paper's columns,
 :func:`show3d_kit.evaluation.metrics.paper_columns`), the ADE of the
-seed-averaged prediction, and the step from the row above: ΔADE of the
-seed-averaged predictions with its 95 % bootstrap interval and the share of
-resamples in which this row is better (``show3d-kit compare``).
+seed-averaged prediction, and the step from the row above (or from the row the
+config's ``compare_with`` names first): ΔADE of the seed-averaged predictions with
+its 95 % BCa bootstrap interval and the two-sided sign-flip p-value over clips
+(``show3d-kit compare``); a row's further ``compare_with`` comparisons are listed
+below the table.
 """
 
 from __future__ import annotations
@@ -47,17 +49,34 @@ def format_markdown(rows: list[dict[str, Any]], caption: str) -> str:
     lines = [
         caption,
         "",
-        "| Method | Mean ADE (mm) | Acc@10 (%) | Seed-mean ADE | ΔADE vs row above | 95 % CI | P(better) |",
-        "|---|---|---|---|---|---|---|",
+        "| Method | Seeds | Mean ADE (mm) | Acc@10 (%) | Seed-mean ADE | Step from | ΔADE | 95 % CI | p |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
+    names = {r["key"]: r["method"] for r in rows}
     for r in rows:
-        d, ci, p = step_cells(r.get("step"))
+        step = r.get("step")
+        d, ci, p = step_cells(step)
+        above = step and _is_row_above(rows, r, step)
+        frm = "" if not step else ("row above" if above else names.get(step["a"], step["a"]))
         lines.append(
-            f"| {r['method']} | {r['mean_ade_mm']:.2f} ± {r['mean_ade_mm_std']:.2f} "
+            f"| {r['method']} | {r['seeds']} | {r['mean_ade_mm']:.2f} ± {r['mean_ade_mm_std']:.2f} "
             f"| {r['acc10_percent']:.2f} ± {r['acc10_percent_std']:.2f} | {r['seed_mean_ade_mm']:.2f} "
-            f"| {d} | {ci} | {p} |"
+            f"| {frm} | {d} | {ci} | {p} |"
         )
+    extra = [(r, c) for r in rows for c in r.get("comparisons", [])[1:]]
+    if extra:
+        lines += ["", "Further comparisons (seed means; ΔADE = ADE(row) − ADE(other)):", ""]
+        for r, c in extra:
+            d, ci, p = step_cells(c)
+            lines.append(
+                f"- {r['method']} vs {names.get(c['a'], c['a'])}: ΔADE {d} mm, 95 % CI {ci}, p = {p}"
+            )
     return "\n".join(lines) + "\n"
+
+
+def _is_row_above(rows: list[dict[str, Any]], row: dict[str, Any], step: dict[str, Any]) -> bool:
+    i = rows.index(row)
+    return i > 0 and step["a"] == rows[i - 1]["key"]
 
 
 def write_tables(
@@ -69,10 +88,11 @@ def write_tables(
     seeds = ", ".join(str(s) for s in config.seeds)
     caption = (
         f"Science ablation on {Path(provenance['inputs']['eval']['path']).name}: mean ± std over seeds "
-        f"{seeds} (last epoch, no selection); ADE in mm, Acc@10 in %. Each step: ΔADE = ADE(row) − "
-        f"ADE(row above) of the seed-averaged predictions, 95 % CI by bootstrap over "
+        f"{seeds} unless a row's Seeds say fewer (last epoch, no selection); ADE in mm, Acc@10 in %. "
+        f"Each step: ΔADE = ADE(row) − ADE(step from: the row above unless named) of the "
+        f"seed-averaged predictions, 95 % BCa CI by bootstrap over "
         f"{first['groups'] if first else '-'} {first['by'] if first else ''}s ({config.n_boot} draws); "
-        f"P(better): share of draws in which the row beats the row above.{partial}"
+        f"p: two-sided sign-flip permutation test over the same groups.{partial}"
     )
     text = format_markdown(rows, caption)
     if provenance.get("references"):

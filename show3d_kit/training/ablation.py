@@ -77,7 +77,7 @@ def format_markdown(rows: list[dict[str, Any]], caption: str) -> str:
     lines = [
         caption,
         "",
-        "| " + " | ".join(COLUMNS) + " | Train s | ΔADE vs row above | 95 % CI | P(better) |",
+        "| " + " | ".join(COLUMNS) + " | Train s | ΔADE vs row above | 95 % CI | p (sign-flip) |",
         "|" + "---|" * (len(COLUMNS) + 4),
     ]
     for r in rows:
