@@ -17,6 +17,7 @@ from show3d_kit.constants import (
     SUPPORT_RADIUS_MAX,
     SUPPORT_RADIUS_MIN,
 )
+from show3d_kit.errors import KitError
 from show3d_kit.geometry.camera import backproject, project
 from show3d_kit.models.epipolar import (
     EpipolarStage,
@@ -190,8 +191,8 @@ def test_auxiliary_ray_logit_favouring_the_true_depth_improves_f_ray(tmp_path) -
     assert better < 0.5 * base
     assert better < 15.0  # about one depth step (3.3 % of 0.44 m) from the truth
     assert ray_error_mm(off, favour) == pytest.approx(base)
-    with pytest.raises(KeyError, match="s/x:000009"):
-        aux.for_samples(["s/x:000009"])
+    with pytest.raises(KitError, match="e.g. s/x:000009"):
+        aux.for_samples(["s/a:000000", "s/x:000009"])
 
 
 def expected_validity(cands: np.ndarray, K: np.ndarray, T: np.ndarray) -> np.ndarray:

@@ -10,7 +10,9 @@ an ``.npz`` with
   (in the order of ``models/epipolar.py``: depth multipliers ``exp(linspace(-r, r, 32))``).
 
 With ``use_aux_candidate_logits`` on, the model reads ``batch["candidate_logits_aux"]
-(B, 2, 21, 32)``; :meth:`AuxRayLogits.for_samples` builds it from the batch's ids.
+(B, 2, 21, 32)``; with the model-config key ``aux_ray_logits`` = the file, the training and
+prediction datasets (``training/feature_dataset.dataset_for``) attach each sample's row,
+looked up by its sample id (:meth:`AuxRayLogits.rows_for`; a missing id is refused).
 """
 
 from __future__ import annotations
@@ -35,15 +37,20 @@ class AuxRayLogits:
     logits: np.ndarray  # (N, 2, 21, 32) float32
     path: Path
 
-    def for_samples(self, sample_ids: Sequence[str]) -> torch.Tensor:
-        """``(B, 2, 21, 32)`` float32 logits of ``sample_ids``; KeyError naming a missing id."""
+    def rows_for(self, sample_ids: Sequence[str]) -> np.ndarray:
+        """``(B, 2, 21, 32)`` float32 logits of ``sample_ids``; KitError naming a missing id."""
         index = {sid: i for i, sid in enumerate(self.sample_ids.tolist())}
-        rows = []
-        for sid in sample_ids:
-            if sid not in index:
-                raise KeyError(f"{self.path}: no auxiliary ray logits for sample {sid}")
-            rows.append(index[sid])
-        return torch.from_numpy(self.logits[np.asarray(rows, dtype=np.int64)])
+        missing = [sid for sid in sample_ids if sid not in index]
+        if missing:
+            raise KitError(
+                f"no auxiliary ray logits for {len(missing)} samples (e.g. {missing[0]})",
+                path=self.path,
+            )
+        return self.logits[np.asarray([index[sid] for sid in sample_ids], dtype=np.int64)]
+
+    def for_samples(self, sample_ids: Sequence[str]) -> torch.Tensor:
+        """:meth:`rows_for` as a tensor (a batch's ``candidate_logits_aux``)."""
+        return torch.from_numpy(self.rows_for(sample_ids))
 
 
 def read_aux_ray_logits(path: str | Path) -> AuxRayLogits:

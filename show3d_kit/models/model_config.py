@@ -86,6 +86,9 @@ class ModelConfig:
     #: Add batch["candidate_logits_aux"] (D4RT-style descriptor logits, one per ray depth:
     #: (B, 2, 21, 32)) to the epipolar scores, with a learned scale.
     use_aux_candidate_logits: bool = False
+    #: Side file of those logits keyed by sample id (show3d_kit/models/aux_logits.py); the
+    #: datasets attach them. Needs use_aux_candidate_logits.
+    aux_ray_logits: str | None = None
     #: Width σ of the selection's soft target π (eq:soft-target), mm; the paper's 35.
     surface_sigma_mm: float = field(default=SOFT_TARGET_SIGMA_MM, metadata=in_range(gt=0.0))
     #: Weight of KL(π || P) in L_surf (eq:surface-loss); the paper's 0.02.
@@ -126,6 +129,8 @@ class ModelConfig:
             raise ValueError(
                 f"epipolar_ray must be one of {', '.join(EPIPOLAR_RAYS)}, got {self.epipolar_ray!r}"
             )
+        if self.aux_ray_logits and not self.use_aux_candidate_logits:
+            raise ValueError("aux_ray_logits needs use_aux_candidate_logits = true")
         if self.encoder not in ("finetune", "frozen"):
             raise ValueError(f"encoder must be 'finetune' or 'frozen', got {self.encoder!r}")
         if self.embed_dim % 4 or self.embed_dim % self.decoder_heads:

@@ -76,6 +76,14 @@ def dataset_for(
         "targets_only": targets_only,
     }
     encoder = getattr(model, "backbone", None)
+    ds: FieldDataset
     if isinstance(encoder, FrozenEncoder):
-        return FeatureDataset(df, store, features=encoder.feature_store, **kwargs)
-    return FieldDataset(df, store, **kwargs)
+        ds = FeatureDataset(df, store, features=encoder.feature_store, **kwargs)
+    else:
+        ds = FieldDataset(df, store, **kwargs)
+    aux = getattr(getattr(model, "config", None), "aux_ray_logits", None)
+    if aux:  # the D4RT hook's side file (show3d_kit/models/aux_logits.py)
+        from show3d_kit.models.aux_logits import read_aux_ray_logits
+
+        ds.arrays["candidate_logits_aux"] = read_aux_ray_logits(aux).rows_for(ds.sample_ids)
+    return ds
