@@ -65,3 +65,16 @@ def test_train_with_a_sharper_sigma_records_it(tmp_path: Path) -> None:
     for kv in bad:
         res = _cli(*args, "--out", str(tmp_path / "bad"), "--set", kv)
         assert res.exit_code == 2 and res.output.count("\n") == 1, res.output
+
+
+def test_a_checkpoint_config_without_epipolar_ray_keeps_its_old_ray() -> None:
+    """Configs written before issue 18 had no epipolar_ray: their ray was the coarse
+    endpoint's, and the factory builds them so (new configs name theirs)."""
+    from show3d_kit.config import to_dict
+    from show3d_kit.training.factory import registry_factory
+
+    old = to_dict(load_variant_config("full_jssr", "smoke"))
+    del old["epipolar_ray"]
+    assert registry_factory().build("full_jssr", old).config.epipolar_ray == "coarse_endpoint"
+    new = to_dict(load_variant_config("full_jssr", "smoke"))
+    assert registry_factory().build("full_jssr", new).config.epipolar_ray == "view0_endpoint"

@@ -27,6 +27,10 @@ from show3d_kit.constants import (
 #: into camera 0; the kit's rule before issue 18).
 EPIPOLAR_RAYS: tuple[str, ...] = ("view0_endpoint", "coarse_endpoint")
 
+#: The ray of a config written before ``epipolar_ray`` existed (a checkpoint of the kit
+#: before issue 18): :func:`with_legacy_defaults` gives it back, so the model predicts as trained.
+LEGACY_EPIPOLAR_RAY = "coarse_endpoint"
+
 #: Strides a CNN encoder's feature map may be taken at (``feature_stride``).
 FEATURE_STRIDES: tuple[int, ...] = (4, 8, 16, 32)
 
@@ -149,6 +153,14 @@ class ModelConfig:
         if self.backbone_patch_size is not None:
             out["patch_size"] = self.backbone_patch_size
         return out
+
+
+def with_legacy_defaults(config: dict[str, Any]) -> dict[str, Any]:
+    """A resolved model config (a checkpoint's) with the values of keys it predates: a config
+    without ``epipolar_ray`` was trained with :data:`LEGACY_EPIPOLAR_RAY`."""
+    out = dict(config)
+    out.setdefault("epipolar_ray", LEGACY_EPIPOLAR_RAY)
+    return out
 
 
 def load_model_config(path: str | Path, overrides: dict[str, Any] | None = None) -> ModelConfig:

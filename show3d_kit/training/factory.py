@@ -60,7 +60,11 @@ def registry_factory() -> ModelFactory:
         return to_dict(config)
 
     def build(variant: str, config: dict[str, Any]) -> torch.nn.Module:
-        return registry.build_model(variant, from_dict(registry.ModelConfig, dict(config)))
+        from show3d_kit.models.model_config import with_legacy_defaults  # older checkpoints
+
+        return registry.build_model(
+            variant, from_dict(registry.ModelConfig, with_legacy_defaults(config))
+        )
 
     return ModelFactory(
         resolve=resolve,
