@@ -42,7 +42,7 @@ def main() -> None:
         {"left": sb.error_sum_mm, "right": sb.error_sum_mm},
         {"left": sa.num_joints.astype(float), "right": sa.num_joints.astype(float)},
     )
-    fast = bootstrap(sums, args.n_boot, seed=0)
+    fast = bootstrap(sums, args.n_boot, seed=0, method="percentile")  # the count-matrix draws
     t_fast = time.perf_counter() - t
 
     t = time.perf_counter()

@@ -12,12 +12,11 @@ from click.testing import CliRunner
 
 from show3d_kit.cli.main import cli
 from show3d_kit.constants import make_sample_id
-from show3d_kit.evaluation.compare import (
+from show3d_kit.evaluation.compare import bootstrap, compare
+from show3d_kit.evaluation.paired_stats import (
     SAMPLED_FLIPS,
     PairedSums,
-    bootstrap,
     bootstrap_counts,
-    compare,
     sign_flip_p_value,
 )
 from show3d_kit.evaluation.reference_labels import write_labels

@@ -15,14 +15,12 @@ the pooled formula on its groups' (error sum, joint count). BCa corrects the per
 interval's bias and skew, which matter with few groups (10 held-out clips); where every
 resample gives the same value (``compare A A``) the interval is ``[Δ, Δ]``.
 ``p_value`` is the two-sided sign-flip permutation test over groups
-(:func:`sign_flip_p_value`): exact (all ``2^G`` flips) up to ``EXACT_FLIPS_MAX_GROUPS`` = 16
+(:func:`show3d_kit.evaluation.paired_stats.sign_flip_p_value`): exact (all ``2^G`` flips) up to ``EXACT_FLIPS_MAX_GROUPS`` = 16
 groups, else ``SAMPLED_FLIPS`` = 20,000 random flips seeded by ``seed``.
 """
 
 from __future__ import annotations
 
-import warnings
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -33,29 +31,23 @@ from show3d_kit.constants import FIELD_KEYS, HANDS
 from show3d_kit.errors import KitError
 from show3d_kit.evaluation.evaluate import score
 from show3d_kit.evaluation.metrics import field_sums, joint_errors_mm
+from show3d_kit.evaluation.paired_stats import (
+    CI_LEVEL,
+    CI_METHODS,
+    PairedSums,
+    bca_interval,
+    bootstrap_counts,
+    nanmean_rows,
+    percentile_interval,
+    pooled_ade,
+    sign_flip_p_value,
+)
 from show3d_kit.evaluation.reference_labels import LabelSet, read_labels
 from show3d_kit.submission.predfile import Predictions
 
 #: What a bootstrap resample draws.
 GROUPINGS: tuple[str, ...] = ("recording", "clip", "subject")
 DEFAULT_N_BOOT = 2000
-CI_LEVEL = 0.95
-#: Interval methods of :func:`bootstrap`: BCa (the default) and the plain percentile interval.
-CI_METHODS: tuple[str, ...] = ("BCa", "percentile")
-#: Up to this many groups the sign-flip test enumerates all 2^G flips (65,536 at 16).
-EXACT_FLIPS_MAX_GROUPS = 16
-#: Beyond it, this many random flips (seeded by ``--seed``).
-SAMPLED_FLIPS = 20_000
-
-
-@dataclass(frozen=True)
-class PairedSums:
-    """Per group ``(G,)`` error sums of A and B and joint counts, per hand, on the common targets."""
-
-    groups: np.ndarray  # (G,) group names
-    error_sum_a_mm: dict[str, np.ndarray]
-    error_sum_b_mm: dict[str, np.ndarray]
-    num_joints: dict[str, np.ndarray]
 
 
 def clip_ids_of(labels_path: str | Path, sample_ids: np.ndarray) -> np.ndarray | None:
@@ -137,130 +129,6 @@ def paired_sums(a: Predictions, b: Predictions, labels: LabelSet, names: np.ndar
     return PairedSums(groups, sa, sb, nj)
 
 
-def _ade(error_sum: np.ndarray, joints: np.ndarray) -> np.ndarray:
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(joints > 0, error_sum / np.where(joints > 0, joints, 1.0), np.nan)
-
-
-def _nanmean_rows(values: list[np.ndarray]) -> np.ndarray:
-    stack = np.stack(values)
-    have = np.isfinite(stack)
-    count = have.sum(axis=0)
-    total = np.where(have, stack, 0.0).sum(axis=0)
-    return np.where(count > 0, total / np.maximum(count, 1), np.nan)
-
-
-def bootstrap_counts(num_groups: int, n_boot: int, seed: int) -> np.ndarray:
-    """``(n_boot, G)`` multinomial counts: how often each group is drawn in each resample
-    (the percentile method's resamples; ``method="percentile"``)."""
-    rng = np.random.default_rng(seed)
-    return rng.multinomial(num_groups, np.full(num_groups, 1.0 / num_groups), size=n_boot).astype(
-        np.float64
-    )
-
-
-def _interval(draws: np.ndarray) -> list[float] | None:
-    ok = draws[np.isfinite(draws)]
-    if ok.size == 0:
-        return None
-    alpha = (1.0 - CI_LEVEL) / 2.0
-    lo, hi = np.quantile(ok, [alpha, 1.0 - alpha])
-    return [float(lo), float(hi)]
-
-
-def _used_groups(sums: PairedSums, hands: tuple[str, ...]) -> np.ndarray:
-    """``(G,)`` bool: groups with at least one common joint of ``hands``."""
-    used = np.zeros(len(sums.groups), dtype=bool)
-    for hand in hands:
-        used |= sums.num_joints[hand] > 0
-    return used
-
-
-def _delta_of_groups(sums: PairedSums, hands: tuple[str, ...], idx: np.ndarray) -> np.ndarray:
-    """Mean over ``hands`` of ΔADE on the groups ``idx (..., n)`` (indices, repeats allowed)."""
-    per_hand = []
-    for hand in hands:
-        joints = sums.num_joints[hand][idx].sum(-1)
-        per_hand.append(
-            _ade(sums.error_sum_b_mm[hand][idx].sum(-1), joints)
-            - _ade(sums.error_sum_a_mm[hand][idx].sum(-1), joints)
-        )
-    return _nanmean_rows(per_hand)
-
-
-def bca_interval(sums: PairedSums, hands: tuple[str, ...], n_boot: int, seed: int) -> list[float]:
-    """The BCa interval (``scipy.stats.bootstrap``, paired over groups) of the mean over ``hands``
-    of ΔADE, each resample's ADE the pooled formula on its groups' (error sum, joint count).
-
-    Degenerate resamples (every draw the same value, e.g. ``compare A A``): ``[Δ, Δ]``."""
-    from scipy import stats
-
-    groups = np.flatnonzero(_used_groups(sums, hands))  # a group without joints adds nothing
-    point = float(_delta_of_groups(sums, hands, groups))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # scipy warns on a degenerate distribution
-        res = stats.bootstrap(
-            (groups,),
-            lambda idx, axis=-1: _delta_of_groups(
-                sums, hands, np.moveaxis(idx, axis, -1).astype(np.int64)
-            ),
-            n_resamples=n_boot,
-            confidence_level=CI_LEVEL,
-            method="BCa",
-            vectorized=True,
-            rng=np.random.default_rng(seed),
-        )
-    lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
-    dist = res.bootstrap_distribution[np.isfinite(res.bootstrap_distribution)]
-    if dist.size == 0 or np.ptp(dist) == 0.0 or not (np.isfinite(lo) and np.isfinite(hi)):
-        if dist.size and np.ptp(dist) > 0.0:  # BCa undefined on a non-degenerate distribution
-            ci = _interval(dist)
-            assert ci is not None
-            return ci
-        return [point, point]
-    return [lo, hi]
-
-
-def _flip_signs(num_groups: int, seed: int) -> tuple[np.ndarray, bool]:
-    """``(F, G)`` signs ±1: all ``2^G`` flips up to :data:`EXACT_FLIPS_MAX_GROUPS` groups (exact),
-    else :data:`SAMPLED_FLIPS` random flips with ``seed``."""
-    if num_groups <= EXACT_FLIPS_MAX_GROUPS:
-        codes = np.arange(2**num_groups, dtype=np.int64)[:, None]
-        bits = (codes >> np.arange(num_groups, dtype=np.int64)[None, :]) & 1
-        return 1.0 - 2.0 * bits.astype(np.float64), True
-    rng = np.random.default_rng(seed)
-    return rng.choice(np.array([-1.0, 1.0]), size=(SAMPLED_FLIPS, num_groups)), False
-
-
-def sign_flip_p_value(
-    sums: PairedSums, hands: tuple[str, ...], seed: int
-) -> tuple[float | None, int, bool]:
-    """Two-sided sign-flip permutation test of ΔADE over groups: ``(p, flips, exact)``.
-
-    Under the null A and B are exchangeable within each group, so each group's A and B sums
-    may swap. The joint counts of a group are the same for A and B (the common targets), so
-    a swap flips the sign of the group's term ``w_g = mean over hands of (sum_B − sum_A) /
-    (hand's joints)``, and the statistic is ``T(s) = Σ_g s_g w_g``; ``p`` is the share of the
-    flips with ``|T(s)| ≥ |T(1)|`` (exact: all ``2^G``, the identity among them; sampled:
-    ``(1 + count) / (1 + flips)``)."""
-    terms = []
-    for hand in hands:
-        total = sums.num_joints[hand].sum()
-        if total > 0:
-            terms.append((sums.error_sum_b_mm[hand] - sums.error_sum_a_mm[hand]) / total)
-    if not terms:
-        return None, 0, True
-    w = np.mean(terms, axis=0)[_used_groups(sums, hands)]
-    signs, exact = _flip_signs(len(w), seed)
-    observed = abs(float(w.sum()))
-    stats_ = np.abs(signs @ w)
-    # Ties within rounding count as at least as extreme (compare A A: every flip gives 0).
-    extreme = int((stats_ >= observed - 1e-9 * max(observed, 1.0)).sum())
-    flips = int(signs.shape[0])
-    p = extreme / flips if exact else (1 + extreme) / (1 + flips)
-    return float(min(p, 1.0)), flips, exact
-
-
 def bootstrap(sums: PairedSums, n_boot: int, seed: int, method: str = "BCa") -> dict[str, Any]:
     """Point estimates, intervals (``method``: "BCa", the default, or "percentile") and the
     sign-flip ``p_value`` of ΔADE from the group sums."""
@@ -273,17 +141,17 @@ def bootstrap(sums: PairedSums, n_boot: int, seed: int, method: str = "BCa") -> 
     point_deltas, draw_deltas, ade_a, ade_b = [], [], [], []
     for hand in HANDS:
         joints = sums.num_joints[hand]
-        a_hat = _ade(np.array([sums.error_sum_a_mm[hand].sum()]), np.array([joints.sum()]))[0]
-        b_hat = _ade(np.array([sums.error_sum_b_mm[hand].sum()]), np.array([joints.sum()]))[0]
+        a_hat = pooled_ade(np.array([sums.error_sum_a_mm[hand].sum()]), np.array([joints.sum()]))[0]
+        b_hat = pooled_ade(np.array([sums.error_sum_b_mm[hand].sum()]), np.array([joints.sum()]))[0]
         delta = b_hat - a_hat
         ci = None
         if counts is not None:
             boot_joints = counts @ joints
-            draws = _ade(counts @ sums.error_sum_b_mm[hand], boot_joints) - _ade(
+            draws = pooled_ade(counts @ sums.error_sum_b_mm[hand], boot_joints) - pooled_ade(
                 counts @ sums.error_sum_a_mm[hand], boot_joints
             )
             draw_deltas.append(draws)
-            ci = _interval(draws) if np.isfinite(delta) else None
+            ci = percentile_interval(draws) if np.isfinite(delta) else None
         elif np.isfinite(delta):
             ci = bca_interval(sums, (hand,), n_boot, seed)
         p_hand, _, _ = sign_flip_p_value(sums, (hand,), seed)
@@ -298,13 +166,13 @@ def bootstrap(sums: PairedSums, n_boot: int, seed: int, method: str = "BCa") -> 
             "ade_b_mm": None if not np.isfinite(b_hat) else float(b_hat),
             "num_common_targets": int(joints.sum() // 21),
         }
-    mean_delta = float(_nanmean_rows(point_deltas)[0])
+    mean_delta = float(nanmean_rows(point_deltas)[0])
     if not np.isfinite(mean_delta):
         raise KitError(
             "A and B score no common target (no hand predicted by both on a labelled frame)"
         )
     if counts is not None:
-        mean_ci = _interval(_nanmean_rows(draw_deltas))
+        mean_ci = percentile_interval(nanmean_rows(draw_deltas))
     else:
         mean_ci = bca_interval(sums, HANDS, n_boot, seed)
     p, flips, exact = sign_flip_p_value(sums, HANDS, seed)
@@ -314,8 +182,8 @@ def bootstrap(sums: PairedSums, n_boot: int, seed: int, method: str = "BCa") -> 
         "ci_method": method,
         "p_value": p,
         "permutation": {"test": "sign-flip over groups, two-sided", "flips": flips, "exact": exact},
-        "mean_ade_a_mm": float(_nanmean_rows(ade_a)[0]),
-        "mean_ade_b_mm": float(_nanmean_rows(ade_b)[0]),
+        "mean_ade_a_mm": float(nanmean_rows(ade_a)[0]),
+        "mean_ade_b_mm": float(nanmean_rows(ade_b)[0]),
         "fields": fields,
     }
 
