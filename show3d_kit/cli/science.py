@@ -48,8 +48,8 @@ def compare_cmd(
     json_out: Path | None,
 ) -> None:
     """Paired difference ΔADE = ADE(B) - ADE(A) (mm) of PRED_A and PRED_B on the targets both
-    score, per field and for the mean over hands, with its 95 % CI by bootstrap over groups
-    and the share of draws in which B is better."""
+    score, per field and for the mean over hands, with its 95 % BCa CI by bootstrap over groups
+    and the two-sided sign-flip permutation p-value over the same groups."""
     from show3d_kit.atomic import write_text_atomic
     from show3d_kit.evaluation.compare import compare, format_comparison
 

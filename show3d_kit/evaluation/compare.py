@@ -200,7 +200,7 @@ def compare_predictions(
     known_ids: np.ndarray | None = None,
     names: tuple[str, str] = ("A", "B"),
 ) -> dict[str, Any]:
-    """The paired comparison of loaded predictions (the keys of ``docs/evaluate.md``, "compare")."""
+    """The paired comparison of loaded predictions (the keys: ``docs/science.md``, "compare")."""
     if n_boot < 1:
         raise KitError(f"--n-boot must be at least 1, got {n_boot}")
     check_same_frames(a, b, names[0], names[1])
