@@ -263,7 +263,7 @@ def run_science(
         from show3d_kit.science.diagnostics import write_diagnostics
 
         row = next(r for r in config.rows if r.key == config.diagnose)
-        seeds = config.diagnose_seeds or config.seeds
+        seeds = config.diagnose_seeds or row.seeds or config.seeds
         checkpoints = [out / "runs" / row.key / f"seed{s}" / "checkpoint.pt" for s in seeds]
         write_diagnostics(checkpoints, eval_manifest, store, out, title=row.name)
     resolvable = None
