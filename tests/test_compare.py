@@ -146,6 +146,9 @@ def test_bca_interval_holds_the_estimate_and_its_degenerate_case() -> None:
     assert pct != [lo, hi]  # BCa moves the percentile interval
     same = bootstrap(_sums(np.full(10, 0.25)), 500, seed=0)  # every group the same Δ
     assert same["ci95_mean_ade_mm"] == [pytest.approx(2.5), pytest.approx(2.5)]
+    one = bootstrap(_sums(np.array([0.5])), 500, seed=0)  # one group: no interval over groups
+    assert one["ci95_mean_ade_mm"] is None and one["delta_mean_ade_mm"] == pytest.approx(0.5)
+    assert one["p_value"] == 1.0  # both flips of one group are as extreme
 
 
 def test_bootstrap_counts_draw_every_group_count() -> None:

@@ -86,14 +86,19 @@ def _delta_of_groups(sums: PairedSums, hands: tuple[str, ...], idx: np.ndarray) 
     return nanmean_rows(per_hand)
 
 
-def bca_interval(sums: PairedSums, hands: tuple[str, ...], n_boot: int, seed: int) -> list[float]:
+def bca_interval(
+    sums: PairedSums, hands: tuple[str, ...], n_boot: int, seed: int
+) -> list[float] | None:
     """The BCa interval (``scipy.stats.bootstrap``, paired over groups) of the mean over ``hands``
     of ΔADE, each resample's ADE the pooled formula on its groups' (error sum, joint count).
 
-    Degenerate resamples (every draw the same value, e.g. ``compare A A``): ``[Δ, Δ]``."""
+    Degenerate resamples (every draw the same value, e.g. ``compare A A``): ``[Δ, Δ]``.
+    Fewer than two groups with joints: None (no interval over groups exists)."""
     from scipy import stats
 
     groups = np.flatnonzero(_used_groups(sums, hands))  # a group without joints adds nothing
+    if len(groups) < 2:
+        return None
     point = float(_delta_of_groups(sums, hands, groups))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # scipy warns on a degenerate distribution
