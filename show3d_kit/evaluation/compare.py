@@ -9,15 +9,18 @@ manifest knows it), and the per-joint errors come from
 :func:`show3d_kit.evaluation.metrics.field_sums`: the ADE of a resample is the
 official formula (error sum / joint count) on its groups' sums.
 
-The 95 % interval is the percentile interval of ``n_boot`` resamples of the
-groups (recordings, clips or subjects) with replacement; a resample is a row of
-a multinomial count matrix, so the whole bootstrap is two matrix products per
-field. ``p_b_better`` is the share of resamples whose mean ΔADE is below 0.
+The 95 % interval is the BCa interval (``scipy.stats.bootstrap``, ``n_boot``
+resamples, paired over the groups: recordings, clips or subjects): each resample's ADE is
+the pooled formula on its groups' (error sum, joint count). BCa corrects the percentile
+interval's bias and skew, which matter with few groups (10 held-out clips); where every
+resample gives the same value (``compare A A``) the interval is ``[Δ, Δ]``.
+``p_value`` is the two-sided sign-flip permutation test over groups
+(:func:`show3d_kit.evaluation.paired_stats.sign_flip_p_value`): exact (all ``2^G`` flips) up to ``EXACT_FLIPS_MAX_GROUPS`` = 16
+groups, else ``SAMPLED_FLIPS`` = 20,000 random flips seeded by ``seed``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,23 +31,23 @@ from show3d_kit.constants import FIELD_KEYS, HANDS
 from show3d_kit.errors import KitError
 from show3d_kit.evaluation.evaluate import score
 from show3d_kit.evaluation.metrics import field_sums, joint_errors_mm
+from show3d_kit.evaluation.paired_stats import (
+    CI_LEVEL,
+    CI_METHODS,
+    PairedSums,
+    bca_interval,
+    bootstrap_counts,
+    nanmean_rows,
+    percentile_interval,
+    pooled_ade,
+    sign_flip_p_value,
+)
 from show3d_kit.evaluation.reference_labels import LabelSet, read_labels
 from show3d_kit.submission.predfile import Predictions
 
 #: What a bootstrap resample draws.
 GROUPINGS: tuple[str, ...] = ("recording", "clip", "subject")
 DEFAULT_N_BOOT = 2000
-CI_LEVEL = 0.95
-
-
-@dataclass(frozen=True)
-class PairedSums:
-    """Per group ``(G,)`` error sums of A and B and joint counts, per hand, on the common targets."""
-
-    groups: np.ndarray  # (G,) group names
-    error_sum_a_mm: dict[str, np.ndarray]
-    error_sum_b_mm: dict[str, np.ndarray]
-    num_joints: dict[str, np.ndarray]
 
 
 def clip_ids_of(labels_path: str | Path, sample_ids: np.ndarray) -> np.ndarray | None:
@@ -126,76 +129,61 @@ def paired_sums(a: Predictions, b: Predictions, labels: LabelSet, names: np.ndar
     return PairedSums(groups, sa, sb, nj)
 
 
-def _ade(error_sum: np.ndarray, joints: np.ndarray) -> np.ndarray:
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(joints > 0, error_sum / np.where(joints > 0, joints, 1.0), np.nan)
-
-
-def _nanmean_rows(values: list[np.ndarray]) -> np.ndarray:
-    stack = np.stack(values)
-    have = np.isfinite(stack)
-    count = have.sum(axis=0)
-    total = np.where(have, stack, 0.0).sum(axis=0)
-    return np.where(count > 0, total / np.maximum(count, 1), np.nan)
-
-
-def bootstrap_counts(num_groups: int, n_boot: int, seed: int) -> np.ndarray:
-    """``(n_boot, G)`` multinomial counts: how often each group is drawn in each resample."""
-    rng = np.random.default_rng(seed)
-    return rng.multinomial(num_groups, np.full(num_groups, 1.0 / num_groups), size=n_boot).astype(
-        np.float64
-    )
-
-
-def _interval(draws: np.ndarray) -> list[float] | None:
-    ok = draws[np.isfinite(draws)]
-    if ok.size == 0:
-        return None
-    alpha = (1.0 - CI_LEVEL) / 2.0
-    lo, hi = np.quantile(ok, [alpha, 1.0 - alpha])
-    return [float(lo), float(hi)]
-
-
-def bootstrap(sums: PairedSums, n_boot: int, seed: int) -> dict[str, Any]:
-    """Point estimates, intervals and ``p_b_better`` of ΔADE from the group sums."""
+def bootstrap(sums: PairedSums, n_boot: int, seed: int, method: str = "BCa") -> dict[str, Any]:
+    """Point estimates, intervals (``method``: "BCa", the default, or "percentile") and the
+    sign-flip ``p_value`` of ΔADE from the group sums."""
     if n_boot < 1:
         raise KitError(f"--n-boot must be at least 1, got {n_boot}")
-    counts = bootstrap_counts(len(sums.groups), n_boot, seed)
+    if method not in CI_METHODS:
+        raise KitError(f"interval method {method!r}: expected one of {', '.join(CI_METHODS)}")
+    counts = bootstrap_counts(len(sums.groups), n_boot, seed) if method == "percentile" else None
     fields: dict[str, Any] = {}
     point_deltas, draw_deltas, ade_a, ade_b = [], [], [], []
     for hand in HANDS:
         joints = sums.num_joints[hand]
-        a_hat = _ade(np.array([sums.error_sum_a_mm[hand].sum()]), np.array([joints.sum()]))[0]
-        b_hat = _ade(np.array([sums.error_sum_b_mm[hand].sum()]), np.array([joints.sum()]))[0]
-        boot_joints = counts @ joints
-        draws = _ade(counts @ sums.error_sum_b_mm[hand], boot_joints) - _ade(
-            counts @ sums.error_sum_a_mm[hand], boot_joints
-        )
+        a_hat = pooled_ade(np.array([sums.error_sum_a_mm[hand].sum()]), np.array([joints.sum()]))[0]
+        b_hat = pooled_ade(np.array([sums.error_sum_b_mm[hand].sum()]), np.array([joints.sum()]))[0]
         delta = b_hat - a_hat
+        ci = None
+        if counts is not None:
+            boot_joints = counts @ joints
+            draws = pooled_ade(counts @ sums.error_sum_b_mm[hand], boot_joints) - pooled_ade(
+                counts @ sums.error_sum_a_mm[hand], boot_joints
+            )
+            draw_deltas.append(draws)
+            ci = percentile_interval(draws) if np.isfinite(delta) else None
+        elif np.isfinite(delta):
+            ci = bca_interval(sums, (hand,), n_boot, seed)
+        p_hand, _, _ = sign_flip_p_value(sums, (hand,), seed)
         point_deltas.append(np.array([delta]))
-        draw_deltas.append(draws)
         ade_a.append(np.array([a_hat]))
         ade_b.append(np.array([b_hat]))
         fields[FIELD_KEYS[hand]] = {
             "delta_ade_mm": None if not np.isfinite(delta) else float(delta),
-            "ci95_ade_mm": _interval(draws) if np.isfinite(delta) else None,
+            "ci95_ade_mm": ci,
+            "p_value": p_hand if np.isfinite(delta) else None,
             "ade_a_mm": None if not np.isfinite(a_hat) else float(a_hat),
             "ade_b_mm": None if not np.isfinite(b_hat) else float(b_hat),
             "num_common_targets": int(joints.sum() // 21),
         }
-    mean_delta = float(_nanmean_rows(point_deltas)[0])
+    mean_delta = float(nanmean_rows(point_deltas)[0])
     if not np.isfinite(mean_delta):
         raise KitError(
             "A and B score no common target (no hand predicted by both on a labelled frame)"
         )
-    mean_draws = _nanmean_rows(draw_deltas)
-    ok = mean_draws[np.isfinite(mean_draws)]
+    if counts is not None:
+        mean_ci = percentile_interval(nanmean_rows(draw_deltas))
+    else:
+        mean_ci = bca_interval(sums, HANDS, n_boot, seed)
+    p, flips, exact = sign_flip_p_value(sums, HANDS, seed)
     return {
         "delta_mean_ade_mm": mean_delta,
-        "ci95_mean_ade_mm": _interval(mean_draws),
-        "p_b_better": float((ok < 0).mean()) if ok.size else None,
-        "mean_ade_a_mm": float(_nanmean_rows(ade_a)[0]),
-        "mean_ade_b_mm": float(_nanmean_rows(ade_b)[0]),
+        "ci95_mean_ade_mm": mean_ci,
+        "ci_method": method,
+        "p_value": p,
+        "permutation": {"test": "sign-flip over groups, two-sided", "flips": flips, "exact": exact},
+        "mean_ade_a_mm": float(nanmean_rows(ade_a)[0]),
+        "mean_ade_b_mm": float(nanmean_rows(ade_b)[0]),
         "fields": fields,
     }
 
@@ -212,7 +200,7 @@ def compare_predictions(
     known_ids: np.ndarray | None = None,
     names: tuple[str, str] = ("A", "B"),
 ) -> dict[str, Any]:
-    """The paired comparison of loaded predictions (the keys of ``docs/evaluate.md``, "compare")."""
+    """The paired comparison of loaded predictions (the keys: ``docs/science.md``, "compare")."""
     if n_boot < 1:
         raise KitError(f"--n-boot must be at least 1, got {n_boot}")
     check_same_frames(a, b, names[0], names[1])
@@ -287,8 +275,8 @@ def format_comparison(result: dict[str, Any]) -> str:
     lines = [
         f"A: {result['a']}",
         f"B: {result['b']}",
-        f"ΔADE = ADE(B) - ADE(A), mm; 95 % CI by bootstrap over {result['groups']} {result['by']}s "
-        f"({result['n_boot']} draws, seed {result['seed']})",
+        f"ΔADE = ADE(B) - ADE(A), mm; 95 % {result['ci_method']} CI by bootstrap over "
+        f"{result['groups']} {result['by']}s ({result['n_boot']} draws, seed {result['seed']})",
         "",
         f"{'field':<18}{'ADE A':>9}{'ADE B':>9}{'ΔADE':>9}  95 % CI",
     ]
@@ -300,6 +288,12 @@ def format_comparison(result: dict[str, Any]) -> str:
         f"{'mean':<18}{result['mean_ade_a_mm']:>9.3f}{result['mean_ade_b_mm']:>9.3f}"
         f"{_f(result['delta_mean_ade_mm']):>9}  {_ci(result['ci95_mean_ade_mm'])}"
     )
-    p = result["p_b_better"]
-    lines += ["", f"B better in {'-' if p is None else f'{100 * p:.1f}'} % of the bootstrap draws"]
+    p = result["p_value"]
+    perm = result["permutation"]
+    how = "exact" if perm["exact"] else "sampled"
+    lines += [
+        "",
+        f"p = {'-' if p is None else f'{p:.4f}'} (two-sided sign-flip test over the "
+        f"{result['groups']} {result['by']}s, {perm['flips']} flips, {how})",
+    ]
     return "\n".join(lines) + "\n"
