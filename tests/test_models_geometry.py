@@ -19,6 +19,7 @@ from show3d_kit.constants import (
 )
 from show3d_kit.errors import KitError
 from show3d_kit.geometry.camera import backproject, project
+from show3d_kit.models.batch import StereoRig
 from show3d_kit.models.epipolar import (
     EpipolarStage,
     depth_multipliers,
@@ -138,9 +139,7 @@ def test_epipolar_ray_goes_through_the_given_camera0_pixel() -> None:
         torch.zeros(1, 2, NUM_JOINTS, 3),
         torch.zeros(1, 2, NUM_JOINTS, 3),
         torch.randn(1, 2, 8, H // 8, W // 8),
-        K,
-        T,
-        (W, H),
+        StereoRig(K, T, (W, H)),
     )
     for uv_in, uv_want in ((uv_view0, uv_view0), (None, uv_coarse)):
         ray, _, _, _ = stage(*args, ray_uv0_px=uv_in)
@@ -178,7 +177,7 @@ def test_auxiliary_ray_logit_favouring_the_true_depth_improves_f_ray(tmp_path) -
 
     def ray_error_mm(stage: EpipolarStage, aux_logits: torch.Tensor) -> float:
         _, field_ray, _, _ = stage(
-            rep, coarse, joints_mm, joints_mm, maps, K, T, (W, H), uv0, aux_logits
+            rep, coarse, joints_mm, joints_mm, maps, StereoRig(K, T, (W, H)), uv0, aux_logits
         )
         return float((field_ray - field_gt_mm).norm(dim=-1).mean().detach())
 

@@ -8,10 +8,21 @@ with the target frame at ``T // 2`` (models call :func:`images_to_float` first);
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 
 from show3d_kit.constants import NUM_JOINTS
 from show3d_kit.errors import KitError
+
+
+class StereoRig(NamedTuple):
+    """The batch's two calibrated cameras: ``K_px (B, 2, 3, 3)``, ``T_cam0_from_cam_m
+    (B, 2, 4, 4)`` and the image size ``(W, H)`` in pixels the intrinsics are for."""
+
+    K_px: torch.Tensor
+    T_cam0_from_cam_m: torch.Tensor
+    image_size_px: tuple[int, int]
 
 
 def images_to_float(images: torch.Tensor) -> torch.Tensor:

@@ -37,6 +37,7 @@ from torch import nn
 
 from show3d_kit.constants import EPIPOLAR_CANDIDATES_K, MM_PER_M
 from show3d_kit.geometry.camera import backproject, project
+from show3d_kit.models.batch import StereoRig
 from show3d_kit.models.heads import mlp
 from show3d_kit.models.sampling import masked_softmax, sample_views
 
@@ -132,9 +133,7 @@ class EpipolarStage(nn.Module):
         joints_cam0_mm: torch.Tensor,
         field_dir_cam0_mm: torch.Tensor,
         current_maps: torch.Tensor,
-        K_px: torch.Tensor,
-        T_cam0_from_cam_m: torch.Tensor,
-        image_size_px: tuple[int, int],
+        rig: StereoRig,
         ray_uv0_px: torch.Tensor | None = None,
         aux_logits: torch.Tensor | None = None,
     ) -> tuple[RayResult, torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -143,6 +142,7 @@ class EpipolarStage(nn.Module):
         ``ray_uv0_px (B, H, J, 2)``: the camera-0 pixel the ray goes through (detached
         here); None: the coarse endpoint's projection. ``aux_logits (B, H, J, K)``: the
         per-depth auxiliary logits (ignored unless the stage was built to use them)."""
+        K_px, T_cam0_from_cam_m, image_size_px = rig
         coarse = coarse_cam0_m.detach()
         uv0, z0 = project(K_px[:, 0, None, None], coarse)
         if ray_uv0_px is not None:

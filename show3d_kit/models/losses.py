@@ -15,6 +15,8 @@ the joints (the ADE of ``f̂surf = 1000 ê_surf - p̂``) and the gate (Smooth-L1
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 import torch.nn.functional as F
 
@@ -96,6 +98,16 @@ def gate_target(
         return (num / ((d * d).sum(-1) + eps)).clamp(0.0, 1.0)
 
 
+@dataclass(frozen=True)
+class SelectionTarget:
+    """The selection's training target of ``eq:soft-target`` and its KL weight: π's width
+    ``sigma_mm`` and ``kl_weight`` (model config ``surface_sigma_mm``, ``surface_kl_weight``;
+    the paper's 35 mm and 0.02 by default)."""
+
+    sigma_mm: float = SOFT_TARGET_SIGMA_MM
+    kl_weight: float = SURF_LOSS_KL_WEIGHT
+
+
 def surface_loss(
     *,
     candidates_cam0_m: torch.Tensor,
@@ -107,25 +119,23 @@ def surface_loss(
     field_surf_mm: torch.Tensor,
     gamma: torch.Tensor,
     has_target: torch.Tensor,
-    sigma_mm: float = SOFT_TARGET_SIGMA_MM,
-    kl_weight: float = SURF_LOSS_KL_WEIGHT,
+    target: SelectionTarget = SelectionTarget(),
 ) -> dict[str, torch.Tensor]:
     """``eq:surface-loss``: ``0.02 KL(π||P) + 0.05 ADE(f̂surf, f^gt)/100 + 0.05 SmoothL1(γ, α)``.
 
-    ``sigma_mm`` (π's width) and ``kl_weight`` default to the paper's 35 mm and 0.02
-    (model config ``surface_sigma_mm``, ``surface_kl_weight``). Averaged over hands with a
+    ``target`` holds π's width and the KL's weight (:class:`SelectionTarget`). Averaged over hands with a
     target and at least one valid candidate. Returns the weighted total ``surf`` and its
     raw parts."""
     mask = has_target & candidate_valid.any(-1)
     pi = soft_target(
-        candidates_cam0_m, joints_pred_cam0_mm, field_gt_cam0_mm, candidate_valid, sigma_mm
+        candidates_cam0_m, joints_pred_cam0_mm, field_gt_cam0_mm, candidate_valid, target.sigma_mm
     )
     kl = _masked_mean(kl_to_selection(pi, logits, candidate_valid).mean(-1), mask)
     ade = masked_mean_l2(field_surf_mm, field_gt_cam0_mm, mask)
     alpha = gate_target(field_gt_cam0_mm, field_par_mm, field_surf_mm)
     gate = _masked_mean(F.smooth_l1_loss(gamma, alpha, reduction="none").mean(-1), mask)
     total = (
-        kl_weight * kl
+        target.kl_weight * kl
         + SURF_LOSS_ADE_WEIGHT * ade / SURF_LOSS_ADE_SCALE_MM
         + SURF_LOSS_GATE_WEIGHT * gate
     )

@@ -29,13 +29,13 @@ from torch import nn
 
 from show3d_kit.constants import MM_PER_M
 from show3d_kit.geometry.camera import inverse_transform, project, transform_points
-from show3d_kit.models.batch import check_inputs, check_targets
+from show3d_kit.models.batch import StereoRig, check_inputs, check_targets
 from show3d_kit.models.decoder import JointQueryDecoder
 from show3d_kit.models.encoder import batch_maps, make_encoder
 from show3d_kit.models.epipolar import EpipolarStage
 from show3d_kit.models.gate import ResidualGate, gated_field
 from show3d_kit.models.heads import JointFieldHeads, mlp
-from show3d_kit.models.losses import masked_mean_l2, surface_loss
+from show3d_kit.models.losses import SelectionTarget, masked_mean_l2, surface_loss
 from show3d_kit.models.model_config import ModelConfig
 from show3d_kit.models.precision import float32_region
 from show3d_kit.models.support import build_support
@@ -180,9 +180,7 @@ class StereoJointNet(nn.Module):
             joints,
             field_dir,
             current,
-            K_px,
-            T_cam0,
-            image_size,
+            StereoRig(K_px, T_cam0, image_size),
             ray_uv0_px=tv.uv_px[..., 0, :] if view0 else None,
             aux_logits=None if aux is None else aux.float(),
         )
@@ -253,8 +251,7 @@ class StereoJointNet(nn.Module):
                 field_surf_mm=outputs["field_surf_cam0_mm"],
                 gamma=outputs["gamma"],
                 has_target=has_t,
-                sigma_mm=cfg.surface_sigma_mm,
-                kl_weight=cfg.surface_kl_weight,
+                target=SelectionTarget(cfg.surface_sigma_mm, cfg.surface_kl_weight),
             )
             parts.update(surf)
             total = total + cfg.aux_field_loss_weight * (
