@@ -66,10 +66,10 @@ help: ## list the targets
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
-	$(VENV)/bin/pip install -q -c constraints.txt -e '.[test,dev,science]'
+	$(VENV)/bin/pip install -q -c constraints.txt -e '.[train,test,dev,science]'
 	touch $@
 
-venv: $(STAMP) ## create .venv: the kit with its test, dev and science extras, versions from constraints.txt
+venv: $(STAMP) ## create .venv: the kit with its train, test, dev and science extras, versions from constraints.txt
 
 lint: $(STAMP) ## ruff: lint and formatting check of the whole tree (config in pyproject.toml)
 	$(VENV)/bin/ruff check .
@@ -91,13 +91,13 @@ $(STORE): $(RAW)
 data: $(RAW) $(STORE) ## synth (default mirror only), ingest and extract
 
 $(CLEAN): $(RAW) pipelines/clean.toml
-	$(KIT) clean $(RAW) --out-clean $@ --out-rejected $(OUT)/rejected.parquet --config pipelines/clean.toml --summary $(OUT)/clean_summary.json
+	$(KIT) clean $(RAW) --out $@ --out-rejected $(OUT)/rejected.parquet --config pipelines/clean.toml --summary $(OUT)/clean_summary.json
 
 clean-data: $(CLEAN) ## drop geometrically inconsistent annotations (clean.parquet, rejected.parquet)
 	@if [ -f $(MIRROR)/synth_truth.json ]; then $(KIT) clean-score --rejected $(OUT)/rejected.parquet --truth $(MIRROR)/synth_truth.json --raw $(RAW); fi
 
 $(SPLIT): $(CLEAN) pipelines/split.toml
-	$(KIT) split $(CLEAN) --out-dir $(OUT)/split --config pipelines/split.toml
+	$(KIT) split $(CLEAN) --out $(OUT)/split --config pipelines/split.toml
 	$(KIT) split-check $(OUT)/split/train.parquet $(OUT)/split/eval.parquet
 
 split: $(SPLIT) ## clip-held-out split (split/train.parquet, split/eval.parquet, split/split_report.json)
@@ -107,7 +107,7 @@ $(REQUEST): .FORCE
 
 $(TRAINALL): $(SPLIT) $(STORE) $(REQUEST) $(wildcard pipelines/train/*.toml pipelines/variants/*.toml)
 	$(KIT) train-all --train $(OUT)/split/train.parquet --eval $(OUT)/split/eval.parquet --store $(STORE_DIR) --out $(OUT)/results --scale $(SCALE) $(if $(FORCE),--force) \
-	  $(if $(WEIGHTS),--set model.weights=$(WEIGHTS)) $(if $(RESNET_WEIGHTS),--resnet-weights $(RESNET_WEIGHTS)) $(if $(ALLOW_RANDOM_INIT),--allow-random-init)
+	  $(if $(WEIGHTS),--backbone-weights $(WEIGHTS)) $(if $(RESNET_WEIGHTS),--resnet-weights $(RESNET_WEIGHTS)) $(if $(ALLOW_RANDOM_INIT),--allow-random-init)
 
 train-all: $(TRAINALL) ## train the five ablation variants, predict, evaluate, write results/ablation.md
 
@@ -134,16 +134,16 @@ $(ENS)/test_%.npz: $(EXPERTS) $(TEST_STORE)
 	$(KIT) predict --checkpoint $(OUT)/results/runs/$*/checkpoint.pt --experts $(OUT)/experts/$* --manifest $(TEST_RAW) --store $(STORE_DIR) --out $@
 
 $(ENS)/eval_ensemble.npz: $(ENS)/eval_$(SYSTEM_A).npz $(ENS)/eval_$(SYSTEM_B).npz
-	$(KIT) ensemble $^ --weights 0.5,0.5 --out $@
+	$(KIT) ensemble $^ --input-weights 0.5,0.5 --out $@
 	$(KIT) evaluate $@ --labels $(OUT)/split/eval.parquet --json $(ENS)/eval_ensemble_metrics.json
 
 $(ENS)/test_ensemble.npz: $(ENS)/test_$(SYSTEM_A).npz $(ENS)/test_$(SYSTEM_B).npz
-	$(KIT) ensemble $^ --weights 0.5,0.5 --out $@
+	$(KIT) ensemble $^ --input-weights 0.5,0.5 --out $@
 
 ensemble: $(ENS)/eval_ensemble.npz $(ENS)/test_ensemble.npz ## 50/50 ensemble of the two expert systems (scored on eval)
 
 $(SUBMISSION): $(ENS)/test_ensemble.npz $(TEST_MANIFEST)
-	$(KIT) package --predictions $< --manifest $(TEST_MANIFEST) --out $@ --view-mode $(VIEW_MODE) --no-external-data --force
+	$(KIT) package $< --manifest $(TEST_MANIFEST) --out $@ --view-mode $(VIEW_MODE) --no-external-data --force
 	$(KIT) validate $@ --manifest $(TEST_MANIFEST)
 
 package: $(SUBMISSION) ## the official submission zip (predictions.jsonl at its root) + report, validated
@@ -180,10 +180,10 @@ $(SCI)/raw.parquet: $(SCI_MIRROR)/train_manifest.jsonl
 	$(KIT) ingest --root $(SCI_MIRROR) --manifest $< --fps $(SCI_FPS) --meshes $(SCI_MIRROR)/objects --view-rule $(VIEW_RULE) --out $@
 
 $(SCI)/clean.parquet: $(SCI)/raw.parquet pipelines/clean.toml
-	$(KIT) clean $< --out-clean $@ --out-rejected $(SCI)/rejected.parquet --config pipelines/clean.toml --summary $(SCI)/clean_summary.json
+	$(KIT) clean $< --out $@ --out-rejected $(SCI)/rejected.parquet --config pipelines/clean.toml --summary $(SCI)/clean_summary.json
 
 $(SCI)/split/train.parquet: $(SCI)/clean.parquet pipelines/science/split.toml
-	$(KIT) split $< --out-dir $(SCI)/split --config pipelines/science/split.toml
+	$(KIT) split $< --out $(SCI)/split --config pipelines/science/split.toml
 	$(KIT) split-check $(SCI)/split/train.parquet $(SCI)/split/eval.parquet
 
 # Train side at 10 fps (every 6th frame: its windows f + 6k stay on such frames), eval at 60 fps;

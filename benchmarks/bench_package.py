@@ -3,7 +3,7 @@
 Random predictions for every frame of test_manifest_5fps_202607.jsonl, written
 as a .npz; then, interleaved, best of ``--repeat``, whole processes:
 
-- the kit's CLI, ``python -m show3d_kit.cli.main package --predictions P --manifest M --out Z --force``;
+- the kit's CLI, ``python -m show3d_kit.cli.main package P --manifest M --out Z --force``;
 - the package command alone (``python -c "from show3d_kit.cli.submission ..."``),
   which shows the CLI's own import cost apart;
 - a straightforward packager: ``json.dumps`` of each row's ``.tolist()``
@@ -92,7 +92,7 @@ def main() -> None:
         (tmp / "baseline.py").write_text(BASELINE)
         env = {**os.environ, "PYTHONPATH": str(REPO)}
         py = sys.executable
-        kit = ["package", "--predictions", str(pred), "--manifest", str(TEST_MANIFEST), "--force"]
+        kit = ["package", str(pred), "--manifest", str(TEST_MANIFEST), "--force"]
         cmds = {
             "kit CLI": [py, "-m", "show3d_kit.cli.main", *kit, "--out", str(tmp / "kit.zip")],
             "package command alone": [

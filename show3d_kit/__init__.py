@@ -6,22 +6,22 @@ DISTRIBUTION = "show3d-kit"
 
 
 def _read_version() -> str:
-    """The installed distribution's version (pyproject.toml's, the one source of it).
+    """The kit's version: ``pyproject.toml``'s (the one source of it).
 
-    Falls back to the ``pyproject.toml`` beside the package for a source tree that was
-    never installed.
+    Imported from a source checkout, the checkout's ``pyproject.toml`` (an editable
+    install's metadata may be older); installed, the distribution's metadata, which the
+    build copied from it. Nothing around an installed package is looked at.
     """
+    from show3d_kit.resources import checkout_version
+
+    checkout = checkout_version()
+    if checkout is not None:
+        return checkout
     from importlib.metadata import PackageNotFoundError, version
 
     try:
         return version(DISTRIBUTION)
     except PackageNotFoundError:
-        import tomllib
-        from pathlib import Path
-
-        pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
-        if pyproject.is_file():
-            return str(tomllib.loads(pyproject.read_text(encoding="utf-8"))["project"]["version"])
         return "0+unknown"
 
 

@@ -8,7 +8,9 @@
   on stderr, nothing half-written), and click's own usage errors (unknown option,
   missing argument), which are 2 as well.
 
-A real bug still ends in a traceback (Python's status 1).
+- ``BUG`` (70, ``EX_SOFTWARE`` of sysexits.h): an uncaught exception, a bug of the kit:
+  one line that says so and where the traceback went (a file; stderr with ``-v``).
+  Never 1, which would read as "a check failed".
 """
 
 from __future__ import annotations
@@ -18,3 +20,4 @@ from typing import Final
 OK: Final = 0
 CHECK_FAILED: Final = 1
 BAD_INPUT: Final = 2
+BUG: Final = 70

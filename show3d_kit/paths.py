@@ -146,7 +146,7 @@ COMMAND_PATHS: dict[str, CommandPaths] = {
     "split": CommandPaths(
         ("clean", "config_path"),
         derived=_in_folder(
-            "out_dir", "--out-dir", "train.parquet", "eval.parquet", "split_report.json"
+            "out_dir", "--out", "train.parquet", "eval.parquet", "split_report.json"
         ),
     ),
     "plan": CommandPaths(("manifest", "config_path"), ("json_out",)),
@@ -156,7 +156,7 @@ COMMAND_PATHS: dict[str, CommandPaths] = {
     "subsample": CommandPaths(("manifest",), ("out",)),
     "synth": CommandPaths(("config_path", "meshes_dir"), (), ("out_dir",)),
     "train": CommandPaths(
-        ("config_path", "model_config", "train_manifest", "store", "weights"),
+        ("config_path", "model_config", "train_manifest", "store", "init_checkpoint"),
         folders=("out",),
         derived=_in_folder("out", "--out", "checkpoint.pt", "run.json", "log.jsonl"),
     ),

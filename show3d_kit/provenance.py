@@ -9,11 +9,17 @@ from pathlib import Path
 from typing import Any
 
 from show3d_kit import __version__
+from show3d_kit.resources import source_checkout
 
 
 def git_commit() -> str:
-    """The kit's git commit (with ``-dirty`` when the tree has changes), or ``unknown``."""
-    root = Path(__file__).resolve().parent.parent
+    """The kit's git commit (with ``-dirty`` when the tree has changes) when it is imported
+    from a source checkout (``unknown`` if git cannot tell); for an installed package,
+    ``installed <version>``: the commit of whatever repository encloses its folder is not
+    the kit's."""
+    root = source_checkout()
+    if root is None:
+        return f"installed {__version__}"
     try:
         sha = subprocess.run(
             ["git", "rev-parse", "HEAD"],

@@ -15,7 +15,7 @@ import pytest
 from tests.bad_input_fixture import assert_one_error, build_kit, run_template
 
 INGEST = "ingest --root {mirror} --manifest {mirror}/train_manifest.jsonl"
-CLEAN = "clean {raw} --out-clean {base}/c.parquet --out-rejected {base}/r.parquet"
+CLEAN = "clean {raw} --out {base}/c.parquet --out-rejected {base}/r.parquet"
 EXTRACT = "extract --manifest {raw} --out {base}/s2"
 TRAIN = "train --variant dino_direct --config {train_config} --train {raw} --store {store}"
 TRAIN_RUN = TRAIN + " --out {base}/runs/r"
@@ -69,17 +69,17 @@ CASES: list[tuple[str, str, str]] = [
     ),
     (
         "clean-out-is-raw",
-        "clean {raw} --out-clean {raw} --out-rejected {base}/r.parquet",
+        "clean {raw} --out {raw} --out-rejected {base}/r.parquet",
         "same file as the input RAW",
     ),
     (
         "clean-two-outs",
-        "clean {raw} --out-clean {base}/c.parquet --out-rejected {base}/c.parquet",
-        "--out-clean and --out-rejected are the same file",
+        "clean {raw} --out {base}/c.parquet --out-rejected {base}/c.parquet",
+        "--out and --out-rejected are the same file",
     ),
     (
         "split-out-is-input",
-        "split {base}/train.parquet --out-dir {base}",
+        "split {base}/train.parquet --out {base}",
         "same file as the input CLEAN",
     ),
     ("extract-into-mirror", "extract --manifest {raw} --out {mirror}/scenes", "not an output of"),
@@ -101,8 +101,8 @@ CASES: list[tuple[str, str, str]] = [
     ),
     (
         "package-out-is-input",
-        "package --predictions {files}/deflate.zip --manifest {raw} --out {files}/deflate.zip",
-        "same file as the input --predictions",
+        "package {files}/deflate.zip --manifest {raw} --out {files}/deflate.zip",
+        "same file as the input PREDICTIONS",
     ),
     (
         "report-out-holds-inputs",

@@ -25,7 +25,7 @@ CASES: list[tuple[str, str, str]] = [
     ("manifest-long-frame", INGEST_FROM + "long_frame.jsonl", "frame_index 1" + "0" * 30 + " is"),
     (
         "clean-not-parquet",
-        "clean {files}/latin1.jsonl --out-clean {base}/c.parquet --out-rejected {base}/r.parquet",
+        "clean {files}/latin1.jsonl --out {base}/c.parquet --out-rejected {base}/r.parquet",
         "not a readable parquet",
     ),
     (
@@ -40,7 +40,7 @@ CASES: list[tuple[str, str, str]] = [
     # checkpoints that are not the kit's, or are the kit's tag without its content
     (
         "train-weights-no-content",
-        TRAIN + " --out {base}/r --weights {files}/no_content.pt" + SMALL_BATCH,
+        TRAIN + " --out {base}/r --init-checkpoint {files}/no_content.pt" + SMALL_BATCH,
         "no_content.pt: not a show3d-kit checkpoint",
     ),
     ("predict-no-content", PREDICT + "no_content.pt", "no_content.pt: not a show3d-kit"),

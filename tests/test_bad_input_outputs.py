@@ -191,19 +191,19 @@ def test_clean_outputs_that_alias_inputs_or_each_other_are_refused(tmp_path: Pat
     raw.write_bytes(b"not really parquet")
     before = raw.read_bytes()
     cases = [
-        (["--out-clean", str(raw), "--out-rejected", str(tmp_path / "r.parquet")], "same file as"),
+        (["--out", str(raw), "--out-rejected", str(tmp_path / "r.parquet")], "same file as"),
         (
             [
-                "--out-clean",
+                "--out",
                 str(tmp_path / "c.parquet"),
                 "--out-rejected",
                 str(tmp_path / "c.parquet"),
             ],
-            "--out-clean and --out-rejected are the same file",
+            "--out and --out-rejected are the same file",
         ),
         (
             [
-                "--out-clean",
+                "--out",
                 str(tmp_path / "c.parquet"),
                 "--out-rejected",
                 str(tmp_path / "r.parquet"),
@@ -227,7 +227,7 @@ def test_links_are_resolved(tmp_path: Path) -> None:
     os.link(real, tmp_path / "hard.parquet")
     for alias in ("sym.parquet", "hard.parquet"):
         with pytest.raises(KitError, match="same file as the input RAW"):
-            check_distinct([("RAW", real)], [("--out-clean", tmp_path / alias)])
+            check_distinct([("RAW", real)], [("--out", tmp_path / alias)])
     with pytest.raises(KitError, match="lies inside it"):
         check_distinct([("--config", tmp_path / "sub" / "c.toml")], [], [("--out", tmp_path)])
     check_distinct([("RAW", real)], [("--out", tmp_path / "other.parquet")])

@@ -606,7 +606,7 @@ def test_cli_clean_and_score(tmp_path: Path, base_df: pd.DataFrame) -> None:
         [
             "clean",
             str(raw),
-            "--out-clean",
+            "--out",
             str(tmp_path / "c.parquet"),
             "--out-rejected",
             str(tmp_path / "r.parquet"),
@@ -653,7 +653,7 @@ def test_cli_clean_and_score(tmp_path: Path, base_df: pd.DataFrame) -> None:
         [
             "clean",
             str(tmp_path / "c.parquet"),
-            "--out-clean",
+            "--out",
             str(tmp_path / "x.parquet"),
             "--out-rejected",
             str(tmp_path / "y.parquet"),

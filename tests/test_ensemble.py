@@ -52,7 +52,7 @@ def test_weights_one_zero_give_first_and_row_order_does_not_matter(tmp_path: Pat
             "ensemble",
             str(tmp_path / "a.npz"),
             str(tmp_path / "b.npz"),
-            "--weights",
+            "--input-weights",
             "1,0",
             "--out",
             str(tmp_path / "e.npz"),
@@ -119,6 +119,6 @@ def test_refusals(tmp_path: Path) -> None:
     assert not (tmp_path / "e.npz").exists()
     r = CliRunner().invoke(
         cli,
-        ["ensemble", str(tmp_path / "a.npz"), "--weights", "1,2", "--out", str(tmp_path / "e.npz")],
+        ["ensemble", str(tmp_path / "a.npz"), "--input-weights", "1,2", "--out", str(tmp_path / "e.npz")],
     )
     assert r.exit_code != 0 and "weights" in r.output

@@ -85,7 +85,7 @@ def test_clean_score(tmp_path: Path) -> None:
     test_clean._jump(df)
     raw = test_clean.write_raw(df, tmp_path / "raw.parquet")
     rejected = tmp_path / "r.parquet"
-    args = ["--out-clean", str(tmp_path / "c.parquet"), "--out-rejected", str(rejected)]
+    args = ["--out", str(tmp_path / "c.parquet"), "--out-rejected", str(rejected)]
     assert _run("clean", str(raw), *args) == OK
     entry = {"subject_id": "SUB000", "scene_id": "x", "scope": "right", "kind": "temporal_jump"}
     planted = [

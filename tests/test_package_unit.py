@@ -48,7 +48,7 @@ EXIT_WAIT_S = 300
 
 def _start(seam: str, pred: Path, manifest: Path, out: Path, *extra: str) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    args = ["--predictions", str(pred), "--manifest", str(manifest), "--out", str(out), *extra]
+    args = [str(pred), "--manifest", str(manifest), "--out", str(out), *extra]
     proc = subprocess.Popen(
         [sys.executable, "-c", _DRIVER, seam, *args],
         stdout=subprocess.PIPE,

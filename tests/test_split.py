@@ -280,7 +280,7 @@ def test_cli_split(clean_path: Path, tmp_path: Path) -> None:
         [
             "split",
             str(clean_path),
-            "--out-dir",
+            "--out",
             str(tmp_path),
             "--config",
             "pipelines/split.toml",
@@ -299,6 +299,6 @@ def test_cli_split(clean_path: Path, tmp_path: Path) -> None:
         "CCC003",
     }
     res = CliRunner().invoke(
-        cli, ["split", str(clean_path), "--out-dir", str(tmp_path), "--holdout", "AAA001"]
+        cli, ["split", str(clean_path), "--out", str(tmp_path), "--holdout", "AAA001"]
     )
     assert res.exit_code == 2 and "error:" in res.output

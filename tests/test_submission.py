@@ -62,7 +62,6 @@ def test_real_manifest_package_validates(tmp_path: Path) -> None:
         cli,
         [
             "package",
-            "--predictions",
             str(tmp_path / "p.npz"),
             "--manifest",
             str(TEST_MANIFEST),
@@ -114,7 +113,6 @@ def test_package_refuses_bad_input(tmp_path: Path) -> None:
             cli,
             [
                 "package",
-                "--predictions",
                 str(pred),
                 "--manifest",
                 str(manifest),

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from show3d_kit.cli.params import POSITIVE_INT
+from show3d_kit.cli.params import CONFIG_PATH, POSITIVE_INT
 from show3d_kit.exit_codes import CHECK_FAILED
 
 COMMANDS: list[click.Command] = []
@@ -19,14 +19,16 @@ _EXISTING = click.Path(exists=False, path_type=Path)
 
 @click.command("clean")
 @click.argument("raw", type=_EXISTING)
-@click.option("--out-clean", type=_PATH, required=True, help="clean manifest to write (kind clean)")
+@click.option(
+    "--out", "out_clean", type=_PATH, required=True, help="clean manifest to write (kind clean)"
+)
 @click.option(
     "--out-rejected", type=_PATH, required=True, help="rejected rows to write (kind rejected)"
 )
 @click.option(
     "--config",
     "config_path",
-    type=_PATH,
+    type=CONFIG_PATH,
     default=None,
     help="thresholds (default: pipelines/clean.toml values)",
 )
@@ -50,7 +52,7 @@ def clean_cmd(
 ) -> None:
     """Drop geometrically inconsistent annotations from RAW (a raw manifest).
 
-    Reads RAW (and --config, --meshes). Writes --out-clean (inconsistent hands'
+    Reads RAW (and --config, --meshes). Writes --out (inconsistent hands'
     labels nulled, inconsistent frames dropped), --out-rejected (one row per
     rejected frame/hand with reason codes and measured values) and, with
     --summary, the counts as JSON; prints the counts as a table.
@@ -142,7 +144,8 @@ def clean_score_cmd(
 @click.command("split")
 @click.argument("clean", type=_EXISTING)
 @click.option(
-    "--out-dir",
+    "--out",
+    "out_dir",
     type=_PATH,
     required=True,
     help="folder for train.parquet, eval.parquet, split_report.json",
@@ -150,7 +153,7 @@ def clean_score_cmd(
 @click.option(
     "--config",
     "config_path",
-    type=_PATH,
+    type=CONFIG_PATH,
     default=None,
     help="split settings (default: pipelines/split.toml values)",
 )
@@ -178,9 +181,9 @@ def split_cmd(
 ) -> None:
     """Split CLEAN (a clean manifest, from `show3d-kit clean`) into training and evaluation sets.
 
-    Reads CLEAN (and --config). Writes OUT_DIR/train.parquet and
-    OUT_DIR/eval.parquet (kinds train and eval, with clip_id) and
-    OUT_DIR/split_report.json; prints the counts. Clip splits drop targets whose
+    Reads CLEAN (and --config). Writes OUT/train.parquet and
+    OUT/eval.parquet (kinds train and eval, with clip_id) and
+    OUT/split_report.json; prints the counts. Clip splits drop targets whose
     temporal window reaches into a clip of the other side.
     """
     from show3d_kit.split import format_report, load_split_config, split_manifest

@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from show3d_kit.cli.params import (
+    CONFIG_PATH,
     POSITIVE_INT,
     config_set_option,
     loader_workers_option,
@@ -58,7 +59,7 @@ from show3d_kit.models.registry import TRAIN_SCALES
 @click.option(
     "--config",
     "config_path",
-    type=click.Path(path_type=Path),
+    type=CONFIG_PATH,
     default=None,
     help="Train config [default: pipelines/train/finetune_<SCALE>.toml].",
 )

@@ -1,9 +1,12 @@
 """The ``show3d-kit`` click group.
 
 Each area's commands live in ``show3d_kit/cli/<area>.py`` as a ``COMMANDS`` list;
-this module gathers them and configures logging once (``-v`` / ``-q``). A
+this module gathers them, lists them by stage in ``--help``, and configures logging
+(``-v`` / ``-q``, before or after the command's name). A
 :class:`~show3d_kit.errors.KitError` becomes one line on stderr and exit status 2,
-never a traceback (all exit statuses: :mod:`show3d_kit.exit_codes`).
+never a traceback; so does a module of an optional extra that is not installed (the
+line names the extra). Any other exception is a bug: one line saying so and where its
+traceback went, and its own exit status (all of them: :mod:`show3d_kit.exit_codes`).
 
 Every command module is imported for ``show3d-kit --help``, so at its top it imports
 only click and light kit modules (constants, errors, defaults); heavy libraries
@@ -16,13 +19,22 @@ from __future__ import annotations
 
 import importlib
 import logging
+import os
 import sys
+import tempfile
+import traceback
+from collections.abc import Callable
+from typing import Any, NoReturn, TypeVar
 
 import click
 
 import show3d_kit
 from show3d_kit.errors import KitError
+from show3d_kit.exit_codes import BAD_INPUT, BUG
+from show3d_kit.extras import missing_extra_line
 from show3d_kit.paths import guard_paths
+
+F = TypeVar("F", bound=Callable[..., Any])
 
 AREAS = (
     "data",
@@ -76,6 +88,89 @@ def configure_logging(verbosity: int) -> None:
     logger.setLevel(level)
 
 
+#: The stages of ``show3d-kit --help``, in the order of the loop; every command is in one.
+STAGES: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("Data", ("synth", "ingest", "extract", "subsample")),
+    ("Clean and split", ("clean", "clean-score", "split", "split-check")),
+    (
+        "Train",
+        (
+            "models",
+            "weights",
+            "plan",
+            "train",
+            "predict",
+            "train-all",
+            "finetune",
+            "features",
+            "science",
+        ),
+    ),
+    (
+        "Score and submit",
+        ("labels", "baseline", "evaluate", "compare", "ensemble", "package", "validate"),
+    ),
+    ("Report", ("report",)),
+)
+
+#: ``ctx.meta`` key of the verbosity (``-v`` counts +1, ``-q`` -1, before or after the command).
+_VERBOSITY = "show3d_kit.verbosity"
+
+
+def _count_verbosity(sign: int) -> Callable[[click.Context, click.Parameter, int], None]:
+    def callback(ctx: click.Context, _param: click.Parameter, value: int) -> None:
+        if value:
+            meta = ctx.find_root().meta
+            meta[_VERBOSITY] = meta.get(_VERBOSITY, 0) + sign * value
+            configure_logging(meta[_VERBOSITY])
+
+    return callback
+
+
+def verbosity_options(fn: F) -> F:
+    """``-v`` / ``-q`` (counted; -v debug, -q warnings and no progress, -qq errors), taken by
+    the group and by every command, so that ``show3d-kit evaluate -q ...`` works too."""
+    fn = click.option(
+        "-q",
+        "--quiet",
+        count=True,
+        expose_value=False,
+        callback=_count_verbosity(-1),
+        help="Fewer log lines (-q: warnings and no progress, -qq: errors).",
+    )(fn)
+    return click.option(
+        "-v",
+        "--verbose",
+        count=True,
+        expose_value=False,
+        callback=_count_verbosity(+1),
+        help="More log lines (-v: debug, and a bug's traceback on stderr).",
+    )(fn)
+
+
+def _report_bug(ctx: click.Context, err: Exception) -> NoReturn:
+    """One line saying it is a bug and where its traceback went (stderr with -v, else a file)."""
+    text = "".join(traceback.format_exception(err))
+    where = "above"
+    if ctx.meta.get(_VERBOSITY, 0) > 0:
+        click.echo(text, err=True, nl=False)
+    else:
+        try:
+            fd, name = tempfile.mkstemp(prefix="show3d-kit-bug-", suffix=".txt")
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                fh.write(f"show3d-kit {show3d_kit.__version__}: {' '.join(sys.argv)}\n{text}")
+            where = f"in {name}"
+        except OSError:
+            click.echo(text, err=True, nl=False)
+    summary = f"{type(err).__name__}: {err}".splitlines()[0]
+    click.echo(
+        f"bug: show3d-kit failed on an internal error ({summary}); its traceback is {where} "
+        f"(-v prints it); exit {BUG}",
+        err=True,
+    )
+    sys.exit(BUG)
+
+
 class KitGroup(click.Group):
     def invoke(self, ctx: click.Context):  # type: ignore[override]
         try:
@@ -83,6 +178,28 @@ class KitGroup(click.Group):
         except KitError as err:
             click.echo(f"error: {err}", err=True)
             sys.exit(err.exit_code)
+        except ModuleNotFoundError as err:
+            line = missing_extra_line(err, ctx.invoked_subcommand)
+            if line is None:
+                _report_bug(ctx, err)
+            click.echo(f"error: {line}", err=True)
+            sys.exit(BAD_INPUT)
+        except (click.exceptions.ClickException, click.exceptions.Exit, click.exceptions.Abort):
+            raise
+        except Exception as err:  # noqa: BLE001 - every other exception is a bug
+            _report_bug(ctx, err)
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        """The commands under their stage (STAGES); any command not in one under "Other"."""
+        placed = {name for _stage, names in STAGES for name in names}
+        groups = [(stage, [n for n in names if n in self.commands]) for stage, names in STAGES]
+        groups.append(("Other", sorted(set(self.commands) - placed)))
+        width = formatter.width - 6 - max(len(n) for n in self.commands)
+        for stage, names in groups:
+            rows = [(n, self.commands[n].get_short_help_str(width)) for n in names]
+            if rows:
+                with formatter.section(f"{stage} commands"):
+                    formatter.write_dl(rows)
 
 
 def _print_version(ctx: click.Context, _param: click.Parameter, value: bool) -> None:
@@ -101,19 +218,22 @@ def _print_version(ctx: click.Context, _param: click.Parameter, value: bool) -> 
     callback=_print_version,
     help="Show the version and exit.",
 )
-@click.option("-v", "--verbose", count=True, help="More log lines (-v: debug).")
-@click.option(
-    "-q", "--quiet", count=True, help="Fewer log lines (-q: warnings and no progress, -qq: errors)."
-)
-def cli(verbose: int, quiet: int) -> None:
+@verbosity_options
+def cli() -> None:
     """show3d-kit: ingest, clean, split, train, predict, ensemble, package and evaluate
-    for the SHOW3D Interaction Field Challenge."""
-    configure_logging(verbose - quiet)
+    for the SHOW3D Interaction Field Challenge.
+
+    \b
+    Shell completion: add to ~/.bashrc (zsh: zsh_source in ~/.zshrc)
+      eval "$(_SHOW3D_KIT_COMPLETE=bash_source show3d-kit)"
+    """
+    configure_logging(click.get_current_context().meta.get(_VERBOSITY, 0))
 
 
 for _area in AREAS:
     for _cmd in importlib.import_module(f"show3d_kit.cli.{_area}").COMMANDS:
-        cli.add_command(guard_paths(_cmd))  # inputs and outputs never alias
+        # inputs and outputs never alias; -v / -q after the command name too
+        cli.add_command(guard_paths(verbosity_options(_cmd)))
 
 
 def main() -> None:

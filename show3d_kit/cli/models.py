@@ -7,6 +7,7 @@ from typing import Any, TypeVar
 
 import click
 
+from show3d_kit.cli.params import CONFIG_PATH
 from show3d_kit.errors import KitError
 from show3d_kit.models.registry import SCALES
 
@@ -30,10 +31,25 @@ def weights_flags(fn: F) -> F:
     )(fn)
 
 
+def backbone_weights_option(help: str) -> Callable[[F], F]:
+    """``--backbone-weights FILE``: a local backbone (encoder) weights file (.safetensors,
+    .pth, .pt, or package:MODULE/PATH), the model config's ``weights``. One name for this one
+    meaning in every command (``train``'s init checkpoint is ``--init-checkpoint``,
+    ``ensemble``'s numbers ``--input-weights``; the official row's file ``--resnet-weights``)."""
+    return click.option(
+        "--backbone-weights", type=click.Path(dir_okay=False), default=None, help=help
+    )
+
+
 def with_weights_flags(
-    model_overrides: dict[str, Any], allow_random_init: bool, allow_partial_weights: bool
+    model_overrides: dict[str, Any],
+    allow_random_init: bool,
+    allow_partial_weights: bool,
+    backbone_weights: Any = None,
 ) -> dict[str, Any]:
-    """The model overrides with the two flags set (in place; returned)."""
+    """The model overrides with the flags and ``--backbone-weights`` set (in place; returned)."""
+    if backbone_weights is not None:
+        model_overrides["weights"] = str(backbone_weights)
     if allow_random_init:
         model_overrides["allow_random_init"] = True
     if allow_partial_weights:
@@ -55,21 +71,18 @@ def with_weights_flags(
     default=None,
     help="Folder of the variant configs (default: the repository's pipelines/variants).",
 )
-@click.option(
-    "--weights",
-    type=click.Path(dir_okay=False),
-    default=None,
-    help="Local backbone checkpoint (.safetensors/.pth/.pt) to load into the four DINO rows (all tensors, or refused).",
+@backbone_weights_option(
+    "Local backbone file (.safetensors/.pth/.pt) to load into the four DINO rows (all tensors, or refused)."
 )
-def models_command(scale: str, config_dir: str | None, weights: str | None) -> None:
+def models_command(scale: str, config_dir: str | None, backbone_weights: str | None) -> None:
     """List the five model variants of the paper's Table 1 with their parameter counts.
 
     Reads pipelines/variants/<variant>.<scale>.toml for every variant and builds
-    the model (random initialisation unless --weights; never a download).
+    the model (random initialisation unless --backbone-weights; never a download).
     Writes nothing; prints one line per variant to stdout."""
     from show3d_kit.models.registry import describe_variants
 
-    for line in describe_variants(scale, config_dir, weights):
+    for line in describe_variants(scale, config_dir, backbone_weights):
         click.echo(line)
 
 
@@ -82,7 +95,7 @@ COMMANDS.append(models_command)
     "--model-config",
     "model_config",
     required=True,
-    type=click.Path(dir_okay=False),
+    type=CONFIG_PATH,
     help="Model config whose encoder the file is for (pipelines/variants/<variant>.<scale>.toml).",
 )
 def weights_command(file: str, model_config: str) -> None:

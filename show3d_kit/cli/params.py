@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import click
@@ -69,3 +70,21 @@ def loader_workers_option() -> Callable[[Callable[..., Any]], Callable[..., Any]
 def config_set_option(help: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """``--set KEY=VALUE`` (repeatable; values in TOML), collected into the ``sets`` argument."""
     return click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help=help)
+
+
+class ConfigPath(click.Path):
+    """A config file's path: ``pipelines/<rest>`` that does not exist from the working folder
+    is the kit's own default config (show3d_kit/resources.py), so that the configs the
+    docs name work from any folder with an installed kit."""
+
+    def __init__(self) -> None:
+        super().__init__(path_type=Path)
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        from show3d_kit.resources import resolve_config_path
+
+        return resolve_config_path(super().convert(value, param, ctx))
+
+
+#: The type of every ``--config`` / ``--model-config`` option.
+CONFIG_PATH = ConfigPath()

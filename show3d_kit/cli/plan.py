@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.cli.params import CONFIG_PATH
 from show3d_kit.constants import ABLATION_VARIANTS
 from show3d_kit.errors import KitError
 from show3d_kit.models.registry import TRAIN_SCALES
@@ -31,7 +32,7 @@ _PATH = click.Path(path_type=Path)
 @click.option(
     "--config",
     "config_path",
-    type=_PATH,
+    type=CONFIG_PATH,
     default=None,
     help="Train config [default: smoke.toml / full_1gpu.toml].",
 )

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import click
 
-from show3d_kit.cli.params import NON_NEGATIVE_INT
+from show3d_kit.cli.models import backbone_weights_option
+from show3d_kit.cli.params import CONFIG_PATH, NON_NEGATIVE_INT
 
 _PATH = click.Path(path_type=Path)
 
@@ -65,22 +66,27 @@ def compare_cmd(
     "--model-config",
     "model_config",
     required=True,
-    type=_PATH,
+    type=CONFIG_PATH,
     help="Model config whose encoder (backbone, weights, input size) makes the features.",
 )
 @click.option("--out", required=True, type=_PATH, help="Feature store folder to write.")
-@click.option("--weights", default=None, help="Backbone weights file (overrides the config's).")
+@backbone_weights_option("Backbone weights file (overrides the config's).")
 @click.option("--batch-size", type=int, default=32, show_default=True)
 @click.option("--force", is_flag=True, help="Replace --out if it exists.")
 def features_cmd(
-    store: Path, model_config: Path, out: Path, weights: str | None, batch_size: int, force: bool
+    store: Path,
+    model_config: Path,
+    out: Path,
+    backbone_weights: str | None,
+    batch_size: int,
+    force: bool,
 ) -> None:
     """Run the encoder of --model-config once over every stored frame of both views of --store
     and write a feature store (with the encoder's identity) for encoder = "frozen" models."""
     from show3d_kit.models.feature_extract import write_features
 
     meta = write_features(
-        store, model_config, out, weights=weights, batch_size=batch_size, force=force
+        store, model_config, out, weights=backbone_weights, batch_size=batch_size, force=force
     )
     enc = meta["encoder"]
     click.echo(
@@ -94,10 +100,9 @@ def features_cmd(
 @click.option(
     "--config",
     "config_path",
-    type=_PATH,
-    default="pipelines/science/science.toml",
-    show_default=True,
-    help="The rows, seeds and bootstrap settings.",
+    type=CONFIG_PATH,
+    default=None,
+    help="The rows, seeds and bootstrap settings [default: pipelines/science/science.toml].",
 )
 @click.option("--train", "train_manifest", required=True, type=_PATH, help="Train split (parquet).")
 @click.option("--eval", "eval_manifest", required=True, type=_PATH, help="Eval split (parquet).")
@@ -108,7 +113,7 @@ def features_cmd(
     "--workers", type=NON_NEGATIVE_INT, default=0, show_default=True, help="Data-loader workers."
 )
 def science_cmd(
-    config_path: Path,
+    config_path: Path | None,
     train_manifest: Path,
     eval_manifest: Path,
     store: Path,
@@ -119,10 +124,17 @@ def science_cmd(
     """Train every row of the science table with each seed, score it, and write OUT/ablation.md
     (mean ± std over seeds, step-wise ΔADE with its 95 % CI), the JSSR diagnostics and the
     resolvability numbers."""
+    from show3d_kit.resources import pipeline_file
     from show3d_kit.science.run import run_science
 
     path = run_science(
-        config_path, train_manifest, eval_manifest, store, out, features=features, workers=workers
+        config_path or pipeline_file("science/science.toml"),
+        train_manifest,
+        eval_manifest,
+        store,
+        out,
+        features=features,
+        workers=workers,
     )
     click.echo(path.read_text(), nl=False)
     click.echo(f"wrote {path}")

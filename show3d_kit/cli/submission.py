@@ -14,7 +14,10 @@ from show3d_kit.exit_codes import CHECK_FAILED
 @click.command("ensemble")
 @click.argument("inputs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option(
-    "--weights", default=None, help="Comma-separated weights, one per input [default: equal]."
+    "--input-weights",
+    "weights",
+    default=None,
+    help="Comma-separated weights, one per input [default: equal].",
 )
 @click.option(
     "--out",
@@ -32,13 +35,7 @@ def ensemble_cmd(inputs: tuple[Path, ...], weights: str | None, out: Path) -> No
 
 
 @click.command("package")
-@click.option(
-    "--predictions",
-    "predictions",
-    required=True,
-    type=click.Path(path_type=Path),
-    help="Predictions: .npz, predictions.jsonl or .zip.",
-)
+@click.argument("predictions", type=click.Path(path_type=Path))
 @click.option(
     "--manifest",
     required=True,
@@ -68,7 +65,7 @@ def ensemble_cmd(inputs: tuple[Path, ...], weights: str | None, out: Path) -> No
 def package_cmd(
     predictions: Path, manifest: Path, out: Path, view_mode: str, external_data: bool, force: bool
 ) -> None:
-    """Check the predictions against the manifest (every frame, both hands, finite, nothing
+    """Check PREDICTIONS (.npz, predictions.jsonl or .zip) against the manifest (every frame, both hands, finite, nothing
     extra; all problems listed at once) and write the official submission zip
     (predictions.jsonl at its root) plus a report NAME.json."""
     from show3d_kit.submission.package import format_report, package

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from show3d_kit.cli.params import POSITIVE_INT
+from show3d_kit.cli.params import CONFIG_PATH, POSITIVE_INT
 
 COMMANDS: list[click.Command] = []
 
@@ -28,7 +28,7 @@ _PATH = click.Path(path_type=Path)
 @click.option(
     "--config",
     "config_path",
-    type=_PATH,
+    type=CONFIG_PATH,
     default=None,
     help="settings (default: pipelines/synth.toml)",
 )

@@ -6,8 +6,9 @@ from pathlib import Path
 
 import click
 
-from show3d_kit.cli.models import weights_flags, with_weights_flags
+from show3d_kit.cli.models import backbone_weights_option, weights_flags, with_weights_flags
 from show3d_kit.cli.params import (
+    CONFIG_PATH,
     NON_NEGATIVE_INT,
     POSITIVE_INT,
     config_set_option,
@@ -24,12 +25,12 @@ _PATH = click.Path(path_type=Path)
     "--config",
     "config_path",
     required=True,
-    type=_PATH,
+    type=CONFIG_PATH,
     help="Train config (pipelines/train/*.toml).",
 )
 @click.option(
     "--model-config",
-    type=_PATH,
+    type=CONFIG_PATH,
     default=None,
     help="Model config; default pipelines/variants/<VARIANT>.smoke.toml.",
 )
@@ -51,8 +52,12 @@ _PATH = click.Path(path_type=Path)
     "--force", is_flag=True, help="Redo a run made for another request (instead of refusing)."
 )
 @click.option(
-    "--weights", type=_PATH, default=None, help="Initialise from a checkpoint of the same variant."
+    "--init-checkpoint",
+    type=_PATH,
+    default=None,
+    help="Initialise from a checkpoint.pt of the same variant (e.g. an expert's base).",
 )
+@backbone_weights_option("Backbone (encoder) weights file: the model config's weights.")
 @loader_workers_option()
 @config_set_option("Override a config key (TOML value); model.KEY=VALUE for the model config.")
 @weights_flags
@@ -65,7 +70,8 @@ def train_cmd(
     out: Path,
     resume: bool,
     force: bool,
-    weights: Path | None,
+    init_checkpoint: Path | None,
+    backbone_weights: Path | None,
     workers: int | None,
     sets: tuple[str, ...],
     allow_random_init: bool,
@@ -79,7 +85,7 @@ def train_cmd(
     from show3d_kit.training.loop import train
 
     overrides, model_overrides = parse_overrides(sets)
-    with_weights_flags(model_overrides, allow_random_init, allow_partial_weights)
+    with_weights_flags(model_overrides, allow_random_init, allow_partial_weights, backbone_weights)
     path = train(
         variant,
         config_path,
@@ -89,7 +95,7 @@ def train_cmd(
         model_config_path=model_config,
         resume=resume,
         force=force,
-        weights=weights,
+        weights=init_checkpoint,
         workers=workers,
         overrides=overrides,
         model_overrides=model_overrides,
@@ -188,7 +194,7 @@ def predict_cmd(
 @click.option(
     "--config",
     "config_path",
-    type=_PATH,
+    type=CONFIG_PATH,
     default=None,
     help="Another train config for every variant.",
 )
@@ -200,10 +206,8 @@ def predict_cmd(
     help="Only these variants (repeatable); default all five.",
 )
 @loader_workers_option()
-@config_set_option(
-    "Override a train config key; model.KEY=VALUE a model-config key of every row "
-    "(model.weights: the four DINOv3 rows' encoder file)."
-)
+@config_set_option("Override a train config key; model.KEY=VALUE a model-config key of every row.")
+@backbone_weights_option("Backbone weights file of the four DINOv3 rows (their model.weights).")
 @click.option(
     "--resnet-weights",
     type=_PATH,
@@ -224,6 +228,7 @@ def train_all_cmd(
     variants: tuple[str, ...],
     workers: int | None,
     sets: tuple[str, ...],
+    backbone_weights: Path | None,
     resnet_weights: Path | None,
     allow_random_init: bool,
     allow_partial_weights: bool,
@@ -238,7 +243,7 @@ def train_all_cmd(
     from show3d_kit.training.config import parse_overrides
 
     overrides, model_overrides = parse_overrides(sets)
-    with_weights_flags(model_overrides, allow_random_init, allow_partial_weights)
+    with_weights_flags(model_overrides, allow_random_init, allow_partial_weights, backbone_weights)
     per_variant = train_all_model_overrides(
         variants or VARIANTS, model_overrides, str(resnet_weights) if resnet_weights else None
     )

@@ -29,8 +29,8 @@ VARIANTS: tuple[str, ...] = ABLATION_VARIANTS
 SCALES: tuple[str, ...] = ("smoke", "full", "science")
 #: The scales with train configs (pipelines/train/<scale>.toml, finetune_<scale>.toml).
 TRAIN_SCALES: tuple[str, ...] = ("smoke", "full")
-#: pipelines/variants of the repository holding this package.
-VARIANTS_DIR: Path = Path(__file__).resolve().parents[2] / "pipelines" / "variants"
+#: The variant configs' folder under the kit's default configs (show3d_kit/resources.py).
+VARIANTS_SUBDIR = "variants"
 
 __all__ = [
     "VARIANTS",
@@ -110,7 +110,11 @@ def variant_config_path(variant: str, scale: str, root: str | Path | None = None
     require_variant(variant)
     if scale not in SCALES:
         raise KitError(f"unknown scale {scale!r}; expected one of {', '.join(SCALES)}")
-    return Path(root or VARIANTS_DIR) / f"{variant}.{scale}.toml"
+    if root is None:
+        from show3d_kit.resources import pipeline_file
+
+        return pipeline_file(f"{VARIANTS_SUBDIR}/{variant}.{scale}.toml")
+    return Path(root) / f"{variant}.{scale}.toml"
 
 
 def load_variant_config(variant: str, scale: str, root: str | Path | None = None) -> ModelConfig:

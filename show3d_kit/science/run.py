@@ -27,15 +27,12 @@ import numpy as np
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.constants import HANDS
 from show3d_kit.errors import KitError
+from show3d_kit.resources import resolve_config_path
 from show3d_kit.science.config import ScienceConfig, ScienceRow, load_science_config
-from show3d_kit.training.factory import PIPELINES_DIR
-
-REPO_ROOT = PIPELINES_DIR.parent
 
 
 def _repo_path(path: str) -> Path:
-    p = Path(path)
-    return p if p.is_absolute() or p.exists() else REPO_ROOT / p
+    return resolve_config_path(path)
 
 
 def _check_budgets(config: ScienceConfig) -> None:

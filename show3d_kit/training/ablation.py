@@ -40,17 +40,18 @@ from show3d_kit.models.registry import TRAIN_SCALES as SCALES
 from show3d_kit.models.registry import require_variant
 from show3d_kit.ownership import claim_folder
 from show3d_kit.provenance import file_sha256, git_commit
+from show3d_kit.resources import pipeline_file
 from show3d_kit.science.steps import STEP_CSV_COLUMNS, step_cells, step_comparisons, step_csv
 from show3d_kit.training.checkpoint import CHECKPOINT_NAME
 from show3d_kit.training.config import load_train_config
 from show3d_kit.training.distributed import setup, teardown
-from show3d_kit.training.factory import PIPELINES_DIR, default_model_config_path
+from show3d_kit.training.factory import default_model_config_path
 from show3d_kit.training.loop import read_run, train
 
 #: The train config of each scale (the full scale names the one-GPU file; 8 GPUs: see docs/training.md).
 TRAIN_CONFIGS = {
-    "smoke": PIPELINES_DIR / "train" / "smoke.toml",
-    "full": PIPELINES_DIR / "train" / "full_1gpu.toml",
+    "smoke": pipeline_file("train/smoke.toml"),
+    "full": pipeline_file("train/full_1gpu.toml"),
 }
 COLUMNS = ("Method", "Left", "Right", "Mean ADE", "Acc@10")
 

@@ -19,9 +19,6 @@ import torch
 
 from show3d_kit.errors import KitError
 
-#: The repository's ``pipelines/`` folder (configs named by default).
-PIPELINES_DIR = Path(__file__).resolve().parents[2] / "pipelines"
-
 
 @dataclass(frozen=True)
 class ModelFactory:
@@ -39,8 +36,10 @@ class ModelFactory:
 
 
 def default_model_config_path(variant: str, scale: str = "smoke") -> Path:
-    """``pipelines/variants/<variant>.<scale>.toml``."""
-    return PIPELINES_DIR / "variants" / f"{variant}.{scale}.toml"
+    """``pipelines/variants/<variant>.<scale>.toml`` (the kit's default configs)."""
+    from show3d_kit.resources import pipeline_file
+
+    return pipeline_file(f"variants/{variant}.{scale}.toml")
 
 
 def registry_factory() -> ModelFactory:

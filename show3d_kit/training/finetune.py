@@ -27,8 +27,9 @@ from show3d_kit.errors import KitError
 from show3d_kit.models.registry import TRAIN_SCALES as SCALES
 from show3d_kit.ownership import claim_folder
 from show3d_kit.provenance import file_sha256
+from show3d_kit.resources import pipeline_file
 from show3d_kit.training import checkpoint as ckpt
-from show3d_kit.training.factory import PIPELINES_DIR, default_model_config_path
+from show3d_kit.training.factory import default_model_config_path
 from show3d_kit.training.loop import train
 
 OBJECT_MANIFEST = "train_object.parquet"
@@ -38,7 +39,7 @@ def finetune_config(scale: str) -> Path:
     """The fine-tuning settings of ``scale``: ``pipelines/train/finetune_<scale>.toml``."""
     if scale not in SCALES:
         raise KitError(f"unknown scale {scale!r}; expected one of {', '.join(SCALES)}")
-    return PIPELINES_DIR / "train" / f"finetune_{scale}.toml"
+    return pipeline_file(f"train/finetune_{scale}.toml")
 
 
 DEFAULT_FINETUNE_CONFIG = finetune_config("smoke")

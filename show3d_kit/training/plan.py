@@ -30,8 +30,8 @@ from show3d_kit.constants import ABLATION_VARIANTS, PAPER_TRAIN_TARGETS
 from show3d_kit.models.batch import synthetic_batch
 from show3d_kit.models.model_config import ModelConfig, load_model_config
 from show3d_kit.models.registry import build_model, count_parameters, variant_config_path
+from show3d_kit.resources import pipeline_file
 from show3d_kit.training.config import TrainConfig, load_train_config
-from show3d_kit.training.factory import PIPELINES_DIR
 
 #: H100 SXM dense bf16 tensor-core peak (NVIDIA's datasheet, without sparsity), TFLOP/s.
 H100_DENSE_BF16_TFLOPS: float = 989.0
@@ -39,8 +39,8 @@ H100_DENSE_BF16_TFLOPS: float = 989.0
 DEFAULT_MFU: float = 0.40
 #: Train config of each scale.
 TRAIN_CONFIGS: dict[str, Path] = {
-    "smoke": PIPELINES_DIR / "train" / "smoke.toml",
-    "full": PIPELINES_DIR / "train" / "full_1gpu.toml",
+    "smoke": pipeline_file("train/smoke.toml"),
+    "full": pipeline_file("train/full_1gpu.toml"),
 }
 
 _ATEN = torch.ops.aten

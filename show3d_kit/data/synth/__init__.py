@@ -16,17 +16,15 @@ from show3d_kit.data.synth.config import SynthConfig
 from show3d_kit.data.synth.corrupt import KINDS
 from show3d_kit.data.synth.mirror import TRUTH_FILE, generate_mirror
 
-#: The default config file, relative to the repository root.
-DEFAULT_CONFIG = Path(__file__).resolve().parents[3] / "pipelines" / "synth.toml"
+#: The default config file, under the kit's default configs (show3d_kit/resources.py).
+DEFAULT_CONFIG = "synth.toml"
 
 
 def load_synth_config(path: str | Path | None = None) -> SynthConfig:
-    """``pipelines/synth.toml`` (or ``path``) as a :class:`SynthConfig`; built-in defaults if none exists."""
-    if path is None:
-        return (
-            load_config(SynthConfig, DEFAULT_CONFIG) if DEFAULT_CONFIG.is_file() else SynthConfig()
-        )
-    return load_config(SynthConfig, path)
+    """``pipelines/synth.toml`` (or ``path``) as a :class:`SynthConfig`."""
+    from show3d_kit.resources import pipeline_file
+
+    return load_config(SynthConfig, pipeline_file(DEFAULT_CONFIG) if path is None else path)
 
 
 __all__ = [
