@@ -1,4 +1,5 @@
-"""Backbone weights reach every training command (`--set model.weights=PATH`), a
+"""Backbone weights reach every training command (`--backbone-weights PATH`, or the config
+key itself: `--set model.weights=PATH`), a
 full-scale config is refused without them, and variant names come from the registry."""
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ def test_full_scale_without_weights_is_refused_before_any_data(tmp_path: Path) -
     dino.write_bytes(b"")
     res = kit(
         "train-all", "--scale", "full", "--eval", str(tmp_path / "e.parquet"), *absent,
-        "--out", str(tmp_path / "res"), "--set", f"model.weights={dino}",
+        "--out", str(tmp_path / "res"), "--backbone-weights", str(dino),
     )  # fmt: skip
     one_line_error(res, "official_resnet50.full.toml", "names no backbone weights")
     res = kit(
@@ -78,7 +79,7 @@ def test_weights_reach_train_and_finetune(tmp_path: Path) -> None:
     one_line_error(
         res, "narrow.safetensors", "refused", "shape mismatch", "--allow-partial-weights"
     )
-    res = kit(*base, "--out", str(tmp_path / "run"), "--set", f"model.weights={good}")
+    res = kit(*base, "--out", str(tmp_path / "run"), "--backbone-weights", str(good))
     assert res.exit_code == 0, res.output
     payload = torch.load(tmp_path / "run" / "checkpoint.pt", map_location="cpu", weights_only=True)
     assert payload["model_config"]["weights"] == str(good)

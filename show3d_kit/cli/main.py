@@ -179,9 +179,13 @@ class KitGroup(click.Group):
             click.echo(f"error: {err}", err=True)
             sys.exit(err.exit_code)
         except ModuleNotFoundError as err:
-            line = missing_extra_line(err, ctx.invoked_subcommand)
-            if line is None:
+            top = (err.name or "").split(".")[0]
+            if not top or top == "show3d_kit":
                 _report_bug(ctx, err)
+            line = missing_extra_line(err, ctx.invoked_subcommand) or (
+                f"{top} is not installed, though show3d-kit needs it (a broken install: "
+                "pip install --force-reinstall show3d-kit)"
+            )
             click.echo(f"error: {line}", err=True)
             sys.exit(BAD_INPUT)
         except (click.exceptions.ClickException, click.exceptions.Exit, click.exceptions.Abort):

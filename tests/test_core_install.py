@@ -1,0 +1,152 @@
+"""The core install scores and submits without torch (issue 16).
+
+Each scoring and submission command runs twice in a subprocess, once as the full install
+has it and once where every module of the optional extras (torch, torchvision, timm,
+OpenCV, matplotlib, scipy, ...: show3d_kit/extras.py) fails to import, and both give the
+same numbers. A command that needs the [train] extra says so in one line and exits 2.
+The table of extras is checked against pyproject.toml.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+import tomllib
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from show3d_kit.exit_codes import BAD_INPUT
+from show3d_kit.extras import MODULE_EXTRAS, SCIENCE, TRAIN
+from tests import test_split
+
+ROOT = Path(__file__).resolve().parents[1]
+PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+
+#: Runs the CLI with ``sys.argv[1]`` (a JSON list of blocked modules) made unimportable.
+_KIT = """
+import importlib.abc, json, sys
+BLOCKED = set(json.loads(sys.argv.pop(1)))
+class Blocker(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in BLOCKED:
+            raise ModuleNotFoundError(f"No module named {name!r} (blocked)", name=name)
+        return None
+sys.meta_path.insert(0, Blocker())
+from show3d_kit.cli.main import main
+sys.argv[0] = "show3d-kit"
+main()
+"""
+
+#: Every module an extra brings: none may be needed by the core commands.
+EXTRA_MODULES = sorted(MODULE_EXTRAS)
+
+
+def _kit(
+    args: list[str], cwd: Path, blocked: list[str] | tuple[()] = ()
+) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run(
+        [sys.executable, "-c", _KIT, json.dumps(list(blocked)), *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def _name(requirement: str) -> str:
+    return re.split(r"[<>=!~ \[;]", requirement, maxsplit=1)[0].lower()
+
+
+def test_the_extras_table_is_pyprojects() -> None:
+    """Each extra of pyproject.toml brings exactly the distributions extras.py names for it,
+    and the core dependencies hold none of them."""
+    extras = PYPROJECT["project"]["optional-dependencies"]
+    for extra in (TRAIN, SCIENCE):
+        named = {dist for e, dist in MODULE_EXTRAS.values() if e == extra}
+        assert {_name(r) for r in extras[extra]} == named, extra
+    core = {_name(r) for r in PYPROJECT["project"]["dependencies"]}
+    assert core == {"numpy", "pandas", "pyarrow", "orjson", "click"}
+    assert not core & {dist for _e, dist in MODULE_EXTRAS.values()}
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("core")
+    test_split.write_clean(test_split.make_df(), folder / "clean.parquet")
+    return folder
+
+
+def _core_run(folder: Path, blocked: list[str] | tuple[()]) -> dict[str, object]:
+    """The scoring and submission loop in ``folder``; what it printed and wrote."""
+    folder.mkdir()
+    m = "../clean.parquet"
+    steps = [
+        ["labels", m, "--out", "labels.jsonl"],
+        ["baseline", "--kind", "train-mean", "--train", m, "--manifest", m, "--out", "mean.npz"],
+        ["baseline", "--kind", "zeros", "--manifest", m, "--out", "zeros.npz"],
+        ["ensemble", "mean.npz", "zeros.npz", "--input-weights", "3,1", "--out", "ens.npz"],
+        ["evaluate", "ens.npz", "--labels", "labels.jsonl", "--json", "metrics.json", "-q"],
+        ["compare", "mean.npz", "zeros.npz", "--labels", "labels.jsonl", "--n-boot", "200"]
+        + ["--json", "compare.json"],
+        ["package", "ens.npz", "--manifest", m, "--out", "sub.zip"],
+        ["validate", "sub.zip", "--manifest", m],
+    ]
+    printed = []
+    for args in steps:
+        res = _kit(args, folder, blocked)
+        assert res.returncode == 0, (args, res.stderr)
+        printed.append(res.stdout.replace(str(folder), "FOLDER"))
+    with np.load(folder / "ens.npz", allow_pickle=False) as npz:
+        arrays = {k: npz[k] for k in npz.files if npz[k].dtype.kind in "fb"}
+    with zipfile.ZipFile(folder / "sub.zip") as zf:
+        rows = zf.read("predictions.jsonl")
+    return {
+        "printed": printed,
+        "labels": (folder / "labels.jsonl").read_bytes(),
+        "arrays": arrays,
+        "metrics": json.loads((folder / "metrics.json").read_text()),
+        "compare": json.loads((folder / "compare.json").read_text()),
+        "rows": rows,
+    }
+
+
+def test_core_commands_give_the_same_numbers_without_the_extras(inputs: Path) -> None:
+    full = _core_run(inputs / "full", ())
+    core = _core_run(inputs / "core", EXTRA_MODULES)
+    assert core["printed"] == full["printed"]
+    assert core["labels"] == full["labels"] and core["rows"] == full["rows"]
+    assert core["arrays"].keys() == full["arrays"].keys() and core["arrays"]
+    for key, value in full["arrays"].items():
+        np.testing.assert_array_equal(core["arrays"][key], value, err_msg=key)
+    for name in ("metrics", "compare"):
+        drop = ("predictions", "labels", "provenance", "created_utc", "pred_a", "pred_b")
+        a = {k: v for k, v in full[name].items() if k not in drop}
+        b = {k: v for k, v in core[name].items() if k not in drop}
+        assert a == b and a, name
+    assert "valid" in core["printed"][-1]
+
+
+def test_a_command_of_the_train_extra_names_it(inputs: Path, tmp_path: Path) -> None:
+    res = _kit(
+        ["train", "--variant", "dino_direct", "--config", "pipelines/train/smoke.toml"]
+        + ["--train", str(inputs / "clean.parquet"), "--store", str(tmp_path / "store")]
+        + ["--out", str(tmp_path / "run")],
+        tmp_path,
+        EXTRA_MODULES,
+    )
+    assert res.returncode == BAD_INPUT
+    assert res.stderr.splitlines() == [
+        "error: `show3d-kit train` needs the [train] extra (torch is not installed): "
+        "pip install 'show3d-kit[train]'"
+    ]
+    assert not (tmp_path / "run").exists()
+    # its help needs nothing of the extra
+    assert _kit(["train", "--help"], tmp_path, EXTRA_MODULES).returncode == 0
