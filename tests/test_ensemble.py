@@ -119,6 +119,13 @@ def test_refusals(tmp_path: Path) -> None:
     assert not (tmp_path / "e.npz").exists()
     r = CliRunner().invoke(
         cli,
-        ["ensemble", str(tmp_path / "a.npz"), "--input-weights", "1,2", "--out", str(tmp_path / "e.npz")],
+        [
+            "ensemble",
+            str(tmp_path / "a.npz"),
+            "--input-weights",
+            "1,2",
+            "--out",
+            str(tmp_path / "e.npz"),
+        ],
     )
     assert r.exit_code != 0 and "weights" in r.output
