@@ -151,7 +151,7 @@ def verbosity_options(fn: F) -> F:
 def _report_bug(ctx: click.Context, err: Exception) -> NoReturn:
     """One line saying it is a bug and where its traceback went (stderr with -v, else a file)."""
     text = "".join(traceback.format_exception(err))
-    where = "above"
+    where = "printed above"
     if ctx.meta.get(_VERBOSITY, 0) > 0:
         click.echo(text, err=True, nl=False)
     else:
@@ -159,13 +159,13 @@ def _report_bug(ctx: click.Context, err: Exception) -> NoReturn:
             fd, name = tempfile.mkstemp(prefix="show3d-kit-bug-", suffix=".txt")
             with os.fdopen(fd, "w", encoding="utf-8") as fh:
                 fh.write(f"show3d-kit {show3d_kit.__version__}: {' '.join(sys.argv)}\n{text}")
-            where = f"in {name}"
+            where = f"in {name} (-v prints it instead)"
         except OSError:
             click.echo(text, err=True, nl=False)
     summary = f"{type(err).__name__}: {err}".splitlines()[0]
     click.echo(
-        f"bug: show3d-kit failed on an internal error ({summary}); its traceback is {where} "
-        f"(-v prints it); exit {BUG}",
+        f"bug: show3d-kit stopped on an internal error, not on its input ({summary}); "
+        f"traceback {where}; exit status {BUG}",
         err=True,
     )
     sys.exit(BUG)
@@ -190,6 +190,10 @@ class KitGroup(click.Group):
             sys.exit(BAD_INPUT)
         except (click.exceptions.ClickException, click.exceptions.Exit, click.exceptions.Abort):
             raise
+        except BrokenPipeError:
+            # the reader went away (`show3d-kit ... | head`): not a bug; say nothing more
+            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - stays open until exit
+            sys.exit(128 + 13)  # as a shell reports a process ended by SIGPIPE
         except Exception as err:  # noqa: BLE001 - every other exception is a bug
             _report_bug(ctx, err)
 
