@@ -69,7 +69,7 @@ def with_weights_flags(
     "--config-dir",
     type=click.Path(file_okay=False),
     default=None,
-    help="Folder of the variant configs (default: the repository's pipelines/variants).",
+    help="Folder of the variant configs (default: the kit's pipelines/variants).",
 )
 @backbone_weights_option(
     "Local backbone file (.safetensors/.pth/.pt) to load into the four DINO rows (all tensors, or refused)."
