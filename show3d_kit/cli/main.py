@@ -8,6 +8,13 @@ never a traceback; so does a module of an optional extra that is not installed (
 line names the extra). Any other exception is a bug: one line saying so and where its
 traceback went, and its own exit status (all of them: :mod:`show3d_kit.exit_codes`).
 
+One rule for every command's arguments: the one file a command acts on (cleans, splits,
+scores, checks, packages, averages) is positional; a file in a named role is an option
+(``--manifest``, ``--labels``, ``--train``, ``--store``, ``--config``, ``--checkpoint``);
+the main output is ``--out``; an option name has one meaning everywhere
+(``--backbone-weights`` a backbone file, ``--init-checkpoint`` a checkpoint to start
+from, ``--input-weights`` ensemble's numbers).
+
 Every command module is imported for ``show3d-kit --help``, so at its top it imports
 only click and light kit modules (constants, errors, defaults); heavy libraries
 (torch, pandas, pyarrow, cv2, matplotlib, scipy, timm, numpy) are imported inside the

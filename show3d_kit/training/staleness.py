@@ -4,7 +4,7 @@ A run's *provenance* is what decides its result: the variant, the scale (when th
 run and the request both name one), the resolved train config (less the keys that do not change
 the result, ``RESUME_FREE_KEYS``), the resolved model config, the sha256 of the
 train manifest, the frame store's settings (``store.json``) and the sha256 of the
-checkpoint it started from (the base of an expert, ``--weights``). It is
+checkpoint it started from (the base of an expert, ``--init-checkpoint``). It is
 recorded in ``run.json`` and in every checkpoint; ``train --resume``,
 ``train-all``, ``finetune`` and ``make`` compare it with the request's and refuse
 a difference (one line naming it) unless ``--force`` redoes the run.
