@@ -34,7 +34,8 @@ from pathlib import Path
 
 import show3d_kit
 from show3d_kit.constants import ABLATION_VARIANTS
-from show3d_kit.fullscale.settings import load_store_settings, pipelines_dir
+from show3d_kit.fullscale.settings import load_store_settings
+from show3d_kit.resources import pipelines_dir, source_checkout
 
 #: The mirror's settings (in :func:`pipelines_dir`) unless ``synth_config`` names others.
 SYNTH_CONFIG_NAME = "synth_rehearse.toml"
@@ -126,7 +127,7 @@ def stages(
             "--model-config", str(pipelines / "variants" / f"{v}.full.toml"),
             "--train", str(raw), "--store", str(store), "--out", str(run / "runs" / v),
             *_cpu_sets(global_batch, TRAIN_STEPS),
-            f"--set=model.weights={_weights(run, v)}",
+            "--backbone-weights", str(_weights(run, v)),
             *_shrink_sets(v, shrink),
         )  # fmt: skip
         out.append((f"train {v}", train))
@@ -143,11 +144,11 @@ def stages(
         (f"predict {SYSTEM_A}+experts", _predict(run, SYSTEM_A, test_raw, store, experts=a_experts)),
         ("ensemble", _kit(
             "ensemble", str(run / "predictions" / f"{SYSTEM_A}_experts.npz"),
-            str(run / "predictions" / f"{SYSTEM_B}.npz"), "--weights", "0.5,0.5",
+            str(run / "predictions" / f"{SYSTEM_B}.npz"), "--input-weights", "0.5,0.5",
             "--out", str(run / "predictions" / "ensemble.npz"),
         )),
         ("package", _kit(
-            "package", "--predictions", str(run / "predictions" / "ensemble.npz"),
+            "package", str(run / "predictions" / "ensemble.npz"),
             "--manifest", str(mirror / "test_manifest.jsonl"), "--out", str(run / "submission.zip"),
             "--view-mode", "multi-view", "--no-external-data", "--force",
         )),
@@ -185,7 +186,8 @@ def run_stage(name: str, argv: list[str], log: Path) -> StageResult:
     with open(log, "w", encoding="utf-8") as f:
         f.write(" ".join(argv) + "\n")
         f.flush()
-        proc = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, env=env, cwd=kit_parent)
+        cwd = source_checkout() or Path.cwd()
+        proc = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, env=env, cwd=cwd)
         _, status, usage = os.wait4(proc.pid, 0)
         proc.returncode = os.waitstatus_to_exitcode(status)
     return StageResult(

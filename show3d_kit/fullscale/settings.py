@@ -13,13 +13,9 @@ from pathlib import Path
 from show3d_kit.config import in_range, load_config
 from show3d_kit.constants import STORE_FORMATS
 from show3d_kit.errors import KitError
+from show3d_kit.resources import pipelines_dir
 
 STORE_SETTINGS_FILE = "store.toml"
-
-
-def pipelines_dir() -> Path:
-    """The kit's config folder (``pipelines/`` of the repository holding this package)."""
-    return Path(__file__).resolve().parents[2] / "pipelines"
 
 
 @dataclass(frozen=True)
