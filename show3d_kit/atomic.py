@@ -6,19 +6,31 @@ the complete new file is in place, or nothing (the old file, if any) is.
 Outputs never replace what the kit did not make (:mod:`show3d_kit.ownership`):
 an existing file is overwritten only when it carries the kit's mark, a folder
 replaced only when it is an output of the same command holding only the kit's
-files. Outputs get the mode the user's umask gives (``mkstemp`` makes 0600).
+files. Temporaries are created with the mode an output needs (0666 for a file,
+0777 for a folder), so the user's umask applies as to any file; the umask is
+never read.
+
+Temporaries are named ``.NAME.show3d-tmp.<pid>.<random><suffix>``: recognisably
+the kit's, with the writer's pid. A SIGKILL cannot be caught, so every write of
+``NAME`` first removes what a dead writer of ``NAME`` left
+(:func:`remove_stale_temporaries`; ``package``'s unit of files uses the same names).
+
+An :class:`OSError` while writing (permission, a read-only or full disk) leaves
+nothing behind and becomes a :class:`~show3d_kit.errors.DiskError` naming the
+target, not the temporary.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
+import secrets
 import shutil
-import tempfile
 from collections.abc import Collection, Iterator
 from pathlib import Path
 
-from show3d_kit.errors import KitError
+from show3d_kit.errors import KitError, disk_error, os_error_cause
 from show3d_kit.ownership import (
     check_replaceable_folder,
     mark_file,
@@ -26,12 +38,65 @@ from show3d_kit.ownership import (
     write_marker,
 )
 
+TMP_TAG = ".show3d-tmp"
+#: Of a folder replaced by :func:`atomic_dir`: the previous version, set aside during the swap.
+OLD_SUFFIX = ".old"
 
-def umask_mode(base: int = 0o666) -> int:
-    """``base`` less the process's umask (0644 for files under umask 022)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return base & ~mask
+
+def temp_name(target: Path, suffix: str = "") -> Path:
+    """A new temporary's path beside ``target`` (module docstring: the pid is in the name)."""
+    return target.parent / f".{target.name}{TMP_TAG}.{os.getpid()}.{secrets.token_hex(4)}{suffix}"
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (this one included)."""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _stale(target: Path) -> list[Path]:
+    pattern = re.compile(re.escape(f".{target.name}{TMP_TAG}.") + r"(\d+)\.[0-9a-f]{8}")
+    found = []
+    with contextlib.suppress(OSError):
+        for entry in target.parent.iterdir():
+            m = pattern.match(entry.name)
+            if m and not pid_alive(int(m.group(1))):
+                found.append(entry)
+    return sorted(found)
+
+
+def remove_stale_temporaries(target: str | Path) -> list[str]:
+    """Remove the temporaries of ``target`` left by a writer that is no longer running
+    (a SIGKILLed ``ensemble``, ``report``, ...); returns one note per removal.
+
+    A folder's previous version set aside by a writer killed between its two renames
+    (the target then missing) is put back rather than removed.
+    """
+    target = Path(target)
+    notes = []
+    for entry in _stale(target):
+        try:
+            if entry.is_dir() and not entry.is_symlink():
+                if entry.name.endswith(OLD_SUFFIX) and not os.path.lexists(target):
+                    os.replace(entry, target)
+                    notes.append(
+                        f"restored {target} from {entry} (an interrupted run set it aside)"
+                    )
+                    continue
+                shutil.rmtree(entry)
+            else:
+                entry.unlink(missing_ok=True)
+        except OSError:  # a disk that no longer takes writes: the writer will say so itself
+            continue
+        notes.append(f"removed {entry} (temporary of an interrupted run)")
+    return notes
 
 
 def _make_parent(target: Path) -> None:
@@ -41,20 +106,31 @@ def _make_parent(target: Path) -> None:
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise KitError(f"cannot create the folder {parent} ({err.strerror})", path=target) from None
+        raise KitError(
+            f"cannot create the folder {parent} ({os_error_cause(err)})", path=target
+        ) from None
 
 
-def _temp_beside(target: Path, suffix: str, *, folder: bool) -> Path:
-    try:
-        if folder:
-            return Path(
-                tempfile.mkdtemp(prefix=f".{target.name}.", suffix=suffix, dir=target.parent)
-            )
-        fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix, dir=target.parent)
-    except OSError as err:
-        raise KitError(f"cannot write in {target.parent} ({err.strerror})", path=target) from None
-    os.close(fd)
-    return Path(name)
+def _temp_beside(target: Path, suffix: str, *, folder: bool) -> tuple[Path, int]:
+    """A new temporary beside ``target`` and the mode the umask gave it."""
+    for _ in range(100):
+        tmp = temp_name(target, suffix)
+        try:
+            if folder:
+                os.mkdir(tmp, 0o777)
+                return tmp, os.stat(tmp).st_mode & 0o7777
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        except FileExistsError:
+            continue
+        except OSError as err:
+            raise KitError(
+                f"cannot write in {target.parent} ({os_error_cause(err)})", path=target
+            ) from None
+        try:
+            return tmp, os.fstat(fd).st_mode & 0o7777
+        finally:
+            os.close(fd)
+    raise KitError(f"cannot make a temporary name in {target.parent}", path=target)
 
 
 @contextlib.contextmanager
@@ -69,7 +145,8 @@ def atomic_path(target: str | Path, *, suffix: str | None = None) -> Iterator[Pa
     target = Path(target)
     refuse_foreign_file(target)
     _make_parent(target)
-    tmp = _temp_beside(
+    remove_stale_temporaries(target)
+    tmp, mode = _temp_beside(
         target,
         suffix if suffix is not None else "".join(target.suffixes) + ".tmp",
         folder=False,
@@ -77,12 +154,14 @@ def atomic_path(target: str | Path, *, suffix: str | None = None) -> Iterator[Pa
     try:
         yield tmp
         refuse_foreign_file(target)  # a file that appeared meanwhile
-        os.chmod(tmp, umask_mode())
+        os.chmod(tmp, mode)  # a writer that made the file anew gave it its own mode
         mark_file(tmp)
         os.replace(tmp, target)
-    except BaseException:
+    except BaseException as err:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
+        if isinstance(err, OSError):
+            raise disk_error(err, target, tmp) from None
         raise
 
 
@@ -107,17 +186,18 @@ def atomic_dir(
     before anything is written.
     """
     target = Path(target)
+    remove_stale_temporaries(target)
     check_replaceable_folder(target, command, accept)
     _make_parent(target)
-    tmp = _temp_beside(target, ".tmp", folder=True)
+    tmp, mode = _temp_beside(target, ".tmp", folder=True)
     old: Path | None = None
     try:
         yield tmp
         write_marker(tmp, command, _all_files(tmp))
-        os.chmod(tmp, umask_mode(0o777))
+        os.chmod(tmp, mode)
         check_replaceable_folder(target, command, accept)
         if target.exists():
-            old = _temp_beside(target, ".old", folder=True)
+            old = temp_name(target, OLD_SUFFIX)
             os.replace(target, old)
         try:
             os.replace(tmp, target)
@@ -126,8 +206,10 @@ def atomic_dir(
                 os.replace(old, target)
                 old = None
             raise
-    except BaseException:
+    except BaseException as err:
         shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(err, OSError):
+            raise disk_error(err, target, tmp) from None
         raise
     finally:
         if old is not None:

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 import show3d_kit.submission.file_unit as file_unit
+from show3d_kit.errors import DiskError
 from show3d_kit.submission.package import package
 from tests.test_submission import _preds, _small_manifest
 
@@ -128,7 +129,7 @@ def test_failure_before_commit_removes_temporaries(tmp_path: Path, monkeypatch) 
         raise OSError("disk full")
 
     monkeypatch.setattr(file_unit, "_after_temps_written", fail)
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(DiskError, match=f"^{out}: disk full$"):  # one line, naming the zip
         package(pred, manifest, out)
     assert _leftovers(out.parent) == [] and not out.exists()
 

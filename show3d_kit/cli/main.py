@@ -21,7 +21,7 @@ import sys
 import click
 
 import show3d_kit
-from show3d_kit.errors import KitError
+from show3d_kit.errors import DiskError, KitError
 from show3d_kit.paths import guard_paths
 
 AREAS = (
@@ -76,6 +76,15 @@ def configure_logging(verbosity: int) -> None:
     logger.setLevel(level)
 
 
+def os_error_exit(err: OSError) -> None:
+    """The error boundary for the disk: an OS error on any input or output (permission, a
+    read-only or full disk, ...) is one line naming the path and the cause, exit 2 (the
+    writers have removed their temporaries on the way out: nothing half-written)."""
+    line = DiskError(err)
+    click.echo(f"error: {line}", err=True)
+    sys.exit(line.exit_code)
+
+
 class KitGroup(click.Group):
     def invoke(self, ctx: click.Context):  # type: ignore[override]
         try:
@@ -83,6 +92,8 @@ class KitGroup(click.Group):
         except KitError as err:
             click.echo(f"error: {err}", err=True)
             sys.exit(err.exit_code)
+        except OSError as err:
+            os_error_exit(err)
 
 
 def _print_version(ctx: click.Context, _param: click.Parameter, value: bool) -> None:

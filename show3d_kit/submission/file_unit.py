@@ -1,18 +1,20 @@
 """Write several files as one unit: all of them, or none (``package``'s zip and its report).
 
 :func:`write_unit` writes each payload to a temporary file beside its target,
-named ``.NAME.show3d-tmp.<pid>.<random>`` (recognisable, with the writer's
-pid), then commits: a marker ``.FIRST.show3d-pending`` records the pid and
+named ``.NAME.show3d-tmp.<pid>.<random>`` (the kit's one naming of temporaries,
+:func:`show3d_kit.atomic.temp_name`: recognisable, with the writer's pid), then commits: a marker ``.FIRST.show3d-pending`` records the pid and
 the sha256 of every payload, the temporaries are renamed onto their targets
 (the last one, the report, seals the unit), and the marker goes. SIGINT and
 SIGTERM are held back during the commit, so an interrupt there lands after
 it (all files new); before it, an interrupt, SIGTERM included, or any error
 removes the temporaries and leaves the targets as they were. Temporaries are
 created with mode 0666 less the umask (0644 under umask 022), like any file.
+An OS error (permission, a read-only or full disk) removes the temporaries and is
+raised as a :class:`~show3d_kit.errors.DiskError` naming the target.
 
 A SIGKILL cannot be caught: what it leaves is cleaned by :func:`recover`,
 which every ``package`` run calls first: temporaries of a dead pid are
-removed; a marker of a dead pid means a commit was cut short, so the targets
+removed (:func:`show3d_kit.atomic.remove_stale_temporaries`, as for every output); a marker of a dead pid means a commit was cut short, so the targets
 are kept only if every one holds its new payload (sha256 as recorded),
 otherwise all of them are removed (never a report beside another zip).
 """
@@ -23,14 +25,16 @@ import contextlib
 import hashlib
 import json
 import os
-import secrets
 import signal
 from collections.abc import Iterator
 from pathlib import Path
 
+from show3d_kit.atomic import TMP_TAG, pid_alive, remove_stale_temporaries, temp_name
+from show3d_kit.errors import disk_error
 from show3d_kit.ownership import mark_file
 
-TMP_TAG = ".show3d-tmp"
+__all__ = ["TMP_TAG", "pending_path", "recover", "temp_path", "write_unit"]
+
 PENDING_TAG = ".show3d-pending"
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -40,23 +44,11 @@ class Terminated(BaseException):
 
 
 def temp_path(target: Path) -> Path:
-    return target.parent / f".{target.name}{TMP_TAG}.{os.getpid()}.{secrets.token_hex(4)}"
+    return temp_name(target)
 
 
 def pending_path(target: Path) -> Path:
     return target.parent / f".{target.name}{PENDING_TAG}"
-
-
-def _alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _sha256(path: Path) -> str | None:
@@ -70,11 +62,7 @@ def recover(targets: list[Path]) -> list[str]:
     """Remove what a killed :func:`write_unit` of ``targets`` left; returns one note per removal."""
     notes: list[str] = []
     for target in targets:
-        for tmp in target.parent.glob(f".{target.name}{TMP_TAG}.*"):
-            pid = tmp.name[len(f".{target.name}{TMP_TAG}.") :].split(".")[0]
-            if pid.isdigit() and not _alive(int(pid)):
-                tmp.unlink(missing_ok=True)
-                notes.append(f"removed {tmp} (temporary file of an interrupted run)")
+        notes += remove_stale_temporaries(target)
     marker = pending_path(targets[0])
     if not marker.is_file():
         return notes
@@ -83,7 +71,7 @@ def recover(targets: list[Path]) -> list[str]:
         pid, sha = int(record["pid"]), dict(record["sha256"])
     except (OSError, ValueError, KeyError, TypeError):
         pid, sha = -1, {}
-    if pid > 0 and _alive(pid):
+    if pid > 0 and pid_alive(pid):
         return notes
     complete = all(_sha256(t) == sha.get(t.name) for t in targets)
     if not complete:
@@ -151,6 +139,7 @@ def _commit(files: dict[Path, bytes], tmps: dict[Path, Path]) -> None:
 def write_unit(files: dict[Path, bytes]) -> None:
     """Write ``{target: payload}`` as one unit (module docstring); the last target seals it."""
     tmps: dict[Path, Path] = {}
+    target = next(iter(files))
     try:
         with _sigterm_raises():
             for target, data in files.items():
@@ -158,12 +147,16 @@ def write_unit(files: dict[Path, bytes]) -> None:
                 tmps[target] = temp_path(target)
                 _write_new(tmps[target], data)
                 mark_file(tmps[target], "package")  # the kit's own: a later --force may replace it
+            target = next(iter(files))
             _after_temps_written()
             _commit(files, tmps)
     except BaseException as err:
         for tmp in tmps.values():
-            tmp.unlink(missing_ok=True)
+            with contextlib.suppress(OSError):
+                tmp.unlink(missing_ok=True)
         if isinstance(err, Terminated):
             signal.signal(signal.SIGTERM, signal.SIG_DFL)
             os.kill(os.getpid(), signal.SIGTERM)
+        if isinstance(err, OSError):  # one line naming the target, not a traceback
+            raise disk_error(err, target, *tmps.values(), pending_path(target)) from None
         raise
