@@ -421,3 +421,29 @@ def test_plot_labels_are_the_table_row_names() -> None:
     assert label_of(baseline_variant("zeros")) == BASELINE_ROW_NAMES["zeros"] == "Zeros (reference)"
     assert label_of("baseline_train_mean") == "Training mean (reference)"
     assert label_of("expert_ensemble") == "expert_ensemble"
+
+
+def test_the_docs_name_the_ablation_columns_the_code_reads() -> None:
+    """docs/report.md's column list of ablation.csv is what read_ablation_table requires,
+    and train-all writes every one of them (training.ablation.CSV_COLUMNS)."""
+    from show3d_kit.report.inputs import CSV_TO_DISPLAY
+    from show3d_kit.training.ablation import CSV_COLUMNS
+
+    docs = (Path(__file__).resolve().parents[1] / "docs" / "report.md").read_text()
+    found = re.search(r"`RESULTS_DIR/ablation\.csv` \(required; the columns read: `([^`]+)`", docs)
+    assert found, "docs/report.md no longer lists ablation.csv's columns"
+    listed = tuple(c.strip() for c in found.group(1).split(","))
+    assert listed == tuple(CSV_TO_DISPLAY)
+    assert set(listed) <= set(CSV_COLUMNS)
+
+
+def test_the_report_folder_gets_the_umask_mode(setup, tmp_path: Path) -> None:
+    import os
+
+    s = setup
+    old = os.umask(0o077)
+    try:
+        make_report(s["results"], s["eval"], s["store"], tmp_path / "rep", frames=0)
+    finally:
+        os.umask(old)
+    assert (tmp_path / "rep").stat().st_mode & 0o777 == 0o700  # was 0755 whatever the umask

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
 import shutil
 from pathlib import Path
@@ -264,8 +263,7 @@ def make_report(
             "no evaluation frame with both hands' targets is in the frame store: no overlays"
         )
 
-    with atomic_dir(out_dir, command="report") as tmp:
-        os.chmod(tmp, 0o755)  # mkdtemp makes it private; a report is meant to be read
+    with atomic_dir(out_dir, command="report") as tmp:  # its mode: 0777 less the umask
         shutil.copyfile(results_dir / ABLATION_CSV, tmp / ABLATION_CSV)
         if (results_dir / ABLATION_MD).is_file():
             shutil.copyfile(results_dir / ABLATION_MD, tmp / ABLATION_MD)
