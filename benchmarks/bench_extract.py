@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from show3d_kit.constants import VIEWS
-from show3d_kit.data.extract import decode_frames, extract, store_size
+from show3d_kit.data.extract import ExtractRequest, decode_frames, extract, store_size
 from show3d_kit.data.frame_store import FRAMES_FILE
 from show3d_kit.data.mirror import RecordingPaths
 from show3d_kit.data.schema import read_manifest
@@ -120,7 +120,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         extract(
-            args.manifest, Path(tmp) / "store", root=root, max_side=args.max_side, progress=False
+            ExtractRequest(args.manifest, Path(tmp) / "store", root=root, max_side=args.max_side),
+            progress=False,
         )
         t_extract = time.perf_counter() - t0
         kept = {}

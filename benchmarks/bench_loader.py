@@ -25,7 +25,7 @@ from pathlib import Path
 from torch.utils.data import BatchSampler, RandomSampler
 
 from show3d_kit.constants import PAPER_INPUT_SIZE_PX, TEMPORAL_WINDOW
-from show3d_kit.data.extract import extract
+from show3d_kit.data.extract import ExtractRequest, extract
 from show3d_kit.training.dataset import FieldDataset, load_manifest, make_loader
 
 FULL_MAX_SIDE = 640
@@ -86,8 +86,10 @@ def main() -> None:
     print(f"one H100 consumes: {h100 if h100 else '?'} samples/s, from {source}")
     for fmt in args.formats.split(","):
         store = args.stores / fmt
-        extract(args.manifest, store, root=args.root, max_side=FULL_MAX_SIDE,
-                store_format=fmt, progress=False)  # fmt: skip
+        request = ExtractRequest(
+            args.manifest, store, root=args.root, max_side=FULL_MAX_SIDE, store_format=fmt
+        )
+        extract(request, progress=False)
         ds = FieldDataset(df, store, window=TEMPORAL_WINDOW, input_size_px=size,
                           targets_only=False)  # fmt: skip
         rates = {w: loader_rate(ds, w, args.samples) for w in map(int, args.workers.split(","))}

@@ -15,6 +15,7 @@ refuses with one line instead.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
@@ -23,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from show3d_kit import __version__
-from show3d_kit.errors import KitError
+from show3d_kit.errors import KitError, os_error_cause
 
 MARKER = ".show3d-kit-output.json"
 XATTR = "user.show3d_kit"
@@ -61,8 +62,19 @@ def write_marker(folder: str | Path, command: str, files: Collection[str] | None
     if files is not None:
         doc["files"] = sorted(files)
     path = Path(folder) / MARKER
-    path.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
-    mark_file(path, command)
+    # Whole or not at all (a second writer of the same new folder may be reading it): a
+    # temporary beside it, renamed into place. Mode 0666 less the umask, as any file.
+    tmp = path.with_name(f"{MARKER}.{os.getpid()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(json.dumps(doc, indent=1) + "\n")
+        mark_file(tmp, command)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
 
 
 def read_marker(folder: str | Path) -> dict[str, Any] | None:
@@ -140,8 +152,8 @@ def _check_folder(folder: Path, command: str, accept: Collection[str]) -> dict[s
         inside = _marked_folder(folder)
         if inside is not None:  # a folder inside one of the kit's (e.g. a store's recording)
             return {**inside[1], "command": command}
-        if not any(folder.iterdir()):
-            return None
+        if not any(not p.name.startswith(f"{MARKER}.") for p in folder.iterdir()):
+            return None  # empty, or only another writer's marker on its way in
         raise KitError(
             f"exists and is not an output of show3d-kit (no {MARKER}); refusing to write "
             "into or replace it: choose a new or empty folder",
@@ -206,16 +218,21 @@ def claim_folder(folder: str | Path, command: str, accept: Collection[str] = ())
     else is refused before anything is written.
     """
     folder = Path(folder)
-    if folder.exists() or folder.is_symlink():
-        if _check_folder(folder, command, accept) is not None:
-            return folder
-    else:
+    if not (folder.exists() or folder.is_symlink()):
         try:
             folder.mkdir(parents=True)
+        except FileExistsError:  # another writer made it meanwhile: check it as found
+            pass
         except OSError as err:
-            raise KitError(f"cannot create the folder ({err.strerror})", path=folder) from None
+            raise KitError(
+                f"cannot create the folder ({os_error_cause(err)})", path=folder
+            ) from None
+    if _check_folder(folder, command, accept) is not None:
+        return folder
     try:
         write_marker(folder, command)
     except OSError as err:
-        raise KitError(f"cannot write into the folder ({err.strerror})", path=folder) from None
+        raise KitError(
+            f"cannot write into the folder ({os_error_cause(err)})", path=folder
+        ) from None
     return folder

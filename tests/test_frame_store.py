@@ -44,7 +44,8 @@ else:
             os.kill(os.getpid(), signal.SIGKILL)
         real_replace(a, b)
     E.os.replace = replace
-E.extract(sys.argv[1], sys.argv[2], root=sys.argv[3], window=1, max_side=0, progress=False)
+request = E.ExtractRequest(sys.argv[1], sys.argv[2], root=sys.argv[3], window=1, max_side=0)
+E.extract(request, progress=False)
 """
 
 
@@ -81,8 +82,10 @@ def test_killed_reextraction_is_never_served_mixed(mirror, tmp_path, point) -> N
     root, raw = mirror
     store = tmp_path / "store"
     scene = sorted(hm.SCENES)[0]  # the first recording extract writes, where the kill falls
-    first = E.extract(_subset(raw, tmp_path / "a.parquet", 12), store, root=root, window=1,
-                      max_side=0, progress=False)  # fmt: skip
+    subset = _subset(raw, tmp_path / "a.parquet", 12)
+    first = E.extract(
+        E.ExtractRequest(subset, store, root=root, window=1, max_side=0), progress=False
+    )
     assert first["extracted"] == 2
     old = _assert_consistent(store, scene)
     assert max(old) == 12
@@ -102,7 +105,7 @@ def test_killed_reextraction_is_never_served_mixed(mirror, tmp_path, point) -> N
         with pytest.raises(KitError, match="never extracted"):
             FrameStore(store).get(hm.SUBJECT, scene, "headset0", 0)
     assert list((store / hm.SUBJECT).glob(".*.extract-*"))  # the kill's leftovers
-    again = E.extract(raw, store, root=root, window=1, max_side=0, progress=False)
+    again = E.extract(E.ExtractRequest(raw, store, root=root, window=1, max_side=0), progress=False)
     assert again["extracted"] == 2 and again["skipped"] == 0
     new = _assert_consistent(store, scene)
     assert set(old) < set(new) and max(new) == 30
@@ -114,7 +117,7 @@ def test_wrong_row_count_is_refused_and_extract_repairs_it(mirror, tmp_path) -> 
 
     root, raw = mirror
     store = tmp_path / "store"
-    E.extract(raw, store, root=root, window=1, max_side=0, progress=False)
+    E.extract(E.ExtractRequest(raw, store, root=root, window=1, max_side=0), progress=False)
     view = store / hm.SUBJECT / hm.SCENES[1] / "headset1.npy"
     np.save(view, np.load(view)[:-1])  # a view one row short of frames.json
     with pytest.raises(KitError) as err:
@@ -123,8 +126,8 @@ def test_wrong_row_count_is_refused_and_extract_repairs_it(mirror, tmp_path) -> 
     assert "\n" not in line and f"recording {hm.SUBJECT}/{hm.SCENES[1]}" in line
     assert "headset1.npy has 5 rows, frames.json lists 6" in line
     said: list[str] = []
-    counts = E.extract(raw, store, root=root, window=1, max_side=0, progress=False,
-                       announce=said.append)  # fmt: skip
+    request = E.ExtractRequest(raw, store, root=root, window=1, max_side=0)
+    counts = E.extract(request, progress=False, announce=said.append)
     assert counts["extracted"] == 1 and counts["redone"] == 1 and counts["skipped"] == 1
     assert any("redoing" in s and hm.SCENES[1] in s for s in said)
     _assert_consistent(store, hm.SCENES[1])
@@ -137,7 +140,10 @@ def test_compact_formats_hold_the_same_frames(mirror, tmp_path) -> None:
     stores = {}
     for fmt in ("npy", "png", "jpeg"):
         stores[fmt] = tmp_path / fmt
-        E.extract(raw, stores[fmt], root=root, max_side=0, store_format=fmt, progress=False)
+        E.extract(
+            E.ExtractRequest(raw, stores[fmt], root=root, max_side=0, store_format=fmt),
+            progress=False,
+        )
         assert json.loads((stores[fmt] / "store.json").read_text())["format"] == fmt
     plain, png, jpeg = (FrameStore(stores[f]) for f in ("npy", "png", "jpeg"))
     for scene in hm.SCENES:
@@ -158,19 +164,25 @@ def test_compact_formats_hold_the_same_frames(mirror, tmp_path) -> None:
 def test_settings_are_checked(mirror, tmp_path) -> None:
     root, raw = mirror
     store = tmp_path / "store"
-    E.extract(raw, store, root=root, max_side=0, progress=False)
+    E.extract(E.ExtractRequest(raw, store, root=root, max_side=0), progress=False)
     with pytest.raises(KitError, match=r"format npy \(requested png\)"):
         FrameStore(store, expect={"format": "png"})
     assert FrameStore(store, expect={"format": "npy", "stride": 6}).size_px == (hm.W, hm.H)
     with pytest.raises(KitError, match=r"other settings: format npy \(requested png\)"):
-        E.extract(raw, store, root=root, max_side=0, store_format="png", progress=False)
+        E.extract(
+            E.ExtractRequest(raw, store, root=root, max_side=0, store_format="png"), progress=False
+        )
 
 
 def test_a_store_that_will_not_fit_is_refused(mirror, tmp_path, monkeypatch) -> None:
     root, raw = mirror
     said: list[str] = []
     monkeypatch.setattr(E, "_free_bytes", lambda path: 10**12)
-    E.extract(raw, tmp_path / "a", root=root, max_side=0, progress=False, announce=said.append)
+    E.extract(
+        E.ExtractRequest(raw, tmp_path / "a", root=root, max_side=0),
+        progress=False,
+        announce=said.append,
+    )
     rows = sum(len(json.loads(p.read_text())) for p in (tmp_path / "a").glob("*/*/frames.json"))
     assert f"2 recordings x 2 views, {rows} frames per view at {hm.W}x{hm.H} npy" in said[0]
     projected = 2 * rows * hm.W * hm.H  # exact for the plain format, but the .npy headers
@@ -178,7 +190,7 @@ def test_a_store_that_will_not_fit_is_refused(mirror, tmp_path, monkeypatch) -> 
     assert f"projected {projected / 1e9:.2f} GB" in said[0] and 0 < used - projected <= 4 * 128
     monkeypatch.setattr(E, "_free_bytes", lambda path: projected - 1)
     with pytest.raises(KitError, match=r"will not fit: projected 0\.00 GB, 0\.00 GB free"):
-        E.extract(raw, tmp_path / "b", root=root, max_side=0, progress=False)
+        E.extract(E.ExtractRequest(raw, tmp_path / "b", root=root, max_side=0), progress=False)
     assert not (tmp_path / "b").exists()  # nothing written
 
 
@@ -217,7 +229,7 @@ def test_recording_folders_get_the_users_mode(mirror, tmp_path) -> None:
     root, raw = mirror
     old = os.umask(0o022)
     try:
-        E.extract(raw, tmp_path / "s", root=root, max_side=0, progress=False)
+        E.extract(E.ExtractRequest(raw, tmp_path / "s", root=root, max_side=0), progress=False)
     finally:
         os.umask(old)
     folder = tmp_path / "s" / hm.SUBJECT / hm.SCENES[0]
@@ -229,7 +241,9 @@ def test_a_store_of_a_smaller_window_is_refused(mirror, tmp_path) -> None:
     from show3d_kit.training.dataset import FieldDataset, load_manifest
 
     root, raw = mirror
-    E.extract(raw, tmp_path / "s", root=root, window=1, max_side=0, progress=False)
+    E.extract(
+        E.ExtractRequest(raw, tmp_path / "s", root=root, window=1, max_side=0), progress=False
+    )
     df = load_manifest(raw)
     with pytest.raises(KitError, match="extracted with window 1, the model needs 7"):
         FieldDataset(df, tmp_path / "s", window=7, input_size_px=(hm.W, hm.H))

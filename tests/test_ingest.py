@@ -191,14 +191,14 @@ def test_bad_mirror_gives_one_clear_line(mirror, tmp_path, damage, expect):
 
 
 def test_extract_decodes_the_needed_frames(mirror, tmp_path):
-    from show3d_kit.data.extract import extract
+    from show3d_kit.data.extract import ExtractRequest, extract
     from show3d_kit.data.frame_store import FrameStore
 
     root, info = mirror
     raw = tmp_path / "raw.parquet"
     ingest(root, info["manifest"], raw, fps=10, progress=False)
     store = tmp_path / "store"
-    counts = extract(raw, store, stride=6, max_side=0, progress=False)
+    counts = extract(ExtractRequest(raw, store, stride=6, max_side=0), progress=False)
     assert counts["extracted"] == 2
     fs = FrameStore(store)
     assert fs.size_px == (hm.W, hm.H)
@@ -210,7 +210,7 @@ def test_extract_decodes_the_needed_frames(mirror, tmp_path):
     assert win.shape == (7, 2, hm.H, hm.W)
     # neighbours before frame 0 are clamped to frame 0
     assert np.array_equal(win[0], win[3])
-    again = extract(raw, store, stride=6, max_side=0, progress=False)
+    again = extract(ExtractRequest(raw, store, stride=6, max_side=0), progress=False)
     assert again["extracted"] == 0 and again["skipped"] == 2  # resumable
 
 

@@ -145,9 +145,9 @@ def extract_cmd(
     """Decode each video once, sequentially, into a random-access frame store holding
     every row's target frame and temporal neighbours in both views. Resumable; prints the
     projected size first and refuses a store that will not fit on its disk."""
-    from show3d_kit.data.extract import extract, parse_shard
+    from show3d_kit.data.extract import ExtractRequest, extract, parse_shard
 
-    counts = extract(
+    request = ExtractRequest(
         manifest,
         store,
         root=root,
@@ -157,8 +157,8 @@ def extract_cmd(
         store_format=store_format,
         workers=workers,
         shard=parse_shard(shard),
-        announce=click.echo,
     )
+    counts = extract(request, announce=click.echo)
     click.echo(
         f"store {store}: {counts['extracted']} recordings extracted ({counts['redone']} of them redone), "
         f"{counts['skipped']} already there, "

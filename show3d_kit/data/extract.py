@@ -14,17 +14,27 @@ A recording is written whole into a temporary sibling folder
 aside, the new one in): a failed or killed extraction leaves the previous complete
 version, or none, never a mix. Leftovers of a kill are removed by the next run.
 Before writing, the store's projected size is announced and checked against the
-free space of its disk.
+free space of its disk (a read-only disk is said to be one, not to be full).
+
+Two writers of one store at once (two runs, or shards of a cluster) are safe: a
+recording is written under an advisory lock (``fcntl.lockf``, one byte per recording
+in ``STORE/.extract.lock``, so shards still run side by side); a second writer of the
+same recording waits for it, then finds it done (or redoes only what it lacks), and
+only a recording's lock holder removes its leftovers. ``store.json`` is checked and
+written under the lock's first byte. Settings arrive as one :class:`ExtractRequest`.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import hashlib
 import json
 import os
+import re
+import secrets
 import shutil
-import tempfile
-import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -52,6 +62,9 @@ from show3d_kit.progress import progress_bar
 DEFAULT_MAX_SIDE = 256
 TMP_SUFFIX = ".extract-tmp"
 OLD_SUFFIX = ".extract-old"
+#: The store's lock file: byte 0 guards store.json, one byte per recording the rest.
+LOCK_FILE = ".extract.lock"
+_LOCK_SLOTS = 1 << 30
 #: Frames encoded to project the size of a compact store (the first recording's first).
 SIZE_SAMPLE_FRAMES = 4
 GB = 1e9
@@ -96,6 +109,28 @@ def decode_frames(video: Path, wanted: list[int], size_px: tuple[int, int]) -> n
 
 
 @dataclass(frozen=True)
+class ExtractRequest:
+    """What ``extract`` is asked to do: the CLI, Make, benchmarks and tests build the same."""
+
+    manifest: Path
+    store: Path
+    root: Path | None = None  # the mirror; default: the one the manifest was ingested from
+    window: int = TEMPORAL_WINDOW
+    stride: int = WINDOW_STRIDE_FRAMES
+    max_side: int | None = DEFAULT_MAX_SIDE  # None or 0: the native size
+    store_format: str = "npy"
+    workers: int = 1
+    shard: tuple[int, int] = (0, 1)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "manifest", Path(self.manifest))
+        object.__setattr__(self, "store", Path(self.store))
+        if self.root is not None:
+            object.__setattr__(self, "root", Path(self.root))
+        object.__setattr__(self, "max_side", self.max_side or None)
+
+
+@dataclass(frozen=True)
 class _Job:
     root: str
     store: str
@@ -103,26 +138,60 @@ class _Job:
     scene_id: str
     frames: tuple[int, ...]
     size_px: tuple[int, int]
-    format: str
+    meta: StoreMeta
+
+
+@contextlib.contextmanager
+def _locked(store: Path, slot: int, on_wait: Callable[[], None] = lambda: None) -> Iterator[None]:
+    """Hold byte ``slot`` of the store's lock file (waiting for another writer's release)."""
+    fd = os.open(store / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        try:
+            fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB, 1, slot)
+        except OSError:  # held by another writer (EAGAIN / EACCES)
+            on_wait()
+            fcntl.lockf(fd, fcntl.LOCK_EX, 1, slot)
+        yield
+    finally:
+        os.close(fd)  # releases this process's locks on the file
+
+
+def _slot(subject_id: str, scene_id: str) -> int:
+    digest = hashlib.sha256(f"{subject_id}/{scene_id}".encode()).digest()
+    return 1 + int.from_bytes(digest[:8], "big") % _LOCK_SLOTS
 
 
 def _remove_leftovers(parent: Path, scene_id: str) -> None:
-    """Temporary and set-aside versions of ``scene_id`` left by a killed extraction."""
-    for leftover in parent.glob(f".{scene_id}.*"):
-        if leftover.is_dir() and leftover.name.endswith((TMP_SUFFIX, OLD_SUFFIX)):
+    """Temporary and set-aside versions of ``scene_id`` left by a killed extraction
+    (called with the recording's lock held: no live writer has one)."""
+    pattern = re.compile(
+        re.escape(f".{scene_id}.")
+        + r"[A-Za-z0-9_]+("
+        + re.escape(TMP_SUFFIX)
+        + "|"
+        + re.escape(OLD_SUFFIX)
+        + ")"
+    )
+    for leftover in parent.iterdir():
+        if pattern.fullmatch(leftover.name) and leftover.is_dir() and not leftover.is_symlink():
             shutil.rmtree(leftover, ignore_errors=True)
 
 
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
+def _new_folder(parent: Path, name: str, suffix: str) -> Path:
+    """A new hidden folder beside ``name``, mode 0777 less the umask (as any folder)."""
+    while True:
+        path = parent / f".{name}.{secrets.token_hex(4)}{suffix}"
+        try:
+            os.mkdir(path, 0o777)
+            return path
+        except FileExistsError:
+            continue
 
 
 def _swap_in(new: Path, target: Path) -> None:
     """Put the complete folder ``new`` at ``target``: the old version aside, the new in, the old gone."""
     if target.exists():
-        old = target.parent / f".{target.name}.{uuid.uuid4().hex[:8]}{OLD_SUFFIX}"
+        old = target.parent / f".{target.name}.{secrets.token_hex(4)}{OLD_SUFFIX}"
         os.replace(target, old)
         os.replace(new, target)
         shutil.rmtree(old, ignore_errors=True)
@@ -131,19 +200,27 @@ def _swap_in(new: Path, target: Path) -> None:
 
 
 def _extract_recording(job: _Job) -> int:
-    paths = RecordingPaths(Path(job.root), job.subject_id, job.scene_id)
+    """Write one recording under its lock; 0 when another writer did it meanwhile."""
     parent = Path(job.store) / job.subject_id
     parent.mkdir(parents=True, exist_ok=True)
-    _remove_leftovers(parent, job.scene_id)
-    wanted = list(job.frames)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{job.scene_id}.", suffix=TMP_SUFFIX, dir=parent))
+    with _locked(Path(job.store), _slot(job.subject_id, job.scene_id)):
+        problem, stored = _state(parent / job.scene_id, job.frames, job.meta)
+        if problem is None:
+            return 0  # another writer extracted it while this one waited
+        _remove_leftovers(parent, job.scene_id)
+        return _write_recording(job, sorted(set(job.frames) | stored))
+
+
+def _write_recording(job: _Job, wanted: list[int]) -> int:
+    paths = RecordingPaths(Path(job.root), job.subject_id, job.scene_id)
+    parent = Path(job.store) / job.subject_id
+    tmp = _new_folder(parent, job.scene_id, TMP_SUFFIX)
     try:
-        tmp.chmod(0o777 & ~_umask())  # mkdtemp makes 0700; the store gets the user's mode
         for view in VIEWS:
             video = paths.video(view)
             if not video.is_file():
                 raise KitError("video not found", path=video)
-            write_view(tmp, view, decode_frames(video, wanted, job.size_px), job.format)
+            write_view(tmp, view, decode_frames(video, wanted, job.size_px), job.meta.format)
         (tmp / FRAMES_FILE).write_text(json.dumps(wanted))
         _swap_in(tmp, parent / job.scene_id)
     except BaseException:
@@ -213,9 +290,16 @@ def bytes_per_frame(meta: StoreMeta, sample: np.ndarray | None = None) -> float:
     return float(np.mean([len(encode_frame(f, meta.format)) for f in sample]))
 
 
-def _free_bytes(path: Path) -> int:
+def _free_bytes(store: Path) -> int:
+    """Free bytes on the disk the store will be on; a read-only disk is refused as such."""
+    path = store
     while not path.exists():
         path = path.parent
+    if os.statvfs(path).f_flag & os.ST_RDONLY:
+        raise KitError(
+            f"read-only file system ({path} is on one); the store cannot be written there",
+            path=store,
+        )
     return shutil.disk_usage(path).free
 
 
@@ -247,7 +331,7 @@ def _check_space(
         )
 
 
-def _open_store(store: Path, meta: StoreMeta) -> None:
+def _check_meta(store: Path, meta: StoreMeta) -> None:
     if (store / STORE_META).is_file():
         existing = StoreMeta.read(store)
         if existing != meta:
@@ -256,36 +340,39 @@ def _open_store(store: Path, meta: StoreMeta) -> None:
                 "extract into a new folder",
                 path=store,
             )
-    else:
-        claim_folder(store, "extract")  # never a folder the kit did not make
-        write_text_atomic(store / STORE_META, json.dumps(asdict(meta), indent=1))
+
+
+def _open_store(store: Path, meta: StoreMeta, announce: Callable[[str], None]) -> None:
+    """Claim the store (never a folder the kit did not make); check or write its settings
+    under the lock (another writer may be making the same new store)."""
+    claim_folder(store, "extract")
+
+    def waiting() -> None:
+        announce(f"store {store}: another extract is writing its settings; waiting for it")
+
+    with _locked(store, 0, waiting):
+        _check_meta(store, meta)
+        if not (store / STORE_META).is_file():
+            write_text_atomic(store / STORE_META, json.dumps(asdict(meta), indent=1))
 
 
 def extract(
-    manifest: str | Path,
-    store: str | Path,
+    request: ExtractRequest,
     *,
-    root: str | Path | None = None,
-    window: int = TEMPORAL_WINDOW,
-    stride: int = WINDOW_STRIDE_FRAMES,
-    max_side: int | None = DEFAULT_MAX_SIDE,
-    store_format: str = "npy",
-    workers: int = 1,
-    shard: tuple[int, int] = (0, 1),
     progress: bool = True,
     announce: Callable[[str], None] = lambda line: None,
 ) -> dict[str, int]:
-    """Extract every frame that ``manifest``'s rows need into ``store``; returns counts."""
-    df = read_manifest(manifest, ("raw", "clean", "train", "eval"))
-    root = Path(root or df.attrs.get("mirror_root") or "")
+    """Extract every frame that the request's manifest rows need into its store; returns counts."""
+    r = request
+    df = read_manifest(r.manifest, ("raw", "clean", "train", "eval"))
+    root = Path(r.root or df.attrs.get("mirror_root") or "")
     if not (root / "scenes").is_dir():
         raise KitError("mirror not found (pass --root MIRROR)", path=root)
-    store = Path(store)
-    meta = _store_meta(df, Path(manifest), max_side, stride, window, store_format)
-    needed = _needed_frames(df, root, window, stride)
-    keys = sorted(needed)[shard[0] :: shard[1]]
-    if (store / STORE_META).is_file():
-        _open_store(store, meta)
+    store = r.store
+    meta = _store_meta(df, r.manifest, r.max_side, r.stride, r.window, r.store_format)
+    needed = _needed_frames(df, root, r.window, r.stride)
+    keys = sorted(needed)[r.shard[0] :: r.shard[1]]
+    _check_meta(store, meta)
     states = {k: _state(store / k[0] / k[1], needed[k], meta) for k in keys}
     todo = [k for k in keys if states[k][0] is not None]
     redo = [k for k in todo if states[k][0] not in ("not extracted", "frames missing")]
@@ -300,28 +387,32 @@ def extract(
             sc,
             tuple(sorted(set(needed[(s, sc)]) | states[(s, sc)][1])),
             size,
-            meta.format,
+            meta,
         )
         for s, sc in todo
     ]
     _check_space(store, meta, jobs, announce)
-    _open_store(store, meta)
+    _open_store(store, meta, announce)
     done_frames = 0
+    written = 0
     bar = progress_bar(total=len(jobs), desc="extract", unit="rec", disable=not progress)
-    if workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(max_workers=min(workers, os.cpu_count() or 1)) as pool:
+    if r.workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(max_workers=min(r.workers, os.cpu_count() or 1)) as pool:
             for n in pool.map(_extract_recording, jobs):
                 done_frames += n
+                written += n > 0
                 bar.update()
     else:
         for job in jobs:
-            done_frames += _extract_recording(job)
+            n = _extract_recording(job)
+            done_frames += n
+            written += n > 0
             bar.update()
     bar.close()
     return {
         "recordings": len(keys),
-        "extracted": len(jobs),
+        "extracted": written,
         "redone": len(redo),
-        "skipped": len(keys) - len(jobs),
+        "skipped": len(keys) - written,
         "frames_per_view": done_frames,
     }
