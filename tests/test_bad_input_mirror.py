@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import struct
 from collections.abc import Callable
 from pathlib import Path
 
@@ -64,6 +65,24 @@ def _set_calibration(key: str, text: str) -> Callable[[Path], None]:
     return damage
 
 
+def _glb_accessor(accessor: int, key: str, value: object) -> Callable[[Path], None]:
+    """Damage the mug's GLB: accessor ``accessor`` (0 the indices, 1 the vertices) gets ``key``."""
+
+    def damage(root: Path) -> None:
+        path = root / "objects" / f"{hm.ALIAS}.glb"
+        data = path.read_bytes()
+        (js_len,) = struct.unpack_from("<I", data, 12)
+        doc = json.loads(data[20 : 20 + js_len])
+        doc["accessors"][accessor][key] = value
+        js = json.dumps(doc).encode()
+        js += b" " * (-len(js) % 4)
+        rest = data[20 + js_len :]
+        head = struct.pack("<4sII", b"glTF", 2, 20 + len(js) + len(rest))
+        path.write_bytes(head + struct.pack("<II", len(js), 0x4E4F534A) + js + rest)
+
+    return damage
+
+
 def _synthesized_as_text(root: Path) -> None:
     def change(doc: dict) -> None:
         next(iter(doc["T_WorldFromCamera_by_index"].values()))["is_synthesized"] = "false"
@@ -95,14 +114,6 @@ MIRROR_CASES: list[tuple[str, Callable[[Path], None], str]] = [
             _hand_pose(r), lambda d: _first_hand(d).update(landmarks_3d_mm=[["1"] * 3] * 21)
         ),
         "expected numbers",
-    ),
-    (
-        "landmarks-nan",
-        lambda r: _edit_json(
-            _hand_pose(r),
-            lambda d: _first_hand(d)["landmarks_3d_mm"][0].__setitem__(0, float("nan")),
-        ),
-        "holds a non-finite number",
     ),
     (
         "confidence-bool",
@@ -140,6 +151,28 @@ MIRROR_CASES: list[tuple[str, Callable[[Path], None], str]] = [
         lambda r: (r / "objects" / f"{hm.ALIAS}.glb").write_bytes(b"glTF\x02\0\0\0" + b"\xff" * 40),
         "mug.glb: corrupt GLB",
     ),
+    # counts that lie (issue 20): -1 read as "the rest of the buffer", 0 crashed in cKDTree
+    (
+        "glb-count-negative",
+        _glb_accessor(1, "count", -1),
+        "mug.glb: corrupt GLB: accessor 1's count is -1",
+    ),
+    (
+        "glb-count-zero",
+        _glb_accessor(1, "count", 0),
+        "mug.glb: corrupt GLB: accessor 1 holds no elements",
+    ),
+    (
+        "glb-count-overrun",
+        _glb_accessor(1, "count", 10**6),
+        "mug.glb: corrupt GLB: accessor 1 (count 1000000) needs",
+    ),
+    (
+        "glb-indices-zero",
+        _glb_accessor(0, "count", 0),
+        "mug.glb: corrupt GLB: accessor 0 holds no elements",
+    ),
+    ("glb-offset-negative", _glb_accessor(1, "byteOffset", -12), "accessor 1's byteOffset is -12"),
 ]
 
 

@@ -116,6 +116,8 @@ def clean_manifest(
     ``<meshes_dir>/<alias>.glb`` posed by the frame's pose (FORMAT.md "The target")."""
     raw_path = Path(raw_path)
     df = read_manifest(raw_path, "raw").reset_index(drop=True)
+    if df.empty:
+        raise KitError("the raw manifest holds no frames (0 rows): nothing to clean", path=raw_path)
     view_rule = df.attrs["view_rule"]
     arr = frame_arrays(df)
     static: list[Check] = list(STATIC_CHECKS)

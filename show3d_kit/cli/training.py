@@ -53,6 +53,11 @@ _PATH = click.Path(path_type=Path)
 @click.option(
     "--weights", type=_PATH, default=None, help="Initialise from a checkpoint of the same variant."
 )
+@click.option(
+    "--allow-eval-side",
+    is_flag=True,
+    help="Train on a manifest that split wrote as its evaluation side (refused otherwise).",
+)
 @loader_workers_option()
 @config_set_option("Override a config key (TOML value); model.KEY=VALUE for the model config.")
 @weights_flags
@@ -66,6 +71,7 @@ def train_cmd(
     resume: bool,
     force: bool,
     weights: Path | None,
+    allow_eval_side: bool,
     workers: int | None,
     sets: tuple[str, ...],
     allow_random_init: bool,
@@ -76,8 +82,10 @@ def train_cmd(
     steps and at the end, atomically), RUN_DIR/run.json and RUN_DIR/log.jsonl. Under torchrun it
     trains data-parallel."""
     from show3d_kit.training.config import parse_overrides
+    from show3d_kit.training.dataset import check_train_side
     from show3d_kit.training.loop import train
 
+    check_train_side(train_manifest, allow_eval_side=allow_eval_side)
     overrides, model_overrides = parse_overrides(sets)
     with_weights_flags(model_overrides, allow_random_init, allow_partial_weights)
     path = train(

@@ -44,22 +44,51 @@ class Mesh:
     faces: np.ndarray  # (F, 3) int64
 
 
+def _non_negative_int(value: object, what: str, index: int, path: Path) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise KitError(
+            f"corrupt GLB: accessor {index}'s {what} is {value!r}, expected an integer >= 0",
+            path=path,
+        )
+    return value
+
+
 def _accessor(doc: dict, binary: bytes, index: int, path: Path) -> np.ndarray:
+    """Accessor ``index`` as an array; its count and offsets are checked against its buffer
+    view and the view against the binary chunk (a count of 0, a negative one or one that
+    reads past either is refused, never read as "the rest of the buffer")."""
     try:
         acc = doc["accessors"][index]
         view = doc["bufferViews"][acc["bufferView"]]
         dtype = np.dtype(_COMPONENTS[acc["componentType"]])
         width = _TYPE_SIZE[acc["type"]]
-        count = int(acc["count"])
+        count = acc["count"]
     except (KeyError, IndexError, TypeError) as err:
         raise KitError(f"corrupt GLB: accessor {index} is malformed ({err!r})", path=path) from None
+    count = _non_negative_int(count, "count", index, path)
+    if count == 0:
+        raise KitError(f"corrupt GLB: accessor {index} holds no elements (count 0)", path=path)
     if view.get("byteStride") not in (None, dtype.itemsize * width):
         raise KitError(f"corrupt GLB: accessor {index} uses an interleaved buffer view", path=path)
-    start = int(view.get("byteOffset", 0)) + int(acc.get("byteOffset", 0))
+    view_start = _non_negative_int(view.get("byteOffset", 0), "view's byteOffset", index, path)
+    view_len = _non_negative_int(view.get("byteLength"), "view's byteLength", index, path)
+    offset = _non_negative_int(acc.get("byteOffset", 0), "byteOffset", index, path)
     nbytes = count * width * dtype.itemsize
-    if start + nbytes > len(binary) or nbytes > int(view["byteLength"]):
-        raise KitError(f"corrupt GLB: accessor {index} reads past the end of its buffer", path=path)
-    arr = np.frombuffer(binary, dtype=dtype.newbyteorder("<"), count=count * width, offset=start)
+    if offset + nbytes > view_len:
+        raise KitError(
+            f"corrupt GLB: accessor {index} (count {count}) needs {offset + nbytes} bytes of "
+            f"its buffer view, which holds {view_len}",
+            path=path,
+        )
+    if view_start + view_len > len(binary):
+        raise KitError(
+            f"corrupt GLB: accessor {index}'s buffer view ends at byte {view_start + view_len}, "
+            f"past the binary chunk's {len(binary)}",
+            path=path,
+        )
+    arr = np.frombuffer(
+        binary, dtype=dtype.newbyteorder("<"), count=count * width, offset=view_start + offset
+    )
     return arr.reshape(count, width) if width > 1 else arr
 
 

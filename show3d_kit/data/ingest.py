@@ -10,6 +10,10 @@ official rule (:mod:`show3d_kit.data.label_rule`):
 - the object must have a pose with confidence > 0.5, else neither hand has a target;
 - a hand has a target when its confidence is > 0.5 and it has landmarks.
 
+A hand whose landmarks hold a NaN or infinite coordinate is kept as it is (its label
+follows the rule as written: non-finite where the joint is); ``clean`` rejects the
+frame (``non_finite_landmarks``) and the summary counts such hands.
+
 Frames: for a train manifest (recordings), every frame of headset0's calibration
 whose index is a multiple of ``60 / fps`` (and that headset1 also calibrates);
 for a test manifest (frames), exactly its frames. A frame manifest may point at
@@ -49,6 +53,8 @@ class IngestSummary:
     untracked_frames: int
     frames_without_object: int
     targets: dict[str, int]
+    #: Hands whose landmarks hold a NaN or infinite coordinate: kept, for clean to reject.
+    non_finite_landmarks: int = 0
 
     def lines(self) -> list[str]:
         return [
@@ -58,6 +64,7 @@ class IngestSummary:
             f"no valid object pose  {self.frames_without_object}",
             f"left targets          {self.targets['left']}",
             f"right targets         {self.targets['right']}",
+            f"non-finite landmarks  {self.non_finite_landmarks} hands (kept; clean rejects them)",
         ]
 
 
@@ -247,12 +254,17 @@ def ingest(
         provenance=provenance(config, {"manifest": manifest}),
     )
     has = {h: int(df[f"{h}_to_object_mm"].notna().sum()) for h in HANDS}
+    non_finite = sum(
+        sum(lm is not None and not np.isfinite(lm).all() for lm in df[f"{h}_landmarks_world_mm"])
+        for h in HANDS
+    )
     return IngestSummary(
         recordings=len(man.recordings),
         frames=len(df),
         untracked_frames=int(df["is_untracked"].sum()),
         frames_without_object=int((~df["object_confidence"].map(object_is_valid)).sum()),
         targets=has,
+        non_finite_landmarks=int(non_finite),
     )
 
 

@@ -152,8 +152,11 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def _matrix(value: Any, shape: tuple[int, ...], path: Path, where: str) -> np.ndarray:
-    """A finite array of numbers of exactly ``shape`` (``t`` alone may also be given as 3x1)."""
+def _matrix(
+    value: Any, shape: tuple[int, ...], path: Path, where: str, *, finite: bool = True
+) -> np.ndarray:
+    """An array of numbers of exactly ``shape`` (``t`` alone may also be given as 3x1), finite
+    unless ``finite`` is False."""
     try:
         arr = np.asarray(value)
     except (TypeError, ValueError):  # ragged
@@ -163,7 +166,7 @@ def _matrix(value: Any, shape: tuple[int, ...], path: Path, where: str) -> np.nd
     if arr.shape != shape and not (shape == (3,) and arr.shape == (3, 1)):
         raise KitError(f"expected shape {shape}, got {arr.shape}", path=path, where=where)
     arr = arr.astype(np.float64)
-    if not np.isfinite(arr).all():
+    if finite and not np.isfinite(arr).all():
         raise KitError(f"array of shape {shape} holds a non-finite number", path=path, where=where)
     return arr.reshape(shape)
 
@@ -253,7 +256,9 @@ def _confidence(value: Any, path: Path, where: str) -> float:
 
 def _landmarks(value: Any, path: Path, where: str) -> np.ndarray | None:
     """``landmarks_3d_mm`` as the official reader takes it: null and ``[]`` (no landmarks) give
-    None, the hand then has no target; anything else must be (21, 3), never transposed."""
+    None, the hand then has no target; anything else must be (21, 3), never transposed. A
+    non-finite coordinate is kept as it is: the frame stays, ``clean`` rejects it
+    (``non_finite_landmarks``), rather than one number stopping the whole ingest."""
     if value is None:
         return None
     try:
@@ -262,7 +267,7 @@ def _landmarks(value: Any, path: Path, where: str) -> np.ndarray | None:
         empty = False
     if empty:
         return None
-    return _matrix(value, (NUM_JOINTS, 3), path, where)
+    return _matrix(value, (NUM_JOINTS, 3), path, where, finite=False)
 
 
 def read_hand_poses(path: Path) -> dict[int, HandFrame]:

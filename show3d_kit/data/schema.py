@@ -166,8 +166,51 @@ def check_schema(schema: pa.Schema, kind: str, path: str | Path) -> None:
             )
 
 
+def _first_sample(table: pa.Table, bad: np.ndarray) -> str:
+    row = int(np.flatnonzero(bad)[0])
+    return (
+        f"{int(bad.sum())} row(s), the first sample_id {table.column('sample_id')[row].as_py()!r}"
+    )
+
+
+def check_values(table: pa.Table, kind: str, path: str | Path) -> None:
+    """Raise a one-line :class:`KitError` unless every column the schema marks non-nullable
+    is non-null in every row, and finite where it holds numbers (the calibration, the camera
+    poses). The nullable columns (poses, confidences, landmarks, labels) may hold anything:
+    what is wrong there is ``clean``'s to find and report."""
+    for field in SCHEMAS[kind]:
+        if field.nullable:
+            continue
+        col = table.column(field.name).combine_chunks()
+        if not len(col):
+            return  # no rows: nothing to check (a stage that needs rows says so)
+        if col.null_count:
+            bad = col.is_null().to_numpy(zero_copy_only=False)
+            raise KitError(
+                f"column {field.name!r} is null in {_first_sample(table, bad)}; every row needs it",
+                path=path,
+            )
+        numbers = None
+        if pa.types.is_floating(field.type):
+            numbers = col.to_numpy(zero_copy_only=False).reshape(len(col), 1)
+        elif pa.types.is_fixed_size_list(field.type) and pa.types.is_floating(
+            field.type.value_type
+        ):
+            # a null inside a list reads as NaN
+            numbers = col.flatten().to_numpy(zero_copy_only=False).reshape(len(col), -1)
+        if numbers is not None:
+            bad = ~np.isfinite(numbers).all(axis=1)
+            if bad.any():
+                raise KitError(
+                    f"column {field.name!r} holds a non-finite number (NaN or infinite, or a "
+                    f"null inside it) in {_first_sample(table, bad)}",
+                    path=path,
+                )
+
+
 def read_manifest(path: str | Path, kinds: tuple[str, ...] | str = LABELLED_KINDS) -> pd.DataFrame:
-    """Read a manifest, checking its kind and schema; ``df.attrs`` holds its metadata.
+    """Read a manifest, checking its kind, schema and values (:func:`check_values`: what
+    every row needs is non-null and finite); ``df.attrs`` holds its metadata.
 
     Arrays come back as numpy ``object`` cells holding flat float64 arrays (or
     ``None``); use :func:`stack_column` to get ``(N, 21, 3)`` arrays.
@@ -191,6 +234,7 @@ def read_manifest(path: str | Path, kinds: tuple[str, ...] | str = LABELLED_KIND
     if view_rule not in VIEW_RULES:
         raise KitError(f"unknown view rule {view_rule!r} in metadata", path=path)
     table = pq.read_table(path)
+    check_values(table, kind, path)
     df = table.to_pandas()
     df.attrs.update(manifest_metadata(path))
     df.attrs["path"] = str(path)

@@ -7,6 +7,8 @@ byte limit. A zip is refused, with one line naming it, when
   folder inside the zip does not count; the message says where it was found);
 - any member name would unpack outside its folder (``../x``, ``/abs``, ``C:\\x``,
   backslashes), even one the kit would not read;
+- any member is a symbolic link (``unzip`` would recreate it, pointing anywhere) or
+  another special file (a device, a FIFO): only plain files and folders are allowed;
 - the member is encrypted or uses a compression method other than stored/deflate;
 - the declared size of the member exceeds ``max_bytes`` or its declared
   compression ratio exceeds ``max_ratio`` (a zip bomb), or reading yields more
@@ -15,6 +17,7 @@ byte limit. A zip is refused, with one line naming it, when
 
 from __future__ import annotations
 
+import stat
 import zipfile
 import zlib
 from pathlib import Path, PurePosixPath
@@ -41,6 +44,23 @@ def unsafe_member_name(name: str) -> bool:
     return any(part == ".." for part in PurePosixPath(name).parts)
 
 
+def special_member_kind(info: zipfile.ZipInfo) -> str | None:
+    """``"a symbolic link"`` (or another special file's kind) when the member's Unix mode
+    (the high 16 bits of its external attributes, what ``unzip`` restores) is not that of a
+    plain file or folder; None for those and for members that record no file type."""
+    kind = stat.S_IFMT(info.external_attr >> 16)
+    if kind in (0, stat.S_IFREG, stat.S_IFDIR):
+        return None
+    names = {
+        stat.S_IFLNK: "a symbolic link",
+        stat.S_IFCHR: "a character device",
+        stat.S_IFBLK: "a block device",
+        stat.S_IFIFO: "a FIFO",
+        stat.S_IFSOCK: "a socket",
+    }
+    return names.get(kind, f"a special file (mode {kind:o})")
+
+
 def read_submission_member(
     path: str | Path,
     member: str = SUBMISSION_MEMBER,
@@ -62,6 +82,13 @@ def read_submission_member(
             if unsafe_member_name(info.filename):
                 raise KitError(
                     f"member {info.filename!r} would unpack outside its folder; refusing the zip",
+                    path=path,
+                )
+            special = special_member_kind(info)
+            if special is not None:
+                raise KitError(
+                    f"member {info.filename!r} is {special}, not a plain file; refusing the zip "
+                    "(unzip would recreate it)",
                     path=path,
                 )
         matches = [i for i in infos if i.filename == member]

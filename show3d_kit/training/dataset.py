@@ -36,6 +36,7 @@ from show3d_kit.data.schema import (
     camera_matrices,
     label_column,
     landmarks_column,
+    manifest_metadata,
     read_manifest,
     stack_column,
 )
@@ -49,6 +50,25 @@ MANIFEST_KINDS = ("train", "eval", "clean", "raw")
 def load_manifest(path: str | Path) -> pd.DataFrame:
     """A train/eval/clean/raw manifest (schema checked by :func:`read_manifest`)."""
     return read_manifest(path, MANIFEST_KINDS)
+
+
+def check_train_side(path: str | Path, *, allow_eval_side: bool = False) -> None:
+    """Refuse to train on the evaluation side of a split: a manifest ``split`` wrote knows its
+    side (its ``show3d_kit.kind`` metadata, ``train`` or ``eval``, whatever the file's name)."""
+    path = Path(path)
+    if allow_eval_side or not path.is_file():
+        return  # a missing or unreadable file: load_manifest says why
+    try:
+        kind = manifest_metadata(path)["kind"]
+    except (OSError, ValueError):
+        return
+    if kind == "eval":
+        raise KitError(
+            "is the evaluation side of a split (kind 'eval'); training on it would score the "
+            "model on its own training data: give the split's train.parquet, or pass "
+            "--allow-eval-side to train on it anyway",
+            path=path,
+        )
 
 
 def check_extracted(df: pd.DataFrame, store: FrameStore) -> None:
