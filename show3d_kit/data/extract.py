@@ -17,24 +17,20 @@ Before writing, the store's projected size is announced and checked against the
 free space of its disk (a read-only disk is said to be one, not to be full).
 
 Two writers of one store at once (two runs, or shards of a cluster) are safe: a
-recording is written under an advisory lock (``fcntl.lockf``, one byte per recording
-in ``STORE/.extract.lock``, so shards still run side by side); a second writer of the
-same recording waits for it, then finds it done (or redoes only what it lacks), and
-only a recording's lock holder removes its leftovers. ``store.json`` is checked and
-written under the lock's first byte. Settings arrive as one :class:`ExtractRequest`.
+recording is written under its lock (:mod:`show3d_kit.data.store_lock`, so shards
+still run side by side); a second writer of the same recording waits for it, then
+finds it done (or redoes only what it lacks), and only a recording's lock holder
+removes its leftovers. ``store.json`` is checked and written under a lock too. Settings arrive as one :class:`ExtractRequest`.
 """
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
-import hashlib
 import json
 import os
 import re
 import secrets
 import shutil
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -55,6 +51,7 @@ from show3d_kit.data.frame_store import (
 )
 from show3d_kit.data.mirror import RecordingPaths, read_calibration
 from show3d_kit.data.schema import read_manifest
+from show3d_kit.data.store_lock import SETTINGS_SLOT, locked, recording_slot
 from show3d_kit.errors import KitError
 from show3d_kit.ownership import claim_folder
 from show3d_kit.progress import progress_bar
@@ -62,9 +59,6 @@ from show3d_kit.progress import progress_bar
 DEFAULT_MAX_SIDE = 256
 TMP_SUFFIX = ".extract-tmp"
 OLD_SUFFIX = ".extract-old"
-#: The store's lock file: byte 0 guards store.json, one byte per recording the rest.
-LOCK_FILE = ".extract.lock"
-_LOCK_SLOTS = 1 << 30
 #: Frames encoded to project the size of a compact store (the first recording's first).
 SIZE_SAMPLE_FRAMES = 4
 GB = 1e9
@@ -141,26 +135,6 @@ class _Job:
     meta: StoreMeta
 
 
-@contextlib.contextmanager
-def _locked(store: Path, slot: int, on_wait: Callable[[], None] = lambda: None) -> Iterator[None]:
-    """Hold byte ``slot`` of the store's lock file (waiting for another writer's release)."""
-    fd = os.open(store / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o666)
-    try:
-        try:
-            fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB, 1, slot)
-        except OSError:  # held by another writer (EAGAIN / EACCES)
-            on_wait()
-            fcntl.lockf(fd, fcntl.LOCK_EX, 1, slot)
-        yield
-    finally:
-        os.close(fd)  # releases this process's locks on the file
-
-
-def _slot(subject_id: str, scene_id: str) -> int:
-    digest = hashlib.sha256(f"{subject_id}/{scene_id}".encode()).digest()
-    return 1 + int.from_bytes(digest[:8], "big") % _LOCK_SLOTS
-
-
 def _remove_leftovers(parent: Path, scene_id: str) -> None:
     """Temporary and set-aside versions of ``scene_id`` left by a killed extraction
     (called with the recording's lock held: no live writer has one)."""
@@ -203,7 +177,7 @@ def _extract_recording(job: _Job) -> int:
     """Write one recording under its lock; 0 when another writer did it meanwhile."""
     parent = Path(job.store) / job.subject_id
     parent.mkdir(parents=True, exist_ok=True)
-    with _locked(Path(job.store), _slot(job.subject_id, job.scene_id)):
+    with locked(Path(job.store), recording_slot(job.subject_id, job.scene_id)):
         problem, stored = _state(parent / job.scene_id, job.frames, job.meta)
         if problem is None:
             return 0  # another writer extracted it while this one waited
@@ -350,7 +324,7 @@ def _open_store(store: Path, meta: StoreMeta, announce: Callable[[str], None]) -
     def waiting() -> None:
         announce(f"store {store}: another extract is writing its settings; waiting for it")
 
-    with _locked(store, 0, waiting):
+    with locked(store, SETTINGS_SLOT, waiting):
         _check_meta(store, meta)
         if not (store / STORE_META).is_file():
             write_text_atomic(store / STORE_META, json.dumps(asdict(meta), indent=1))
