@@ -32,22 +32,24 @@ def _run_quiet(*args: str) -> bool:
 
 
 @contextlib.contextmanager
-def _read_only_folder(base: Path) -> Iterator[Path]:
+def _read_only_folder(base: Path, how: str) -> Iterator[Path]:
+    """An immutable folder (``chattr +i``) or a read-only file system (a tmpfs mounted ro)."""
     folder = base / "ro"
     folder.mkdir()
-    if shutil.which("chattr") and _run_quiet("chattr", "+i", str(folder)):
+    if how == "immutable":
+        if not (shutil.which("chattr") and _run_quiet("chattr", "+i", str(folder))):
+            pytest.skip("chattr +i is not permitted here (or the file system has no such flag)")
         try:
             yield folder
         finally:
             _run_quiet("chattr", "-i", str(folder))
         return
-    if _run_quiet("mount", "-t", "tmpfs", "-o", "ro,size=1m", "tmpfs", str(folder)):
-        try:
-            yield folder
-        finally:
-            _run_quiet("umount", str(folder))
-        return
-    pytest.skip("neither chattr +i nor a read-only tmpfs mount is permitted here")
+    if not _run_quiet("mount", "-t", "tmpfs", "-o", "ro,size=1m", "tmpfs", str(folder)):
+        pytest.skip("mounting a read-only tmpfs is not permitted here")
+    try:
+        yield folder
+    finally:
+        _run_quiet("umount", str(folder))
 
 
 @contextlib.contextmanager
@@ -100,9 +102,10 @@ def _check(result, out: Path, target: str, causes: tuple[str, ...]) -> None:
 TARGETS = {"package": "a.zip", "evaluate --json": "metrics.json", "labels": "labels.jsonl"}
 
 
+@pytest.mark.parametrize("how", ["immutable", "read-only-mount"])
 @pytest.mark.parametrize("command", list(CASES))
-def test_read_only_folder(kit, tmp_path: Path, command: str) -> None:
-    with _read_only_folder(tmp_path) as out:
+def test_read_only_folder(kit, tmp_path: Path, command: str, how: str) -> None:
+    with _read_only_folder(tmp_path, how) as out:
         result = invoke(CASES[command](kit, out))
         _check(result, out, TARGETS[command], ("not permitted", "read-only", "permission denied"))
 

@@ -17,6 +17,8 @@ import os
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from show3d_kit.ownership import mark_file
+
 LOCK_FILE = ".extract.lock"
 #: The byte that guards ``store.json``.
 SETTINGS_SLOT = 0
@@ -34,6 +36,7 @@ def locked(store: Path, slot: int, on_wait: Callable[[], None] = lambda: None) -
     """Hold byte ``slot`` of the store's lock file (waiting for another writer's release)."""
     fd = os.open(store / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o666)
     try:
+        mark_file(store / LOCK_FILE, "extract")  # the kit's own file in the store
         try:
             fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB, 1, slot)
         except (BlockingIOError, PermissionError):  # held by another writer (EAGAIN, EACCES)
