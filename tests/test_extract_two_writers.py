@@ -111,6 +111,51 @@ def test_a_waiting_writer_keeps_the_frames_the_first_one_added(mirror, tmp_path:
     assert _assert_consistent(store, scene) == frames
 
 
+#: Holds a recording's lock for HOLD_S seconds (another extract writing it).
+HOLDER = """
+import sys, time
+from pathlib import Path
+from show3d_kit.data.store_lock import locked, recording_slot
+with locked(Path(sys.argv[1]), recording_slot(sys.argv[2], sys.argv[3])):
+    print("LOCKED", flush=True)
+    time.sleep(float(sys.argv[4]))
+"""
+
+
+def test_a_second_writer_says_it_waits_and_then_finds_the_work_done(
+    mirror, tmp_path: Path, caplog
+) -> None:
+    root, raw = mirror
+    store = tmp_path / "store"
+    E.extract(E.ExtractRequest(raw, store, root=root, max_side=0), progress=False)
+    scene = sorted(hm.SCENES)[0]
+    frames = _assert_consistent(store, scene)
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLDER, str(store), hm.SUBJECT, scene, "2"],
+        stdout=subprocess.PIPE,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+        text=True,
+    )
+    assert holder.stdout.readline().strip() == "LOCKED"
+    job = E._Job(
+        str(root),
+        str(store),
+        hm.SUBJECT,
+        scene,
+        tuple(frames),
+        (hm.W, hm.H),
+        FrameStore(store).meta,
+    )
+    start = time.monotonic()
+    with caplog.at_level("INFO", logger="show3d_kit"):
+        assert E._extract_recording(job) == 0  # waited, then found it complete
+    assert time.monotonic() - start > 0.5  # it did wait for the holder
+    holder.wait(timeout=60)
+    waited = [r.getMessage() for r in caplog.records if "waiting for it" in r.getMessage()]
+    assert waited == [f"extract: {hm.SUBJECT}/{scene} is being written by another extract; "
+                      "waiting for it"]  # fmt: skip
+
+
 def test_extract_onto_a_read_only_disk_says_so(mirror, tmp_path: Path) -> None:
     root, raw = mirror
     ro = tmp_path / "ro"

@@ -26,6 +26,7 @@ removes its leftovers. ``store.json`` is checked and written under a lock too. S
 from __future__ import annotations
 
 import json
+import logging
 import os
 import re
 import secrets
@@ -55,6 +56,8 @@ from show3d_kit.data.store_lock import SETTINGS_SLOT, locked, recording_slot
 from show3d_kit.errors import KitError
 from show3d_kit.ownership import claim_folder
 from show3d_kit.progress import progress_bar
+
+log = logging.getLogger(__name__)
 
 DEFAULT_MAX_SIDE = 256
 TMP_SUFFIX = ".extract-tmp"
@@ -138,14 +141,8 @@ class _Job:
 def _remove_leftovers(parent: Path, scene_id: str) -> None:
     """Temporary and set-aside versions of ``scene_id`` left by a killed extraction
     (called with the recording's lock held: no live writer has one)."""
-    pattern = re.compile(
-        re.escape(f".{scene_id}.")
-        + r"[A-Za-z0-9_]+("
-        + re.escape(TMP_SUFFIX)
-        + "|"
-        + re.escape(OLD_SUFFIX)
-        + ")"
-    )
+    suffixes = "|".join(map(re.escape, (TMP_SUFFIX, OLD_SUFFIX)))
+    pattern = re.compile(re.escape(f".{scene_id}.") + f"[A-Za-z0-9_]+({suffixes})")
     for leftover in parent.iterdir():
         if pattern.fullmatch(leftover.name) and leftover.is_dir() and not leftover.is_symlink():
             shutil.rmtree(leftover, ignore_errors=True)
@@ -177,7 +174,13 @@ def _extract_recording(job: _Job) -> int:
     """Write one recording under its lock; 0 when another writer did it meanwhile."""
     parent = Path(job.store) / job.subject_id
     parent.mkdir(parents=True, exist_ok=True)
-    with locked(Path(job.store), recording_slot(job.subject_id, job.scene_id)):
+
+    name = f"{job.subject_id}/{job.scene_id}"
+
+    def waiting() -> None:
+        log.info("extract: %s is being written by another extract; waiting for it", name)
+
+    with locked(Path(job.store), recording_slot(job.subject_id, job.scene_id), waiting):
         problem, stored = _state(parent / job.scene_id, job.frames, job.meta)
         if problem is None:
             return 0  # another writer extracted it while this one waited
