@@ -5,8 +5,10 @@
   ``validate`` (an invalid or unreadable submission), ``split-check`` (train and eval
   overlap), ``clean-score`` (a score below ``--min-precision`` / ``--min-recall``).
 - ``BAD_INPUT`` (2): bad input or usage: a :class:`~show3d_kit.errors.KitError` (one line
-  on stderr, nothing half-written), and click's own usage errors (unknown option,
-  missing argument), which are 2 as well.
+  on stderr, nothing half-written), an OS error on an input or output (permission, a
+  read-only or full disk: :class:`~show3d_kit.errors.DiskError`, one line naming the path
+  and the cause), and click's own usage errors (unknown option, missing argument), which
+  are 2 as well.
 
 A real bug still ends in a traceback (Python's status 1).
 """
