@@ -40,6 +40,17 @@ cli()
 SLOW_S = 1.0
 
 
+#: Holds a recording's lock for argv[4] seconds (as another extract writing it would).
+HOLDER = """
+import sys, time
+from pathlib import Path
+from show3d_kit.data.store_lock import locked, recording_slot
+with locked(Path(sys.argv[1]), recording_slot(sys.argv[2], sys.argv[3])):
+    print("LOCKED", flush=True)
+    time.sleep(float(sys.argv[4]))
+"""
+
+
 @pytest.fixture(scope="module")
 def mirror(tmp_path_factory) -> tuple[Path, Path]:
     root = tmp_path_factory.mktemp("mirror")
@@ -78,22 +89,30 @@ def test_two_extracts_into_one_new_store(mirror, tmp_path: Path) -> None:
 
 
 def test_shards_write_side_by_side(mirror, tmp_path: Path) -> None:
-    """Per-recording locks: two shards of one store do not wait for each other."""
+    """Per-recording locks: a writer of one recording never waits for a writer of another
+    (two shards of a cluster): here one recording's lock is held for a minute meanwhile."""
     root, raw = mirror
     store = tmp_path / "store"
-    E.extract(E.ExtractRequest(raw, store, root=root, max_side=0, shard=(0, 2)), progress=False)
-    for path in store.rglob("*.npy"):
-        path.unlink()  # every recording to be redone, the store's settings kept
-    start = time.monotonic()
-    procs = [_start(raw, root, store, "--shard", f"{i}/2") for i in range(2)]
-    for p in procs:
-        _, err = p.communicate(timeout=600)
-        assert p.returncode == 0, err
-    both = time.monotonic() - start
-    for scene in hm.SCENES:
-        _assert_consistent(store, scene)
-    # one recording each, two views of SLOW_S each: side by side well under twice that
-    assert both < 2 * 2 * SLOW_S + 15, both
+    E.extract(E.ExtractRequest(raw, store, root=root, max_side=0), progress=False)
+    first, second = sorted(hm.SCENES)
+    for path in (store / hm.SUBJECT / second).glob("*.npy"):
+        path.unlink()  # the second recording to be redone
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLDER, str(store), hm.SUBJECT, first, "60"],
+        stdout=subprocess.PIPE,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "LOCKED"
+        start = time.monotonic()
+        counts = E.extract(E.ExtractRequest(raw, store, root=root, max_side=0), progress=False)
+        assert time.monotonic() - start < 30  # it never waited for the held recording
+    finally:
+        holder.kill()
+        holder.wait(timeout=60)
+    assert counts["extracted"] == 1 and counts["skipped"] == 1
+    _assert_consistent(store, second)
 
 
 def test_a_waiting_writer_keeps_the_frames_the_first_one_added(mirror, tmp_path: Path) -> None:
@@ -109,17 +128,6 @@ def test_a_waiting_writer_keeps_the_frames_the_first_one_added(mirror, tmp_path:
     )
     assert E._extract_recording(job) == 0  # already there: nothing rewritten
     assert _assert_consistent(store, scene) == frames
-
-
-#: Holds a recording's lock for HOLD_S seconds (another extract writing it).
-HOLDER = """
-import sys, time
-from pathlib import Path
-from show3d_kit.data.store_lock import locked, recording_slot
-with locked(Path(sys.argv[1]), recording_slot(sys.argv[2], sys.argv[3])):
-    print("LOCKED", flush=True)
-    time.sleep(float(sys.argv[4]))
-"""
 
 
 def test_a_second_writer_says_it_waits_and_then_finds_the_work_done(
