@@ -302,3 +302,18 @@ def test_cli_split(clean_path: Path, tmp_path: Path) -> None:
         cli, ["split", str(clean_path), "--out-dir", str(tmp_path), "--holdout", "AAA001"]
     )
     assert res.exit_code == 2 and "error:" in res.output
+
+
+def test_each_side_knows_it_is_a_side_and_train_refuses_the_eval_one(clip_split) -> None:
+    """The side is in the file (its kind), not in its name: a renamed eval.parquet is still
+    the eval side, and ``train`` refuses it (unless --allow-eval-side)."""
+    from show3d_kit.data.schema import manifest_metadata
+    from show3d_kit.training.dataset import check_train_side
+
+    out, _ = clip_split
+    assert manifest_metadata(out / "train.parquet")["kind"] == "train"
+    assert manifest_metadata(out / "eval.parquet")["kind"] == "eval"
+    check_train_side(out / "train.parquet")
+    with pytest.raises(KitError, match="is the evaluation side of a split"):
+        check_train_side(out / "eval.parquet")
+    check_train_side(out / "eval.parquet", allow_eval_side=True)
