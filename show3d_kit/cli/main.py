@@ -36,7 +36,7 @@ from typing import Any, NoReturn, TypeVar
 import click
 
 import show3d_kit
-from show3d_kit.errors import KitError
+from show3d_kit.errors import DiskError, KitError
 from show3d_kit.exit_codes import BAD_INPUT, BUG
 from show3d_kit.extras import missing_extra_line
 from show3d_kit.paths import guard_paths
@@ -112,6 +112,8 @@ STAGES: tuple[tuple[str, tuple[str, ...]], ...] = (
             "finetune",
             "features",
             "science",
+            "diagnose",
+            "rehearse",
         ),
     ),
     (
@@ -179,6 +181,15 @@ def _report_bug(ctx: click.Context, err: Exception) -> NoReturn:
     sys.exit(BUG)
 
 
+def os_error_exit(err: OSError) -> None:
+    """The error boundary for the disk: an OS error on any input or output (permission, a
+    read-only or full disk, ...) is one line naming the path and the cause, exit 2 (the
+    writers have removed their temporaries on the way out: nothing half-written)."""
+    line = DiskError(err)
+    click.echo(f"error: {line}", err=True)
+    sys.exit(line.exit_code)
+
+
 class KitGroup(click.Group):
     def invoke(self, ctx: click.Context):  # type: ignore[override]
         try:
@@ -202,6 +213,8 @@ class KitGroup(click.Group):
             # the reader went away (`show3d-kit ... | head`): not a bug; say nothing more
             sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - stays open until exit
             sys.exit(128 + 13)  # as a shell reports a process ended by SIGPIPE
+        except OSError as err:
+            os_error_exit(err)
         except Exception as err:  # noqa: BLE001 - every other exception is a bug
             _report_bug(ctx, err)
 

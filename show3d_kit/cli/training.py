@@ -58,6 +58,11 @@ _PATH = click.Path(path_type=Path)
     help="Initialise from a checkpoint.pt of the same variant (e.g. an expert's base).",
 )
 @backbone_weights_option("Backbone (encoder) weights file: the model config's weights.")
+@click.option(
+    "--allow-eval-side",
+    is_flag=True,
+    help="Train on a manifest that split wrote as its evaluation side (refused otherwise).",
+)
 @loader_workers_option()
 @config_set_option("Override a config key (TOML value); model.KEY=VALUE for the model config.")
 @weights_flags
@@ -72,6 +77,7 @@ def train_cmd(
     force: bool,
     init_checkpoint: Path | None,
     backbone_weights: Path | None,
+    allow_eval_side: bool,
     workers: int | None,
     sets: tuple[str, ...],
     allow_random_init: bool,
@@ -82,8 +88,10 @@ def train_cmd(
     steps and at the end, atomically), RUN_DIR/run.json and RUN_DIR/log.jsonl. Under torchrun it
     trains data-parallel."""
     from show3d_kit.training.config import parse_overrides
+    from show3d_kit.training.dataset import check_train_side
     from show3d_kit.training.loop import train
 
+    check_train_side(train_manifest, allow_eval_side=allow_eval_side)
     overrides, model_overrides = parse_overrides(sets)
     with_weights_flags(model_overrides, allow_random_init, allow_partial_weights, backbone_weights)
     path = train(
