@@ -350,7 +350,6 @@ MAX_PARAMETERS = 10
 #: The lead empties this set after merging; a function not listed over the limit fails, and
 #: so does a listed one that is no longer over it (the set only shrinks).
 KNOWN_PARAMETER_OFFENDERS: set[str] = {
-    "show3d_kit/data/extract.py:extract",
     "show3d_kit/training/ablation.py:_train_all",
     "show3d_kit/training/ablation.py:train_all",
     "show3d_kit/training/finetune.py:finetune",
