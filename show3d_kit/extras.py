@@ -21,7 +21,6 @@ MODULE_EXTRAS: Final[dict[str, tuple[str, str]]] = {
     "torchvision": (TRAIN, "torchvision"),
     "timm": (TRAIN, "timm"),
     "safetensors": (TRAIN, "safetensors"),
-    "scipy": (TRAIN, "scipy"),
     "cv2": (TRAIN, "opencv-python-headless"),
     "matplotlib": (TRAIN, "matplotlib"),
     "tqdm": (TRAIN, "tqdm"),

@@ -124,6 +124,7 @@ COMMAND_PATHS: dict[str, CommandPaths] = {
     ),
     "clean-score": CommandPaths(("rejected_path", "truth_path", "raw_path"), ("json_path",)),
     "compare": CommandPaths(("pred_a", "pred_b", "labels", "manifest"), ("json_out",)),
+    "diagnose": CommandPaths(("checkpoints", "manifest", "store"), ("json_out",), folders=("out",)),
     "ensemble": CommandPaths(("inputs",), ("out",)),
     "evaluate": CommandPaths(("pred", "labels", "manifest"), ("json_out",)),
     "extract": CommandPaths(("manifest", "root"), folders=("store",)),

@@ -72,7 +72,6 @@ def _full_disk(base: Path) -> Iterator[Path]:
 CASES = {
     "package": lambda kit, out: [
         "package",
-        "--predictions",
         kit["files"] / "plain.npz",
         "--manifest",
         kit["files"] / "test_manifest.jsonl",

@@ -66,7 +66,7 @@ def test_a_manifest_with_nulls_or_nan_where_every_row_needs_a_number(
     bad = _with_column(kit["raw"], tmp_path / "bad.parquet", name, change)
     with pytest.raises(KitError, match="^" + str(bad).replace(".", r"\.") + ": "):
         read_manifest(bad)
-    args = ["clean", bad, "--out-clean", tmp_path / "c.parquet"]
+    args = ["clean", bad, "--out", tmp_path / "c.parquet"]
     assert_one_error(invoke(args + ["--out-rejected", tmp_path / "r.parquet"]), expected)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.parquet"]
 
@@ -103,7 +103,7 @@ def test_one_nan_landmark_is_kept_by_ingest_and_rejected_by_clean(kit, tmp_path:
     assert len(read_manifest(raw)) == len(read_manifest(kit["raw"]))  # every frame kept
     summary = tmp_path / "summary.json"
     result = invoke(
-        ["clean", raw, "--out-clean", tmp_path / "c.parquet", "--out-rejected"]
+        ["clean", raw, "--out", tmp_path / "c.parquet", "--out-rejected"]
         + [tmp_path / "r.parquet", "--summary", summary]
     )
     assert result.exit_code == 0, result.output
@@ -119,7 +119,7 @@ def test_a_raw_manifest_of_no_rows_is_refused_by_clean(kit, tmp_path: Path) -> N
     empty = tmp_path / "empty.parquet"
     df = read_manifest(kit["raw"])
     write_manifest(df.iloc[:0], empty, "raw", view_rule="headset0")
-    args = ["clean", empty, "--out-clean", tmp_path / "c.parquet"]
+    args = ["clean", empty, "--out", tmp_path / "c.parquet"]
     result = invoke(args + ["--out-rejected", tmp_path / "r.parquet"])
     assert_one_error(result, "holds no frames (0 rows): nothing to clean")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["empty.parquet"]
@@ -181,7 +181,7 @@ def test_a_zip_with_a_symbolic_link_member_is_refused(kit, tmp_path: Path) -> No
 def test_package_writes_plain_files_only(kit, tmp_path: Path) -> None:
     out = tmp_path / "a.zip"
     result = invoke(
-        ["package", "--predictions", kit["files"] / "plain.npz", "--manifest"]
+        ["package", kit["files"] / "plain.npz", "--manifest"]
         + [kit["files"] / "test_manifest.jsonl", "--out", out]
     )
     assert result.exit_code == 0, result.output

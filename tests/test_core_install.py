@@ -2,7 +2,7 @@
 
 Each scoring and submission command runs twice in a subprocess, once as the full install
 has it and once where every module of the optional extras (torch, torchvision, timm,
-OpenCV, matplotlib, scipy, ...: show3d_kit/extras.py) fails to import, and both give the
+OpenCV, matplotlib, ...: show3d_kit/extras.py) fails to import, and both give the
 same numbers. A command that needs the [train] extra says so in one line and exits 2.
 The table of extras is checked against pyproject.toml.
 """
@@ -73,7 +73,8 @@ def test_the_extras_table_is_pyprojects() -> None:
         named = {dist for e, dist in MODULE_EXTRAS.values() if e == extra}
         assert {_name(r) for r in extras[extra]} == named, extra
     core = {_name(r) for r in PYPROJECT["project"]["dependencies"]}
-    assert core == {"numpy", "pandas", "pyarrow", "orjson", "click"}
+    # scipy: compare's BCa interval (scipy.stats.bootstrap) is scoring, so it is core.
+    assert core == {"numpy", "pandas", "pyarrow", "orjson", "click", "scipy"}
     assert not core & {dist for _e, dist in MODULE_EXTRAS.values()}
 
 
@@ -143,10 +144,15 @@ def test_a_command_of_the_train_extra_names_it(inputs: Path, tmp_path: Path) -> 
         EXTRA_MODULES,
     )
     assert res.returncode == BAD_INPUT
-    assert res.stderr.splitlines() == [
-        "error: `show3d-kit train` needs the [train] extra (torch is not installed): "
-        "pip install 'show3d-kit[train]'"
-    ]
+    # Whichever module of the extra the command imports first is named (torch, OpenCV, ...).
+    lines = res.stderr.splitlines()
+    assert len(lines) == 1, lines
+    assert re.fullmatch(
+        r"error: `show3d-kit train` needs the \[train\] extra \((\S+) is not installed\): "
+        r"pip install 'show3d-kit\[train\]'",
+        lines[0],
+    ), lines[0]
+    assert lines[0].split("(")[1].split()[0] in {d for _e, d in MODULE_EXTRAS.values()}
     assert not (tmp_path / "run").exists()
     # its help needs nothing of the extra
     assert _kit(["train", "--help"], tmp_path, EXTRA_MODULES).returncode == 0
