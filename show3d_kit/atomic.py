@@ -29,7 +29,9 @@ import secrets
 import shutil
 from collections.abc import Collection, Iterator
 from pathlib import Path
+from typing import Any
 
+from show3d_kit import strict_json
 from show3d_kit.errors import KitError, disk_error, os_error_cause
 from show3d_kit.ownership import (
     check_replaceable_folder,
@@ -220,3 +222,20 @@ def write_text_atomic(target: str | Path, text: str) -> None:
     """Write ``text`` to ``target`` atomically (UTF-8)."""
     with atomic_path(target) as tmp:
         tmp.write_text(text, encoding="utf-8")
+
+
+def write_json(
+    path: str | Path,
+    doc: Any,
+    *,
+    indent: int | None = 2,
+    sort_keys: bool = False,
+    default: Any = None,
+) -> None:
+    """Write ``doc`` as strict JSON (:func:`show3d_kit.strict_json.dumps`: never a bare NaN or
+    Infinity) and a newline, atomically."""
+    try:
+        text = strict_json.dumps(doc, indent=indent, sort_keys=sort_keys, default=default)
+    except KitError as err:
+        raise KitError(str(err), path=path) from None
+    write_text_atomic(path, text + "\n")

@@ -23,7 +23,7 @@ from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
-from show3d_kit import __version__
+from show3d_kit import __version__, strict_json
 from show3d_kit.errors import KitError, os_error_cause
 
 MARKER = ".show3d-kit-output.json"
@@ -68,7 +68,7 @@ def write_marker(folder: str | Path, command: str, files: Collection[str] | None
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(json.dumps(doc, indent=1) + "\n")
+            fh.write(strict_json.dumps(doc, indent=1) + "\n")
         mark_file(tmp, command)
         os.replace(tmp, path)
     except BaseException:

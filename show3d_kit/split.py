@@ -23,7 +23,6 @@ Frames without any target are not written (nothing to train or score on).
 from __future__ import annotations
 
 import hashlib
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,6 +30,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from show3d_kit import strict_json
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.config import from_dict, load_config, to_dict
 from show3d_kit.constants import (
@@ -248,7 +248,7 @@ def split_manifest(in_path: str | Path, out_dir: str | Path, config: SplitConfig
         mirror_root=mirror_root,
         provenance=prov,
     )
-    write_text_atomic(out_dir / "split_report.json", json.dumps(report, indent=2) + "\n")
+    write_text_atomic(out_dir / "split_report.json", strict_json.dumps(report, indent=2) + "\n")
     return report
 
 

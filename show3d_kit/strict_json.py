@@ -4,7 +4,8 @@ Python's ``json.dumps`` writes non-finite floats as those tokens by default,
 which no strict parser (orjson, the kit's own reader, most JSON libraries)
 accepts. Two tools, one rule:
 
-- :func:`dumps` / :func:`write_json`: ``json.dumps(..., allow_nan=False)``; a
+- :func:`dumps` (and :func:`show3d_kit.atomic.write_json`, which writes with it):
+  ``json.dumps(..., allow_nan=False)``; a
   non-finite number is a :class:`~show3d_kit.errors.KitError` naming where it
   is, so a writer that forgot to say what a non-finite value means cannot
   write a file at all;
@@ -19,7 +20,6 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 from typing import Any
 
 from show3d_kit.errors import KitError
@@ -45,10 +45,24 @@ def finite_or_null(doc: Any, prefix: str = "") -> tuple[Any, list[str]]:
     return walk(doc, prefix), paths
 
 
-def dumps(doc: Any, *, indent: int | None = 2, sort_keys: bool = False, default: Any = None) -> str:
+def dumps(
+    doc: Any,
+    *,
+    indent: int | None = 2,
+    sort_keys: bool = False,
+    default: Any = None,
+    separators: tuple[str, str] | None = None,
+) -> str:
     """``json.dumps`` that refuses non-finite numbers with one line naming the first one's path."""
     try:
-        return json.dumps(doc, indent=indent, sort_keys=sort_keys, default=default, allow_nan=False)
+        return json.dumps(
+            doc,
+            indent=indent,
+            sort_keys=sort_keys,
+            default=default,
+            separators=separators,
+            allow_nan=False,
+        )
     except ValueError as err:
         _, paths = finite_or_null(doc)
         where = f" at {paths[0]}" if paths else ""
@@ -56,21 +70,3 @@ def dumps(doc: Any, *, indent: int | None = 2, sort_keys: bool = False, default:
             f"refusing to write JSON holding a non-finite number{where} ({err}); "
             "not valid JSON: write null and say why"
         ) from None
-
-
-def write_json(
-    path: str | Path,
-    doc: Any,
-    *,
-    indent: int | None = 2,
-    sort_keys: bool = False,
-    default: Any = None,
-) -> None:
-    """Write ``doc`` as strict JSON (:func:`dumps`) and a newline, atomically."""
-    from show3d_kit.atomic import write_text_atomic
-
-    try:
-        text = dumps(doc, indent=indent, sort_keys=sort_keys, default=default)
-    except KitError as err:
-        raise KitError(str(err), path=path) from None
-    write_text_atomic(path, text + "\n")

@@ -9,8 +9,9 @@ from pathlib import Path
 import orjson
 import pytest
 
+from show3d_kit.atomic import write_json
 from show3d_kit.errors import KitError
-from show3d_kit.strict_json import dumps, finite_or_null, write_json
+from show3d_kit.strict_json import dumps, finite_or_null
 
 
 def test_finite_or_null_names_every_non_finite_value() -> None:

@@ -16,7 +16,6 @@ The paper removes "535 geometrically inconsistent annotations" before its split
 
 from __future__ import annotations
 
-import json
 import logging
 from collections import Counter, defaultdict
 from collections.abc import Callable, Sequence
@@ -26,6 +25,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from show3d_kit import strict_json
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.clean.arrays import FRAME, Finding, FrameArrays, frame_arrays
 from show3d_kit.clean.checks import STATIC_CHECKS, TEMPORAL_CHECKS, without_flagged
@@ -182,7 +182,9 @@ def clean_manifest(
         }
     )
     if summary_path is not None:
-        write_text_atomic(summary_path, json.dumps(summary, indent=2, sort_keys=False) + "\n")
+        write_text_atomic(
+            summary_path, strict_json.dumps(summary, indent=2, sort_keys=False) + "\n"
+        )
     return summary
 
 

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 import click
 
+from show3d_kit import strict_json
 from show3d_kit.cli.params import CONFIG_PATH, POSITIVE_INT
 from show3d_kit.exit_codes import CHECK_FAILED
 
@@ -127,7 +127,7 @@ def clean_score_cmd(
     score = score_rejected(rejected_path, truth_path, raw_path)
     click.echo(format_score(score))
     if json_path is not None:
-        write_text_atomic(json_path, json.dumps(score.as_dict(), indent=2) + "\n")
+        write_text_atomic(json_path, strict_json.dumps(score.as_dict(), indent=2) + "\n")
     below = [
         f"{name} {value:.4f} < {floor:g}"
         for name, value, floor in (

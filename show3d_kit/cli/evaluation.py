@@ -75,8 +75,8 @@ def evaluate_cmd(
     with the official metrics (ADE, acc@10/50/100mm, recall per field; the paper's columns;
     temporal ACC; breakdowns). Predictions without a label are ignored and counted, as the
     official evaluator does. Prints a table; --json writes the metrics."""
+    from show3d_kit.atomic import write_json
     from show3d_kit.evaluation.evaluate import evaluate, format_table
-    from show3d_kit.strict_json import write_json
 
     chosen = tuple(s.strip() for s in subjects.split(",") if s.strip()) if subjects else None
     result = evaluate(

@@ -122,7 +122,7 @@ def validate_cmd(
     """Check a submission .zip or predictions.jsonl against the manifest and list every
     problem at once. Exit 0 when it is valid, 1 when it is not (or cannot be read), 2 on bad
     input (the manifest)."""
-    from show3d_kit.strict_json import write_json
+    from show3d_kit.atomic import write_json
     from show3d_kit.submission.validate import validate_submission
 
     report = validate_submission(submission, manifest, require_complete=not allow_incomplete)

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
 
+from show3d_kit import strict_json
 from show3d_kit.cli.params import CONFIG_PATH, POSITIVE_INT
 
 COMMANDS: list[click.Command] = []
@@ -77,7 +77,7 @@ def synth_cmd(
         force=force,
         workers=workers,
     )
-    click.echo(json.dumps(summary, indent=1))
+    click.echo(strict_json.dumps(summary, indent=1))
 
 
 COMMANDS.append(synth_cmd)

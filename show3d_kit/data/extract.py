@@ -40,6 +40,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from show3d_kit import strict_json
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.constants import TEMPORAL_WINDOW, VIEWS, WINDOW_STRIDE_FRAMES
 from show3d_kit.data.frame_codec import STORE_FORMATS, encode_frame, write_view
@@ -198,7 +199,7 @@ def _write_recording(job: _Job, wanted: list[int]) -> int:
             if not video.is_file():
                 raise KitError("video not found", path=video)
             write_view(tmp, view, decode_frames(video, wanted, job.size_px), job.meta.format)
-        (tmp / FRAMES_FILE).write_text(json.dumps(wanted))
+        (tmp / FRAMES_FILE).write_text(strict_json.dumps(wanted, indent=None))
         _swap_in(tmp, parent / job.scene_id)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -330,7 +331,7 @@ def _open_store(store: Path, meta: StoreMeta, announce: Callable[[str], None]) -
     with locked(store, SETTINGS_SLOT, waiting):
         _check_meta(store, meta)
         if not (store / STORE_META).is_file():
-            write_text_atomic(store / STORE_META, json.dumps(asdict(meta), indent=1))
+            write_text_atomic(store / STORE_META, strict_json.dumps(asdict(meta), indent=1))
 
 
 def extract(

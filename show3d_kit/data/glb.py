@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from show3d_kit import strict_json
 from show3d_kit.atomic import atomic_path
 from show3d_kit.errors import KitError
 
@@ -203,7 +204,7 @@ def write_glb(path: str | Path, vertices_mm: np.ndarray, faces: np.ndarray) -> N
         ],
         "buffers": [{"byteLength": len(ib) + len(vb)}],
     }
-    js = json.dumps(doc, separators=(",", ":")).encode()
+    js = strict_json.dumps(doc, separators=(",", ":"), indent=None).encode()
     js += b" " * (-len(js) % 4)
     bin_ = ib + vb
     bin_ += b"\0" * (-len(bin_) % 4)

@@ -47,6 +47,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from show3d_kit import strict_json
 from show3d_kit.atomic import atomic_path
 from show3d_kit.constants import HANDS, NUM_JOINTS, VIEW_RULES
 from show3d_kit.errors import KitError
@@ -277,7 +278,9 @@ def write_manifest(
         b"show3d_kit.kind": kind.encode(),
         b"show3d_kit.view_rule": view_rule.encode(),
         b"show3d_kit.mirror_root": str(mirror_root or "").encode(),
-        b"show3d_kit.provenance": json.dumps(provenance or {}, default=str).encode(),
+        b"show3d_kit.provenance": strict_json.dumps(
+            provenance or {}, default=str, indent=None
+        ).encode(),
     }
     table = pa.Table.from_arrays(arrays, schema=schema.with_metadata(meta))
     with atomic_path(path) as tmp:

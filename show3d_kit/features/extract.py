@@ -11,7 +11,6 @@ and renamed into place at the end: an interrupted run leaves nothing behind.
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ import cv2
 import numpy as np
 import torch
 
+from show3d_kit import strict_json
 from show3d_kit.constants import VIEWS
 from show3d_kit.data.frame_store import FRAMES_FILE as STORE_FRAMES_FILE
 from show3d_kit.data.frame_store import StoreMeta
@@ -124,7 +124,7 @@ def write_features(
             dst = tmp / subject / scene
             dst.mkdir(parents=True)
             np.save(dst / FEATURES_FILE, feats)
-            (dst / FRAMES_FILE).write_text(json.dumps(frames))
+            (dst / FRAMES_FILE).write_text(strict_json.dumps(frames, indent=None))
             n_frames += len(frames)
         meta = {
             "format": FORMAT_NAME,
@@ -141,5 +141,5 @@ def write_features(
             "weights_report": None if report is None else report.line(),
             "git_commit": git_commit(),
         }
-        (tmp / FEATURES_META).write_text(json.dumps(meta, indent=2) + "\n")
+        (tmp / FEATURES_META).write_text(strict_json.dumps(meta, indent=2) + "\n")
     return meta

@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import show3d_kit
+from show3d_kit import strict_json
 from show3d_kit.constants import ABLATION_VARIANTS
 from show3d_kit.fullscale.settings import load_store_settings
 from show3d_kit.resources import pipelines_dir, source_checkout
@@ -284,7 +285,9 @@ def rehearse(
         )
         write_text_atomic(
             record,
-            json.dumps({"settings": settings, "stages": [asdict(r) for r in results]}, indent=1),
+            strict_json.dumps(
+                {"settings": settings, "stages": [asdict(r) for r in results]}, indent=1
+            ),
         )
         if result.returncode != 0:
             print(f"[rehearse] FAILED at {name}: see {result.log}", file=sys.stderr)

@@ -20,13 +20,13 @@ Over the hands with a target, for each checkpoint (seed) and their mean:
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from show3d_kit import strict_json
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.constants import JOINT_NAMES, MM_PER_M, SOFT_TARGET_SIGMA_MM
 from show3d_kit.models.losses import soft_target
@@ -211,6 +211,6 @@ def write_diagnostics(
     """``out/diagnostics.json`` and ``.md`` for the checkpoints of one full_jssr row."""
     results = [diagnose_checkpoint(c, eval_manifest, store) for c in checkpoints]
     doc = {"seeds": results, "mean": _mean_of(results), "eval": str(eval_manifest)}
-    write_text_atomic(out / "diagnostics.json", json.dumps(doc, indent=2) + "\n")
+    write_text_atomic(out / "diagnostics.json", strict_json.dumps(doc, indent=2) + "\n")
     write_text_atomic(out / "diagnostics.md", format_markdown(doc, title))
     return out / "diagnostics.md"

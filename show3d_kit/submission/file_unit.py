@@ -29,6 +29,7 @@ import signal
 from collections.abc import Iterator
 from pathlib import Path
 
+from show3d_kit import strict_json
 from show3d_kit.atomic import TMP_TAG, pid_alive, remove_stale_temporaries, temp_name
 from show3d_kit.errors import disk_error
 from show3d_kit.ownership import mark_file
@@ -121,7 +122,7 @@ def _commit(files: dict[Path, bytes], tmps: dict[Path, Path]) -> None:
     }
     old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
     try:
-        _write_new(marker, json.dumps(record).encode())
+        _write_new(marker, strict_json.dumps(record, indent=None).encode())
         try:
             for target in targets:
                 os.replace(tmps[target], target)

@@ -14,13 +14,13 @@ small and byte-identical for a given seed.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 
+from show3d_kit import strict_json
 from show3d_kit.constants import HAND_POSE_KEYS, HANDS, VIDEO_FPS, VIEWS
 from show3d_kit.data.synth.corrupt import Annotations
 from show3d_kit.data.synth.headset import Intrinsics
@@ -45,7 +45,7 @@ def _r(a: np.ndarray, decimals: int) -> Any:
 
 def _dump(path: Path, doc: Any) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(doc, separators=(",", ":")), encoding="utf-8")
+    path.write_text(strict_json.dumps(doc, separators=(",", ":"), indent=None), encoding="utf-8")
 
 
 def calibration_doc(intr: Intrinsics, ann: Annotations, view: int) -> dict[str, Any]:

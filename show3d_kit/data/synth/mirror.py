@@ -20,7 +20,6 @@ The whole mirror is written atomically.
 
 from __future__ import annotations
 
-import json
 import math
 import multiprocessing
 import shutil
@@ -32,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from show3d_kit import strict_json
 from show3d_kit.atomic import atomic_dir
 from show3d_kit.config import to_dict
 from show3d_kit.constants import make_sample_id
@@ -233,7 +233,8 @@ def _render_recording(args: tuple[Recording, SynthConfig, Path]) -> int:
 
 def _write_jsonl(path: Path, rows: list[dict]) -> None:
     path.write_text(
-        "".join(json.dumps(row, sort_keys=True) + "\n" for row in rows), encoding="utf-8"
+        "".join(strict_json.dumps(row, sort_keys=True, indent=None) + "\n" for row in rows),
+        encoding="utf-8",
     )
 
 
@@ -314,7 +315,7 @@ def generate_mirror(
             "inconsistencies": truth_rows,
         }
         (tmp / TRUTH_FILE).write_text(
-            json.dumps(truth_doc, indent=1, sort_keys=True) + "\n", encoding="utf-8"
+            strict_json.dumps(truth_doc, indent=1, sort_keys=True) + "\n", encoding="utf-8"
         )
     per_kind = {kind: sum(1 for row in truth_rows if row["kind"] == kind) for kind in KINDS}
     train = [rec for rec in recordings if not rec.is_test]
