@@ -1,8 +1,8 @@
-"""`show3d-kit plan`: parameters, FLOPs, measured memory, store size and H100 hours per variant.
+"""`show3d-kit plan`: parameters, FLOPs, estimated memory, store size and H100 hours per variant.
 
-The full architectures (ViT-B/16 at 512x512) are only built on the meta device here
-(no memory); everything that computes runs on shrunk encoders (width and depth) at
-the full input size and window."""
+The full architectures (ViT-B/16 at 512x512) are only built on the meta device or with
+fake tensors here (no memory); everything that computes runs on shrunk encoders (width
+and depth) at the full input size and window."""
 
 from __future__ import annotations
 
@@ -14,17 +14,22 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from show3d_kit.config import to_dict
 from show3d_kit.constants import ABLATION_VARIANTS, PAPER_TRAIN_TARGETS
 from show3d_kit.rehearse import (
     SHRINK,  # width and depth only: input, window, settings at full scale
 )
+from show3d_kit.training.config import load_train_config
 from show3d_kit.training.plan import (
+    TRAIN_CONFIGS,
+    PlanRequest,
     Throughput,
     make_plan,
     parameter_counts,
     plan_table,
     resolve_model_config,
 )
+from show3d_kit.training.plan_memory import estimate_step, measure_in_subprocess, meta_model
 from show3d_kit.training.plan_store import frames_per_view
 
 REPO = Path(__file__).resolve().parents[1]
@@ -33,12 +38,16 @@ VIT_ROWS = tuple(v for v in ABLATION_VARIANTS if v != "official_resnet50")
 
 @pytest.fixture(scope="module")
 def shrunk_plan() -> dict:
-    vit = make_plan("full", variants=VIT_ROWS, model_overrides=SHRINK, progress=False)
+    vit = make_plan(
+        PlanRequest(scale="full", variants=VIT_ROWS, model_overrides=SHRINK, progress=False)
+    )
     resnet = make_plan(
-        "full",
-        variants=("official_resnet50",),
-        model_overrides={"input_size_px": [64, 64], "official_mlp": [16]},
-        progress=False,
+        PlanRequest(
+            scale="full",
+            variants=("official_resnet50",),
+            model_overrides={"input_size_px": [64, 64], "official_mlp": [16]},
+            progress=False,
+        )
     )
     vit["variants"].update(resnet["variants"])
     return vit
@@ -71,8 +80,11 @@ def test_every_number_positive_and_consistent(shrunk_plan: dict) -> None:
         assert row["h100_samples_per_s"] == pytest.approx(
             throughput.flops_per_s / row["flops_per_sample"]
         )
-        assert row["memory_device"] == "cpu" and row["memory_micro_batch"] == 8
-        assert row["peak_memory_bytes"] >= 8 * row["activation_bytes_per_sample"] > 0
+        assert row["memory_device"] == "estimate" and row["memory_micro_batch"] == 8
+        # AdamW's two float32 moments (and a step counter per parameter tensor)
+        assert 8 * row["params"] <= row["optimizer_bytes"] < 8 * row["params"] + 4096
+        held = row["model_bytes"] + row["optimizer_bytes"] + row["batch_bytes"]
+        assert row["peak_memory_bytes"] > held + 4 * row["params"]  # + gradients, activations
     # the window-7 rows pass 14 images through the encoder, DINO-Direct 2: the encoder
     # dominates even a shrunk model at 512x512, so the FLOPs follow the window (the
     # temporal aggregation adds a little)
@@ -86,20 +98,49 @@ def test_every_number_positive_and_consistent(shrunk_plan: dict) -> None:
 
 def test_attention_is_counted() -> None:
     """CPU flash attention is not in torch's FLOP registry; the plan adds its formula."""
-    from dataclasses import replace
-
-    from show3d_kit.models.registry import build_model
-    from show3d_kit.training.plan import count_training_flops
-
     config = resolve_model_config("dino_direct", "full", SHRINK)
-    model = build_model("dino_direct", replace(config, weights=None))
-    flops = count_training_flops(model)
+    model = meta_model("dino_direct", config)
+    tokens = 1024 + model.backbone.num_prefix_tokens
+    flops = estimate_step(model, 1, bf16=False, optimizer=False).flops_per_sample(1)
     # one block at 512x512: 1024 patches + prefix tokens, width 64; QK^T and AV in the
     # forward are 2 x 2 L^2 d per image, two images
-    tokens = 1024 + model.backbone.num_prefix_tokens
     attention_forward = 2 * 2 * 2 * tokens**2 * 64
     linear_forward = 2 * 2 * tokens * 12 * 64**2  # qkv, proj and the 4x MLP
     assert flops["forward"] > attention_forward + linear_forward
+    assert flops["total"] == flops["forward"] + flops["backward"]
+
+
+def test_flops_per_sample_do_not_depend_on_the_micro_batch() -> None:
+    config = resolve_model_config("temporal7", "full", SHRINK)
+    one = estimate_step(meta_model("temporal7", config), 1, bf16=True, optimizer=False)
+    three = estimate_step(meta_model("temporal7", config), 3, bf16=True, optimizer=False)
+    assert three.flops_per_sample(3) == one.flops_per_sample(1)
+    # the activations grow with the micro-batch; the weights do not
+    assert three.model_bytes == one.model_bytes
+    assert three.above_model_and_batch_bytes > 2 * one.above_model_and_batch_bytes
+
+
+def test_bf16_estimate_is_below_float32() -> None:
+    config = resolve_model_config("dino_direct", "full", SHRINK)
+    f32 = estimate_step(meta_model("dino_direct", config), 2, bf16=False)
+    bf16 = estimate_step(meta_model("dino_direct", config), 2, bf16=True)
+    assert bf16.peak_bytes < f32.peak_bytes
+    assert bf16.optimizer_bytes == f32.optimizer_bytes  # float32 states either way
+
+
+@pytest.mark.parametrize("variant", ["temporal7", "dino_direct"])
+def test_estimate_within_15_percent_of_a_measured_step(variant: str) -> None:
+    """The fake-tensor estimate against a real float32 forward + backward on this CPU
+    (peak resident set in a fresh process): the bytes above the weights and the batch,
+    less one float32 copy of the weights (the gradients), at micro-batch 1."""
+    config = resolve_model_config(variant, "full", SHRINK)
+    train = load_train_config(TRAIN_CONFIGS["full"], {"micro_batch": 1})
+    est = estimate_step(meta_model(variant, config), 1, bf16=False, optimizer=False)
+    estimated = est.above_model_and_batch_bytes - est.model_bytes
+    measured = measure_in_subprocess(variant, to_dict(config), to_dict(train), "cpu")
+    activations = measured["activation_bytes_per_sample"]
+    assert activations > 10 * 2**20  # large enough against the measurement's noise
+    assert abs(estimated - activations) <= 0.15 * activations, (estimated, activations)
 
 
 def test_store_projection_counts_window_unions() -> None:
@@ -122,7 +163,6 @@ def test_cli_writes_json_and_refuses_bad_input(tmp_path: Path) -> None:
             *cmd,
             "--variant",
             "dino_direct",
-            "--no-memory",
             "--mfu",
             "0.5",
             *sets,
@@ -139,6 +179,8 @@ def test_cli_writes_json_and_refuses_bad_input(tmp_path: Path) -> None:
     row = plan["variants"]["dino_direct"]
     assert row["params"] > 0 and row["flops_per_sample"] > 0 and row["h100_hours"] > 0
     assert plan["assumptions"]["mfu"] == 0.5 and "50% model-FLOPs" in done.stdout
+    assert row["peak_memory_bytes"] > 0 and row["memory_device"] == "estimate"
+    assert "plan: 100%" in done.stderr  # progress per variant
     bad = subprocess.run(
         [*cmd, "--variant", "nope"], capture_output=True, text=True, env=env, check=False
     )
@@ -147,3 +189,11 @@ def test_cli_writes_json_and_refuses_bad_input(tmp_path: Path) -> None:
         [*cmd, "--mfu", "1.5", "--no-memory"], capture_output=True, text=True, env=env, check=False
     )
     assert bad.returncode == 2 and "--mfu" in bad.stderr
+    bad = subprocess.run(
+        [*cmd, "--measure-memory", "--no-memory"],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=False,
+    )
+    assert bad.returncode == 2 and "exclude each other" in bad.stderr

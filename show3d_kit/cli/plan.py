@@ -65,13 +65,15 @@ _PATH = click.Path(path_type=Path)
     type=click.Choice(["auto", "cpu", "cuda"]),
     default="auto",
     show_default=True,
-    help="Where the memory is measured.",
+    help="Where --measure-memory measures.",
 )
 @click.option(
-    "--no-memory",
+    "--measure-memory",
     is_flag=True,
-    help="Skip the memory measurement (a real forward + backward per variant).",
+    help="Measure the peak memory by a real training step per variant in a fresh process"
+    " (exact on a GPU; minutes per full-scale row on a CPU) instead of estimating it.",
 )
+@click.option("--no-memory", is_flag=True, help="Leave the peak memory out.")
 @click.option("--json", "json_out", type=_PATH, default=None, help="Write the plan as JSON here.")
 def plan_cmd(
     scale: str,
@@ -83,11 +85,13 @@ def plan_cmd(
     peak_tflops: float | None,
     max_side: int | None,
     device: str,
+    measure_memory: bool,
     no_memory: bool,
     json_out: Path | None,
 ) -> None:
     """What each variant costs at SCALE before it trains: parameters, FLOPs per training
-    sample (forward + backward, counted), the peak memory of one micro-batch (measured),
+    sample (forward + backward, counted), the peak memory of one micro-batch (estimated on
+    fake tensors in seconds; --measure-memory measures it),
     the store's size for MANIFEST and the hours of the config's epochs on one H100 at a
     stated model-FLOPs utilisation. Prints a table; --json writes every number."""
     from show3d_kit.atomic import write_text_atomic
@@ -95,6 +99,7 @@ def plan_cmd(
     from show3d_kit.training.plan import (
         DEFAULT_MFU,
         H100_DENSE_BF16_TFLOPS,
+        PlanRequest,
         Throughput,
         make_plan,
         plan_table,
@@ -111,11 +116,13 @@ def plan_cmd(
         raise KitError(
             f"--mfu must lie in (0, 1] and --peak-tflops be positive, got {throughput.mfu}, {throughput.peak_tflops}"
         )
+    if measure_memory and no_memory:
+        raise KitError("--measure-memory and --no-memory exclude each other")
     if manifest is not None and not manifest.is_file():
         raise KitError("manifest not found", path=manifest)
     overrides, model_overrides = parse_overrides(sets)
-    plan = make_plan(
-        scale,
+    request = PlanRequest(
+        scale=scale,
         variants=variants or ABLATION_VARIANTS,
         train_config=config_path,
         train_overrides=overrides,
@@ -123,9 +130,10 @@ def plan_cmd(
         manifest=manifest,
         max_side=max_side,
         throughput=throughput,
+        memory="none" if no_memory else "measure" if measure_memory else "estimate",
         device=device,
-        measure_memory=not no_memory,
     )
+    plan = make_plan(request)
     if json_out is not None:
         json_out.parent.mkdir(parents=True, exist_ok=True)
         write_text_atomic(json_out, json.dumps(plan, indent=1) + "\n")

@@ -6,11 +6,14 @@ config, ``pipelines/train/full_1gpu.toml`` at full scale):
 - parameters, encoder and the rest (:func:`parameter_counts`, built on the meta device);
 - FLOPs of one training sample, forward and backward, counted by
   ``torch.utils.flop_counter.FlopCounterMode`` on a forward + backward of the real
-  architecture at micro-batch 1 with fake tensors (shapes only, no arithmetic;
-  :func:`count_training_flops`);
-- the peak memory of one training micro-batch, measured by a real forward + backward
-  in a fresh process (:mod:`show3d_kit.training.plan_memory`): on a GPU at the config's
-  micro-batch, else on the CPU at micro-batch 1 and scaled;
+  architecture with fake tensors (shapes only, no arithmetic;
+  :class:`show3d_kit.training.plan_memory.StepTracer`),
+  at the config's micro-batch and divided by it (every counted operator is linear in
+  the batch);
+- the peak memory of one training micro-batch, estimated in the same fake training step
+  (:func:`show3d_kit.training.plan_memory.estimate_step`, seconds on the CPU), or with
+  ``memory="measure"`` measured by a real forward + backward in a fresh process (on a
+  GPU at the config's micro-batch, else on the CPU at micro-batch 1 and scaled);
 - the projected hours of the config's epochs on one H100 at a stated model-FLOPs
   utilisation (:class:`Throughput`), and the samples per second that implies;
 - with a manifest, the frame store's size on disk (:func:`store_projection`).
@@ -18,18 +21,15 @@ config, ``pipelines/train/full_1gpu.toml`` at full scale):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
-import torch
-from torch.utils import flop_counter
+from typing import Any, Literal
 
 from show3d_kit.config import to_dict
 from show3d_kit.constants import ABLATION_VARIANTS, PAPER_TRAIN_TARGETS
-from show3d_kit.models.batch import synthetic_batch
 from show3d_kit.models.model_config import ModelConfig, load_model_config
-from show3d_kit.models.registry import build_model, count_parameters, variant_config_path
+from show3d_kit.models.registry import count_parameters, variant_config_path
 from show3d_kit.training.config import TrainConfig, load_train_config
 from show3d_kit.training.factory import PIPELINES_DIR
 
@@ -41,25 +41,6 @@ DEFAULT_MFU: float = 0.40
 TRAIN_CONFIGS: dict[str, Path] = {
     "smoke": PIPELINES_DIR / "train" / "smoke.toml",
     "full": PIPELINES_DIR / "train" / "full_1gpu.toml",
-}
-
-_ATEN = torch.ops.aten
-
-
-def _cpu_attention_flops(q_shape, k_shape, v_shape, *args, out_shape=None, **kwargs) -> int:  # noqa: ANN001
-    return flop_counter.sdpa_flop_count(q_shape, k_shape, v_shape)
-
-
-def _cpu_attention_backward_flops(
-    g_shape, q_shape, k_shape, v_shape, *args, out_shape=None, **kwargs
-) -> int:  # noqa: ANN001
-    return flop_counter.sdpa_backward_flop_count(g_shape, q_shape, k_shape, v_shape)
-
-
-#: CPU flash attention, which torch's counter does not know: the formulas of its CUDA twin.
-_CPU_ATTENTION_FLOPS = {
-    _ATEN._scaled_dot_product_flash_attention_for_cpu: _cpu_attention_flops,
-    _ATEN._scaled_dot_product_flash_attention_for_cpu_backward: _cpu_attention_backward_flops,
 }
 
 
@@ -90,38 +71,9 @@ def resolve_model_config(
 
 def parameter_counts(variant: str, config: ModelConfig) -> dict[str, int]:
     """Encoder, head and total parameters, the model built on the meta device (no memory)."""
-    with torch.device("meta"):
-        model = build_model(variant, replace(config, weights=None))
-    return count_parameters(model)
+    from show3d_kit.training.plan_memory import meta_model
 
-
-def count_training_flops(model: torch.nn.Module, batch_size: int = 1) -> dict[str, int]:
-    """FLOPs of one forward and one backward of ``model`` on a batch of ``batch_size``.
-
-    The batch is fake (``FakeTensorMode``): shapes flow through every operator and
-    ``FlopCounterMode`` counts matrix products, convolutions and attention, but no
-    arithmetic is done. Per sample: divide by ``batch_size``.
-    """
-    from torch._subclasses.fake_tensor import FakeTensorMode
-
-    real = synthetic_batch(
-        batch_size,
-        int(model.window),
-        tuple(model.input_size_px),
-        with_aux=bool(getattr(model.config, "use_aux_candidate_logits", False)),
-    )
-    model.train()
-    with FakeTensorMode(allow_non_fake_inputs=True) as mode:
-        batch = {k: mode.from_tensor(v) for k, v in real.items()}
-        counter = flop_counter.FlopCounterMode(display=False, custom_mapping=_CPU_ATTENTION_FLOPS)
-        with counter:
-            outputs = model(batch)
-            loss, _ = model.loss(batch, outputs)
-            forward = counter.get_total_flops()
-            loss.backward()
-            total = counter.get_total_flops()
-    model.zero_grad(set_to_none=True)
-    return {"forward": int(forward), "backward": int(total - forward), "total": int(total)}
+    return count_parameters(meta_model(variant, config))
 
 
 def epoch_samples(manifest: Path | None) -> tuple[int, str]:
@@ -149,28 +101,56 @@ def projected_hours(
     }
 
 
-def plan_variant(
-    variant: str,
-    scale: str,
-    train: TrainConfig,
-    samples: int,
-    throughput: Throughput,
-    *,
-    model_overrides: dict[str, Any] | None = None,
-    device: str = "auto",
-    measure_memory: bool = True,
-) -> dict[str, Any]:
-    """The plan of one variant (the JSON's ``variants.<variant>``)."""
-    from show3d_kit.training.plan_memory import measure_in_subprocess
+#: How ``plan`` gets each variant's peak memory: a fake training step (seconds, the
+#: default), a real one in a fresh process (the GPU's exact figure; minutes per row on a
+#: CPU), or not at all.
+MemoryMode = Literal["estimate", "measure", "none"]
+MEMORY_MODES: tuple[str, ...] = ("estimate", "measure", "none")
 
-    config = resolve_model_config(variant, scale, model_overrides)
-    params = parameter_counts(variant, config)
-    model = build_model(variant, replace(config, weights=None))
-    flops = count_training_flops(model)
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """What :func:`make_plan` is asked for (built alike by the CLI and the tests)."""
+
+    scale: str
+    variants: tuple[str, ...] = ABLATION_VARIANTS
+    #: Train config; ``None``: :data:`TRAIN_CONFIGS` of the scale.
+    train_config: Path | None = None
+    train_overrides: Mapping[str, Any] = field(default_factory=dict)
+    #: ``model.*`` overrides on top of each variant's config.
+    model_overrides: Mapping[str, Any] = field(default_factory=dict)
+    #: Train manifest: samples per epoch and the store's size (``None``: the paper's count).
+    manifest: Path | None = None
+    #: Stored frames' longest side for the store's size (``None``: the scale's default).
+    max_side: int | None = None
+    throughput: Throughput = Throughput()
+    memory: MemoryMode = "estimate"
+    #: Where ``memory="measure"`` runs: ``auto`` (a GPU when there is one), ``cpu``, ``cuda``.
+    device: str = "auto"
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.memory not in MEMORY_MODES:
+            raise ValueError(f"memory {self.memory!r}: expected one of {', '.join(MEMORY_MODES)}")
+
+
+def plan_variant(
+    request: PlanRequest, variant: str, train: TrainConfig, samples: int
+) -> dict[str, Any]:
+    """The plan of one variant (the JSON's ``variants.<variant>``): one fake training step
+    gives the FLOPs and (by default) the memory estimate."""
+    from show3d_kit.training.plan_memory import estimate_step, measure_in_subprocess, meta_model
+
+    config = resolve_model_config(variant, request.scale, dict(request.model_overrides))
+    model = meta_model(variant, config)
+    params = count_parameters(model)
     window, size = int(model.window), [int(s) for s in model.input_size_px]
-    del model
+    estimate = estimate_step(
+        model, train.micro_batch, bf16=train.bf16, optimizer=request.memory == "estimate"
+    )
+    flops = estimate.flops_per_sample(train.micro_batch)
     out: dict[str, Any] = {
-        "model_config": str(variant_config_path(variant, scale)),
+        "model_config": str(variant_config_path(variant, request.scale)),
         "backbone": config.backbone,
         "input_size_px": size,
         "window": window,
@@ -182,44 +162,34 @@ def plan_variant(
         "flops_forward_per_sample": flops["forward"],
         "flops_backward_per_sample": flops["backward"],
     }
-    out.update(projected_hours(flops["total"], samples, train, throughput))
-    if measure_memory:
-        out.update(measure_in_subprocess(variant, to_dict(config), to_dict(train), device))
+    out.update(projected_hours(flops["total"], samples, train, request.throughput))
+    if request.memory == "estimate":
+        out.update(estimate.plan_entry(train.micro_batch, train.bf16))
+    elif request.memory == "measure":
+        out.update(measure_in_subprocess(variant, to_dict(config), to_dict(train), request.device))
     return out
 
 
-def make_plan(
-    scale: str,
-    *,
-    variants: tuple[str, ...] = ABLATION_VARIANTS,
-    train_config: Path | None = None,
-    train_overrides: dict[str, Any] | None = None,
-    model_overrides: dict[str, Any] | None = None,
-    manifest: Path | None = None,
-    max_side: int | None = None,
-    throughput: Throughput = Throughput(),
-    device: str = "auto",
-    measure_memory: bool = True,
-    progress: bool = True,
-) -> dict[str, Any]:
+def make_plan(request: PlanRequest) -> dict[str, Any]:
     """The whole plan: assumptions, the store (with a manifest) and one entry per variant."""
-    from tqdm import tqdm
-
+    from show3d_kit.progress import progress_bar
     from show3d_kit.provenance import git_commit
     from show3d_kit.training.plan_store import DEFAULT_MAX_SIDE, store_projection
 
-    config_path = Path(train_config or TRAIN_CONFIGS[scale])
-    train = load_train_config(config_path, dict(train_overrides or {}))
-    samples, samples_from = epoch_samples(manifest)
+    scale, throughput = request.scale, request.throughput
+    config_path = Path(request.train_config or TRAIN_CONFIGS[scale])
+    train = load_train_config(config_path, dict(request.train_overrides))
+    samples, samples_from = epoch_samples(request.manifest)
     plan: dict[str, Any] = {
         "scale": scale,
         "git_commit": git_commit(),
         "train_config": str(config_path),
         "train": to_dict(train),
-        "model_overrides": dict(model_overrides or {}),
+        "model_overrides": dict(request.model_overrides),
         "epochs": train.epochs,
         "samples_per_epoch": samples,
         "samples_per_epoch_from": samples_from,
+        "memory": request.memory,
         "assumptions": {
             "peak_tflops": throughput.peak_tflops,
             "mfu": throughput.mfu,
@@ -227,20 +197,13 @@ def make_plan(
         },
         "variants": {},
     }
-    if manifest is not None:
-        side = DEFAULT_MAX_SIDE[scale] if max_side is None else max_side
-        plan["store"] = store_projection(manifest, side)
-    for variant in tqdm(variants, desc="plan", unit="variant", disable=not progress):
-        plan["variants"][variant] = plan_variant(
-            variant,
-            scale,
-            train,
-            samples,
-            throughput,
-            model_overrides=model_overrides,
-            device=device,
-            measure_memory=measure_memory,
-        )
+    if request.manifest is not None:
+        side = DEFAULT_MAX_SIDE[scale] if request.max_side is None else request.max_side
+        plan["store"] = store_projection(request.manifest, side)
+    bar = progress_bar(request.variants, desc="plan", unit="variant", disable=not request.progress)
+    for variant in bar:
+        bar.set_postfix_str(variant)
+        plan["variants"][variant] = plan_variant(request, variant, train, samples)
     return plan
 
 
