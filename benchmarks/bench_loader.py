@@ -1,16 +1,25 @@
-"""Samples per second the DataLoader delivers at full-scale input, against one H100's appetite.
+"""The DataLoader's frames per second at full-scale input, against decoding alone, in one run.
 
 Usage: python benchmarks/bench_loader.py --manifest raw.parquet --stores DIR [--root MIRROR]
            [--plan plan.json --variant temporal7 | --h100-samples-per-s X]
-           [--workers 1,2] [--samples 48] [--formats npy,png,jpeg]
+           [--workers 1] [--samples 24] [--rounds 5] [--formats jpeg]
 
 Extracts the manifest (a mirror at the official 1024x1280; ``show3d-kit synth``
 renders one) into ``DIR/<format>`` at the full-scale store settings (``--max-side
-640``: 512x640 frames) when not there yet, then reads full-scale samples: 7-frame
-stereo windows resized to 512x512 (:class:`FieldDataset`, every row, uint8 images),
-through :func:`make_loader` with each worker count (batch 1, so samples/s is
-per sample). The H100 figure is ``variants.<variant>.h100_samples_per_s`` of a
-``show3d-kit plan --json`` file, or ``--h100-samples-per-s``; the workers that feed
+640``: 512x640 frames) when not there yet, then, ``--rounds`` times in turn in this one
+process, so that both see the same load of a shared machine:
+
+- decode only: the store's own decoder (:func:`show3d_kit.data.frame_codec.decode_frame`;
+  ``npy``: a copy of the memory-mapped row) over the rows of the same store files, their
+  encoded bytes read beforehand, on this one core: the limit of one loader worker;
+- the loader: full-scale samples, 7-frame stereo windows resized to 512x512
+  (:class:`FieldDataset`, every row, uint8 images), through :func:`make_loader` with
+  each worker count (batch 1, a fresh loader per round, its start-up and a warm-up of
+  ``2 * workers + 1`` samples not timed), in frames (samples x 14) per second.
+
+Printed per format: both rates over all rounds, their ratio (per worker), and the
+median of the rounds' ratios. The H100 figure is ``variants.<variant>.h100_samples_per_s``
+of a ``show3d-kit plan --json`` file, or ``--h100-samples-per-s``; the workers that feed
 one H100 are that figure over the samples/s of one worker.
 """
 
@@ -19,16 +28,22 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import statistics
 import time
 from pathlib import Path
 
+import numpy as np
 from torch.utils.data import BatchSampler, RandomSampler
 
-from show3d_kit.constants import PAPER_INPUT_SIZE_PX, TEMPORAL_WINDOW
+from show3d_kit.constants import PAPER_INPUT_SIZE_PX, TEMPORAL_WINDOW, VIEWS
 from show3d_kit.data.extract import extract
+from show3d_kit.data.frame_codec import decode_frame, open_view
+from show3d_kit.data.frame_store import FRAMES_FILE, FrameStore, read_frame_list
 from show3d_kit.training.dataset import FieldDataset, load_manifest, make_loader
 
 FULL_MAX_SIDE = 640
+#: Frames of one full-scale sample: the window's stereo pairs.
+FRAMES_PER_SAMPLE = TEMPORAL_WINDOW * len(VIEWS)
 
 
 def h100_samples_per_s(args: argparse.Namespace) -> tuple[float | None, str]:
@@ -47,12 +62,40 @@ def h100_samples_per_s(args: argparse.Namespace) -> tuple[float | None, str]:
     return None, "not given (pass --plan or --h100-samples-per-s)"
 
 
-def loader_rate(ds: FieldDataset, workers: int, samples: int) -> float:
-    """Samples/s over ``samples`` random rows after a warm-up of ``2 * workers + 1`` (start-up excluded)."""
+def stored_rows(store: Path) -> list[np.ndarray]:
+    """Every row of every view of ``store`` as the decode-only loop reads it: the encoded
+    bytes (compact formats, copied into memory) or the memory-mapped frame (``npy``)."""
+    fs = FrameStore(store)
+    rows: list[np.ndarray] = []
+    for frames_file in sorted(store.glob(f"*/*/{FRAMES_FILE}")):
+        folder = frames_file.parent
+        n = len(read_frame_list(folder))
+        for view in VIEWS:
+            reader = open_view(folder, view, fs.meta.format, n, fs.size_px)
+            if fs.meta.format == "npy":
+                rows += [reader.array[r] for r in range(n)]
+            else:
+                rows += [np.array(reader.encoded(r)) for r in range(n)]
+    return rows
+
+
+def decode_rate(rows: list[np.ndarray], fmt: str, frames: int) -> tuple[int, float]:
+    """``(frames, seconds)`` of decoding ``frames`` rows, round-robin over ``rows``."""
+    t0 = time.perf_counter()
+    for i in range(frames):
+        row = rows[i % len(rows)]
+        img = np.array(row) if fmt == "npy" else decode_frame(row)
+        assert img is not None
+    return frames, time.perf_counter() - t0
+
+
+def loader_rate(ds: FieldDataset, workers: int, samples: int, seed: int) -> tuple[int, float]:
+    """``(frames, seconds)`` of ``samples`` random rows through a fresh loader, after its
+    start-up and a warm-up of ``2 * workers + 1`` samples."""
     warm = 2 * workers + 1
     draw = RandomSampler(ds, replacement=True, num_samples=warm + samples)
     batches = BatchSampler(draw, batch_size=1, drop_last=False)
-    loader = make_loader(ds, batch_sampler=batches, workers=workers, seed=0, pin_memory=False)
+    loader = make_loader(ds, batch_sampler=batches, workers=workers, seed=seed, pin_memory=False)
     it = iter(loader)
     for _ in range(warm):
         next(it)
@@ -61,8 +104,40 @@ def loader_rate(ds: FieldDataset, workers: int, samples: int) -> float:
         batch = next(it)
     dt = time.perf_counter() - t0
     assert not batch["images"].dtype.is_floating_point  # uint8 through the workers
+    assert batch["images"].shape[1:3] == (TEMPORAL_WINDOW, len(VIEWS))
     del it, loader
-    return samples / dt
+    return samples * FRAMES_PER_SAMPLE, dt
+
+
+def bench_format(
+    ds: FieldDataset, rows: list[np.ndarray], fmt: str, workers: list[int], args: argparse.Namespace
+) -> dict[str, float]:
+    """Interleaved rounds of decode-only and of the loader at each worker count."""
+    decoded = [0, 0.0]
+    loaded = {w: [0, 0.0] for w in workers}
+    ratios: dict[int, list[float]] = {w: [] for w in workers}
+    for r in range(args.rounds):
+        n, dt = decode_rate(rows, fmt, args.samples * FRAMES_PER_SAMPLE)
+        decoded[0] += n
+        decoded[1] += dt
+        for w in workers:
+            m, lt = loader_rate(ds, w, args.samples, seed=r)
+            loaded[w][0] += m
+            loaded[w][1] += lt
+            ratios[w].append((m / lt / w) / (n / dt))
+    decode_fps = decoded[0] / decoded[1]
+    print(f"{fmt:>5} store: decode only {decode_fps:,.0f} frames/s (one core)")
+    out = {"decode_fps": decode_fps}
+    for w in workers:
+        fps = loaded[w][0] / loaded[w][1]
+        out[f"loader_fps_{w}"] = fps
+        print(
+            f"{'':>12}{w} worker{'s' if w > 1 else ''}: {fps:,.0f} frames/s"
+            f" ({fps / FRAMES_PER_SAMPLE:.1f} samples/s); per worker / decode only ="
+            f" {fps / w / decode_fps:.2f} (median of {args.rounds} rounds"
+            f" {statistics.median(ratios[w]):.2f})"
+        )
+    return out
 
 
 def main() -> None:
@@ -75,12 +150,14 @@ def main() -> None:
     ap.add_argument("--plan", type=Path)
     ap.add_argument("--variant", default="temporal7")
     ap.add_argument("--h100-samples-per-s", type=float)
-    ap.add_argument("--workers", default="1,2")
-    ap.add_argument("--samples", type=int, default=48)
-    ap.add_argument("--formats", default="npy,png,jpeg")
+    ap.add_argument("--workers", default="1")
+    ap.add_argument("--samples", type=int, default=24, help="timed samples per round")
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--formats", default="jpeg")
     args = ap.parse_args()
     h100, source = h100_samples_per_s(args)
     size = (PAPER_INPUT_SIZE_PX, PAPER_INPUT_SIZE_PX)
+    workers = sorted({int(w) for w in args.workers.split(",")})
     df = load_manifest(args.manifest)
     print(f"full-scale samples: {TEMPORAL_WINDOW} stereo pairs at {size[0]}x{size[1]}, uint8")
     print(f"one H100 consumes: {h100 if h100 else '?'} samples/s, from {source}")
@@ -90,11 +167,11 @@ def main() -> None:
                 store_format=fmt, progress=False)  # fmt: skip
         ds = FieldDataset(df, store, window=TEMPORAL_WINDOW, input_size_px=size,
                           targets_only=False)  # fmt: skip
-        rates = {w: loader_rate(ds, w, args.samples) for w in map(int, args.workers.split(","))}
-        per_worker = rates[min(rates)] / min(rates)
-        line = ", ".join(f"{w} workers {r:.1f}/s" for w, r in rates.items())
-        need = f"; {math.ceil(h100 / per_worker)} workers feed one H100" if h100 else ""
-        print(f"{fmt:>5} store: {line} ({per_worker:.1f} samples/s per worker){need}")
+        rates = bench_format(ds, stored_rows(store), fmt, workers, args)
+        one = workers[0]
+        per_worker = rates[f"loader_fps_{one}"] / one / FRAMES_PER_SAMPLE
+        if h100:
+            print(f"{'':>12}{math.ceil(h100 / per_worker)} workers feed one H100")
 
 
 if __name__ == "__main__":

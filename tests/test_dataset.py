@@ -253,3 +253,31 @@ def test_never_extracted_is_one_clear_error(tmp_path: Path) -> None:
         FieldDataset(
             load_manifest(manifest), tmp_path / "nowhere", window=1, input_size_px=(16, 20)
         )
+
+
+@pytest.mark.parametrize("workers", [0, 1])
+def test_loader_batches_equal_the_default_collate_of_samples(split, workers: int) -> None:
+    """make_loader's batches (decoded straight into one tensor, in shared memory in a
+    worker; small arrays made tensors in this process) are default_collate's batches of
+    the same samples: same keys, dtypes, shapes and values. The input (32x32 from a 32x40
+    store) takes resize_area's fast path."""
+    from torch.utils.data import BatchSampler, DataLoader, SequentialSampler, default_collate
+
+    from show3d_kit.training.dataset import make_loader
+
+    manifest, store, _ = split
+    ds = FieldDataset(load_manifest(manifest), store, window=7, input_size_px=(STORE_W, 32))
+    batches = BatchSampler(SequentialSampler(ds), batch_size=3, drop_last=False)
+    loader = make_loader(ds, batch_sampler=batches, workers=workers, seed=0, pin_memory=False)
+    plain = DataLoader(ds, batch_size=3)  # the default collate over __getitems__'s samples
+    seen = 0
+    for got, other, idx in zip(loader, plain, batches, strict=True):
+        want = default_collate([ds[i] for i in idx])
+        for ref in (got, other):
+            assert ref.keys() == want.keys()
+            for key, value in want.items():
+                assert isinstance(ref[key], torch.Tensor), key
+                assert ref[key].dtype == value.dtype and ref[key].shape == value.shape, key
+                assert torch.equal(ref[key], value), key
+        seen += len(idx)
+    assert seen == len(ds) and got["images"].shape[1:] == (7, 2, 32, STORE_W)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from show3d_kit.data import extract as E
-from show3d_kit.data.frame_store import FrameStore
+from show3d_kit.data.frame_store import FrameStore, resize_area
 from show3d_kit.data.ingest import ingest
 from show3d_kit.data.schema import read_manifest, write_manifest
 from show3d_kit.errors import KitError
@@ -234,3 +234,45 @@ def test_a_store_of_a_smaller_window_is_refused(mirror, tmp_path) -> None:
     with pytest.raises(KitError, match="extracted with window 1, the model needs 7"):
         FieldDataset(df, tmp_path / "s", window=7, input_size_px=(hm.W, hm.H))
     assert len(FieldDataset(df, tmp_path / "s", window=1, input_size_px=(hm.W, hm.H))) > 0
+
+
+@pytest.mark.parametrize(
+    "size_in, size_out",
+    [
+        ((512, 640), (512, 512)),  # the full-scale store and input: the fast path, k = 4
+        ((7, 15), (7, 10)),  # k = 2
+        ((33, 35), (33, 28)),  # k = 4, a height that is not a whole number of periods
+        ((512, 640), (256, 320)),  # both sides: cv2.resize
+        ((40, 48), (40, 36)),  # k = 3 (odd, ties possible): cv2.resize
+        ((16, 20), (32, 40)),  # upsampling: cv2.resize
+    ],
+)
+def test_resize_area_gives_cv2_inter_area_pixels(size_in, size_out) -> None:
+    import cv2
+
+    rng = np.random.default_rng(0)
+    (w, h), (ow, oh) = size_in, size_out
+    for _ in range(5):
+        frame = rng.integers(0, 256, (h, w), dtype=np.uint8)
+        want = cv2.resize(frame, (ow, oh), interpolation=cv2.INTER_AREA)
+        out = np.zeros((3, oh, ow), dtype=np.uint8)
+        assert resize_area(frame, out[1]) is not None
+        np.testing.assert_array_equal(out[1], want)  # written in place, pixel for pixel
+        assert not out[0].any() and not out[2].any()  # and nowhere else
+    flat = np.full((h, w), 200, dtype=np.uint8)
+    np.testing.assert_array_equal(resize_area(flat, np.empty((oh, ow), np.uint8)), 200)
+
+
+def test_window_writes_into_the_given_array(mirror, tmp_path) -> None:
+    root, raw = mirror
+    store = tmp_path / "jpeg"
+    E.extract(raw, store, root=root, window=7, max_side=0, store_format="jpeg", progress=False)
+    fs = FrameStore(store)
+    size = (hm.W, hm.H * 4 // 5)
+    want = fs.window(hm.SUBJECT, hm.SCENES[0], 18, 7, size_px=size)
+    out = np.zeros((2, 7, 2, size[1], size[0]), dtype=np.uint8)
+    assert fs.window(hm.SUBJECT, hm.SCENES[0], 18, 7, size_px=size, out=out[1]) is not None
+    np.testing.assert_array_equal(out[1], want)
+    assert not out[0].any()
+    with pytest.raises(ValueError, match="C-contiguous uint8"):
+        fs.window(hm.SUBJECT, hm.SCENES[0], 18, 7, size_px=size, out=out[0, :, :, :-1])

@@ -24,7 +24,14 @@ import numpy as np
 
 from show3d_kit.constants import STORE_FORMATS
 
-__all__ = ["STORE_FORMATS", "COMPACT_FORMATS", "open_view", "write_view", "encode_frame"]
+__all__ = [
+    "STORE_FORMATS",
+    "COMPACT_FORMATS",
+    "open_view",
+    "write_view",
+    "encode_frame",
+    "decode_frame",
+]
 
 #: The compact formats: one encoded image per row, decoded on read.
 COMPACT_FORMATS: Final[tuple[str, ...]] = ("png", "jpeg")
@@ -59,6 +66,11 @@ def encode_frame(frame: np.ndarray, fmt: str) -> bytes:
     return buf.tobytes()
 
 
+def decode_frame(data: np.ndarray) -> np.ndarray | None:
+    """One PNG or JPEG row's bytes (uint8) as an ``(H, W)`` uint8 frame; ``None`` if undecodable."""
+    return cv2.imdecode(data, cv2.IMREAD_GRAYSCALE)
+
+
 def write_view(folder: Path, view: str, frames: np.ndarray, fmt: str) -> int:
     """Write ``frames`` ``(rows, H, W)`` uint8 as ``view`` in ``fmt``; returns the bytes written."""
     if fmt == "npy":
@@ -88,9 +100,12 @@ class _CompactView:
     def __init__(self, blob: np.ndarray, offsets: np.ndarray, size_px: tuple[int, int], name: str):
         self.blob, self.offsets, self.size_px, self.name = blob, offsets, size_px, name
 
+    def encoded(self, row: int) -> np.ndarray:
+        """Row ``row`` as stored (its PNG or JPEG bytes)."""
+        return np.asarray(self.blob[int(self.offsets[row]) : int(self.offsets[row + 1])])
+
     def __getitem__(self, row: int) -> np.ndarray:
-        buf = self.blob[int(self.offsets[row]) : int(self.offsets[row + 1])]
-        img = cv2.imdecode(np.asarray(buf), cv2.IMREAD_GRAYSCALE)
+        img = decode_frame(self.encoded(row))
         if img is None or img.shape != (self.size_px[1], self.size_px[0]):
             got = "undecodable" if img is None else f"{img.shape[1]}x{img.shape[0]}"
             raise ViewError(

@@ -21,14 +21,14 @@ The frame store and its formats: :mod:`show3d_kit.data.frame_store`.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import pandas as pd
 import torch
-from torch.utils.data import DataLoader, Dataset, Sampler
+from torch.utils.data import DataLoader, Dataset, Sampler, default_collate, get_worker_info
 
 from show3d_kit.constants import HANDS, MM_PER_M, NUM_JOINTS, OFFICIAL_BASELINE_INPUT_PX
 from show3d_kit.data.frame_store import FrameStore
@@ -189,18 +189,18 @@ class FieldDataset(Dataset):
         state["_store"] = None
         return state
 
-    def images(self, i: int) -> np.ndarray:
-        """``(T, 2, H, W)`` uint8 at the model's input size (the model makes it float on its device)."""
-        width, height = self.input_size_px
+    def images(self, i: int, out: np.ndarray | None = None) -> np.ndarray:
+        """``(T, 2, H, W)`` uint8 at the model's input size (the model makes it float on its
+        device), decoded and resized straight into ``out`` when given."""
         subject, scene = self.recordings[i]
-        frames = self.store.window(subject, scene, int(self.frame_index[i]), self.window)
-        if frames.shape[2:] == (height, width):
-            return np.ascontiguousarray(frames)
-        out = np.empty((self.window, 2, height, width), dtype=np.uint8)
-        for t in range(frames.shape[0]):
-            for v in range(2):
-                out[t, v] = cv2.resize(frames[t, v], (width, height), interpolation=cv2.INTER_AREA)
-        return out
+        return self.store.window(
+            subject,
+            scene,
+            int(self.frame_index[i]),
+            self.window,
+            size_px=self.input_size_px,
+            out=out,
+        )
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         sample: dict[str, Any] = {"images": torch.from_numpy(self.images(i))}
@@ -209,10 +209,77 @@ class FieldDataset(Dataset):
         sample["row"] = torch.tensor(int(self.rows[i]), dtype=torch.int64)
         return sample
 
+    def __getitems__(self, indices: list[int]) -> _Samples:
+        """The samples of one batch, fetched together (the DataLoader calls this).
+
+        Every window is decoded and resized straight into one batch tensor, allocated in
+        shared memory in a worker process (the batch leaves through it, uncopied); the
+        other arrays are gathered at once and stay numpy, which pickles with the batch
+        (a tensor would leave through a shared-memory file of its own, each handed over
+        on a socket: ten a batch cost the main process twice the time of one).
+        :func:`make_loader`'s collate passes that batch on and its loader makes the
+        arrays tensors in the main process; any other collate sees the usual list of
+        samples (views into it)."""
+        idx = np.asarray(indices, dtype=np.int64)
+        width, height = self.input_size_px
+        shape = (len(idx), self.window, 2, height, width)
+        if get_worker_info() is None:
+            images = torch.empty(shape, dtype=torch.uint8)
+        else:  # allocated in shared memory (share_memory_() would copy it there)
+            shared = torch.UntypedStorage._new_shared(math.prod(shape))
+            images = torch.empty(0, dtype=torch.uint8).set_(shared).view(shape)
+        pixels = images.numpy()
+        for b, i in enumerate(idx):
+            self.images(int(i), out=pixels[b])
+        batch: dict[str, Any] = {"images": images}
+        for key, value in self.arrays.items():
+            batch[key] = value[idx]
+        batch["row"] = self.rows[idx].astype(np.int64)
+        return _Samples(batch)
+
+
+class _Samples(list):
+    """A batch's samples (a list of dicts, as ``default_collate`` takes them) that also
+    holds them collated (``batch``: every key stacked, as ``default_collate`` stacks
+    them, the images a tensor and the other arrays numpy)."""
+
+    def __init__(self, batch: dict[str, Any]) -> None:
+        n = len(batch["row"])
+        super().__init__({k: v[b] for k, v in batch.items()} for b in range(n))
+        self.batch = batch
+
+
+def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
+    """``default_collate``, but a batch that :meth:`FieldDataset.__getitems__` collated
+    already is passed on as it is (its images written once, where they were decoded)."""
+    if isinstance(samples, _Samples):
+        return samples.batch
+    return default_collate(samples)
+
+
+def as_tensors(batch: dict[str, Any]) -> dict[str, Any]:
+    """The batch with its numpy arrays as tensors (shared, not copied)."""
+    return {k: torch.from_numpy(v) if isinstance(v, np.ndarray) else v for k, v in batch.items()}
+
+
+class FieldLoader(DataLoader):
+    """A DataLoader whose batches' numpy arrays (:meth:`FieldDataset.__getitems__`)
+    become tensors in the process that iterates it: every value a tensor, as
+    ``default_collate`` gives them."""
+
+    def __iter__(self) -> Iterator[dict[str, Any]]:  # type: ignore[override]
+        for batch in super().__iter__():
+            yield as_tensors(batch)
+
 
 def _seed_worker(worker_id: int) -> None:
+    """A worker's start: seeded, and OpenCV on one thread (one worker, one core; torch
+    already runs its workers on one thread)."""
     import random
 
+    import cv2
+
+    cv2.setNumThreads(1)
     seed = torch.initial_seed() % (2**32)
     np.random.seed(seed)
     random.seed(seed)
@@ -234,10 +301,11 @@ def make_loader(
         "pin_memory": bool(pin_memory),
         "worker_init_fn": _seed_worker,
         "generator": gen,
+        "collate_fn": collate,
     }
     if workers > 0:
         kwargs["persistent_workers"] = True
         kwargs["prefetch_factor"] = 4
     if batch_sampler is not None:
-        return DataLoader(dataset, batch_sampler=batch_sampler, **kwargs)
-    return DataLoader(dataset, batch_size=batch_size, shuffle=False, drop_last=False, **kwargs)
+        return FieldLoader(dataset, batch_sampler=batch_sampler, **kwargs)
+    return FieldLoader(dataset, batch_size=batch_size, shuffle=False, drop_last=False, **kwargs)
