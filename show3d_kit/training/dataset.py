@@ -209,7 +209,7 @@ class FieldDataset(Dataset):
         sample["row"] = torch.tensor(int(self.rows[i]), dtype=torch.int64)
         return sample
 
-    def __getitems__(self, indices: list[int]) -> _Samples:
+    def __getitems__(self, indices: list[int]) -> list[dict[str, Any]]:
         """The samples of one batch, fetched together (the DataLoader calls this).
 
         Every window is decoded and resized straight into one batch tensor, allocated in
@@ -219,7 +219,10 @@ class FieldDataset(Dataset):
         on a socket: ten a batch cost the main process twice the time of one).
         :func:`make_loader`'s collate passes that batch on and its loader makes the
         arrays tensors in the main process; any other collate sees the usual list of
-        samples (views into it)."""
+        samples (views into it). A subclass with samples of its own (cached features)
+        is fetched sample by sample."""
+        if type(self).__getitem__ is not FieldDataset.__getitem__:
+            return [self[i] for i in indices]  # type: ignore[return-value]
         idx = np.asarray(indices, dtype=np.int64)
         width, height = self.input_size_px
         shape = (len(idx), self.window, 2, height, width)
