@@ -2,9 +2,11 @@
 
 Estimated (the default, seconds on the CPU, :func:`estimate_step`): the variant is built
 on the meta device and given fake parameters (``FakeTensorMode``: shapes, dtypes and
-devices, no storage and no arithmetic); two training steps run on a fake micro-batch of
-the config's size (uint8 images, as the loader sends them; forward and loss under bf16
-autocast where the config trains in bf16, backward, AdamW step, as the training loop).
+devices, no storage and no arithmetic); on a fake micro-batch of the config's size (uint8
+images, as the loader sends them) runs what the training loop's first two steps hold at
+their peaks: the first AdamW update (foreach, as on a GPU), then a forward and loss under
+bf16 autocast where the config trains in bf16, and the backward, beside AdamW's states.
+The same pass counts the FLOPs (:data:`FLOP_FORMULAS`).
 :class:`StepTracer`, a ``TorchDispatchMode``, counts the bytes of every storage an operator
 creates until it is freed (a weak reference to the storage: what autograd saves for the
 backward lives until the backward frees it) on top of the parameters, buffers and the
@@ -216,9 +218,10 @@ def estimate_step(
     """The peak memory and FLOPs of training ``model`` (built by :func:`meta_model`; its
     parameters become fake) at ``micro_batch``, from fake tensors.
 
-    The training loop's second step (forward and loss under CPU bf16 autocast when
-    ``bf16``, backward, AdamW step: the optimizer's states held beside the activations),
-    after the first step's AdamW update; without ``optimizer`` one forward + backward."""
+    The first step's AdamW update (every gradient, the states created), then the
+    second step's forward and loss (under CPU bf16 autocast when ``bf16``) and backward,
+    the optimizer's states held beside the activations; the second update holds what
+    the first did and is not run. Without ``optimizer``: one forward + backward."""
     real = _batch(model, micro_batch, torch.device("cpu"))
     with _fake_mode() as mode:
         fake = model.to_empty(device="cpu")  # fake CPU parameters, in place
@@ -245,7 +248,8 @@ def _run_steps(
     with live:
         if adamw is not None:
             # the first step's update: every parameter's gradient, AdamW's states created
-            # (the loop's second step holds them beside its activations)
+            # with the update's temporaries (the second step holds the states beside its
+            # activations)
             for p in model.parameters():
                 p.grad = torch.zeros_like(p)
             adamw.step()
@@ -255,8 +259,8 @@ def _run_steps(
             loss, _ = model.loss(batch, outputs)
         loss.float().backward()
         del outputs, loss
-        if adamw is not None:
-            adamw.step()
+        # (this step's own update holds what the first one held: weights, gradients,
+        # states and the update's temporaries, the activations freed; not run again)
     states = adamw.state.values() if adamw is not None else ()
     optimizer_bytes = sum(
         v.untyped_storage().nbytes()
