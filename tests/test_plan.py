@@ -29,7 +29,8 @@ from show3d_kit.training.plan import (
     plan_table,
     resolve_model_config,
 )
-from show3d_kit.training.plan_memory import estimate_step, measure_in_subprocess, meta_model
+from show3d_kit.training.plan_memory import measure_in_subprocess
+from show3d_kit.training.plan_step import estimate_step, meta_model
 from show3d_kit.training.plan_store import frames_per_view
 
 REPO = Path(__file__).resolve().parents[1]
