@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
@@ -198,3 +199,18 @@ def test_cli_writes_json_and_refuses_bad_input(tmp_path: Path) -> None:
         check=False,
     )
     assert bad.returncode == 2 and "exclude each other" in bad.stderr
+
+
+def test_measured_and_no_memory_modes() -> None:
+    """--measure-memory: a real step in a fresh process (here on the CPU); --no-memory:
+    no memory keys; the FLOPs are the same either way."""
+    base = PlanRequest(
+        scale="full", variants=("dino_direct",), model_overrides=SHRINK, progress=False
+    )
+    measured = make_plan(replace(base, memory="measure", device="cpu"))["variants"]["dino_direct"]
+    none = make_plan(replace(base, memory="none"))["variants"]["dino_direct"]
+    assert measured["memory_device"] == "cpu" and measured["peak_memory_bytes"] > 0
+    assert "peak_memory_bytes" not in none
+    assert measured["flops_per_sample"] == none["flops_per_sample"] > 0
+    with pytest.raises(ValueError, match="memory"):
+        replace(base, memory="guess")

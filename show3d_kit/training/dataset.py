@@ -14,6 +14,9 @@ recording), resized to the model's input size with the intrinsics rescaled by
 Images leave the workers as uint8 ``(T, 2, H, W)`` (a quarter of float32's bytes
 through IPC, pinned memory and the host-to-device copy); the models turn them into
 float in [0, 1] on their device (:func:`show3d_kit.models.batch.images_to_float`).
+A batch is fetched whole (:meth:`FieldDataset.__getitems__`): its windows decoded and
+resized straight into one tensor, in shared memory in a worker, and passed on uncopied
+(:func:`make_loader`; ``benchmarks/bench_loader.py`` measures it against decoding alone).
 A store smaller than a full-scale model input is refused: such frames are never upsampled.
 The frame store and its formats: :mod:`show3d_kit.data.frame_store`.
 """
