@@ -1,23 +1,28 @@
-"""The peak memory of one training micro-batch, measured (`show3d-kit plan`).
+"""The peak memory of one training micro-batch, measured (`show3d-kit plan --measure-memory`).
 
-Each measurement runs in a fresh process, so that one variant's peak does
-not hide another's:
+The default estimate (seconds, on fake tensors) is :mod:`show3d_kit.training.plan_step`'s.
+
+Measured (``plan --measure-memory``, in a fresh process each, so that one variant's peak
+does not hide another's):
 
 - on a GPU (``cuda``): the config's micro-batch through two optimizer steps (forward
   under bf16 autocast as the training loop, backward, AdamW step), and
   ``torch.cuda.max_memory_allocated``: weights, gradients, AdamW states and
   activations together, exactly;
-- on the CPU: one forward + backward at micro-batch 1 in float32, the process's peak
-  resident set (``VmHWM``, reset just before) less its resident set before; the
-  gradients (one float32 copy of the weights) are taken out, leaving the activations
-  of one sample, which are scaled to the micro-batch and added to the weights,
-  gradients and AdamW states (16 bytes per float32 parameter). The CPU keeps the
-  activations in float32, where a GPU under bf16 autocast keeps most in bf16: an upper
-  bound of a GPU's need.
+- on the CPU (minutes per full-scale row): one forward + backward at micro-batch 1 in
+  float32 after a first one (which starts the thread pools and kernel caches), the
+  process's peak resident set (``VmHWM``, reset just before; every allocation from
+  64 KiB on mapped by itself, so that freed tensors leave the resident set) less its
+  resident set before; the gradients (one float32 copy of the weights) are taken out,
+  leaving the activations of one sample, which are scaled to the micro-batch and added
+  to the weights, gradients and AdamW states (16 bytes per float32 parameter). The CPU
+  keeps the activations in float32, where a GPU under bf16 autocast keeps most in bf16:
+  an upper bound of a GPU's need.
 """
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
 import resource
 import time
@@ -27,8 +32,27 @@ from typing import Any
 
 import torch
 
+from show3d_kit.training.plan_step import step_batch
+
 #: Weights, gradients and AdamW's two moments, float32.
 STATIC_BYTES_PER_PARAM_BYTE = 4
+
+
+#: ``mallopt``'s parameter of the mmap threshold (glibc's ``M_MMAP_THRESHOLD``).
+_M_MMAP_THRESHOLD = -3
+#: Allocations from this size on are mapped and unmapped on their own when measuring.
+_MMAP_THRESHOLD_BYTES = 64 * 1024
+
+
+def _return_freed_memory() -> None:
+    """Map every allocation from :data:`_MMAP_THRESHOLD_BYTES` on by itself (glibc), so that
+    the resident set falls as soon as a tensor is freed and its peak is the tensors' peak."""
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_BYTES)
+        libc.malloc_trim(0)
+    except (OSError, AttributeError):  # not glibc: the peak may hold freed memory
+        pass
 
 
 def _rss_bytes() -> int:
@@ -59,31 +83,22 @@ def _param_bytes(model: torch.nn.Module) -> int:
     return sum(p.numel() * p.element_size() for p in model.parameters())
 
 
-def _batch(
-    model: torch.nn.Module, batch_size: int, device: torch.device
-) -> dict[str, torch.Tensor]:
-    from show3d_kit.models.batch import synthetic_batch
-
-    batch = synthetic_batch(
-        batch_size,
-        int(model.window),
-        tuple(model.input_size_px),
-        with_aux=bool(getattr(model.config, "use_aux_candidate_logits", False)),
-    )
-    return {k: v.to(device) for k, v in batch.items()}
-
-
 def _measure_cpu(model: torch.nn.Module, micro_batch: int) -> dict[str, Any]:
     model.train()
-    batch = _batch(model, 1, torch.device("cpu"))
-    before = _rss_bytes()
-    exact = _reset_peak()
-    started = time.perf_counter()
-    outputs = model(batch)
-    loss, _ = model.loss(batch, outputs)
-    loss.backward()
-    seconds = time.perf_counter() - started
-    peak = _peak_rss_bytes()
+    _return_freed_memory()
+    batch = step_batch(model, 1, torch.device("cpu"))
+    for _pass in range(2):  # the first pass starts thread pools and kernel caches
+        model.zero_grad(set_to_none=True)
+        _return_freed_memory()
+        before = _rss_bytes()
+        exact = _reset_peak()
+        started = time.perf_counter()
+        outputs = model(batch)
+        loss, _ = model.loss(batch, outputs)
+        loss.backward()
+        seconds = time.perf_counter() - started
+        peak = _peak_rss_bytes()
+        del outputs, loss
     params = _param_bytes(model)
     activations = max(0, peak - before - params)
     static = STATIC_BYTES_PER_PARAM_BYTE * params
@@ -107,7 +122,7 @@ def _measure_cpu(model: torch.nn.Module, micro_batch: int) -> dict[str, Any]:
 def _measure_cuda(model: torch.nn.Module, micro_batch: int, bf16: bool) -> dict[str, Any]:
     device = torch.device("cuda")
     model.to(device).train()
-    batch = _batch(model, micro_batch, device)
+    batch = step_batch(model, micro_batch, device)
     optimizer = torch.optim.AdamW(model.parameters(), lr=1e-6)
     torch.cuda.synchronize()
     torch.cuda.reset_peak_memory_stats()
