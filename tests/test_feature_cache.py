@@ -167,6 +167,7 @@ def test_frozen_run_with_a_weights_file_predicts(cached: dict, tmp_path: Path) -
 
     from show3d_kit.training.loop import train
     from show3d_kit.training.predict import predict
+    from show3d_kit.training.requests import PredictRequest, TrainRequest
 
     torch.manual_seed(3)
     net = timm.create_model(
@@ -189,8 +190,9 @@ def test_frozen_run_with_a_weights_file_predicts(cached: dict, tmp_path: Path) -
         'device = "cpu"\nbf16 = false\nprogress = false\n'
     )
     run = tmp_path / "run"
-    train("dino_direct", train_cfg, cached["manifest"], cached["store"], run,
-          model_config_path=frozen)  # fmt: skip
+    train(TrainRequest("dino_direct", train_cfg, cached["manifest"], cached["store"], run,
+                       model_config_path=frozen))  # fmt: skip
     out = tmp_path / "p.npz"
-    predict(run / "checkpoint.pt", cached["manifest"], cached["store"], out, progress=False)
+    predict(PredictRequest(run / "checkpoint.pt", cached["manifest"], cached["store"], out,
+                           progress=False))  # fmt: skip
     assert out.is_file()

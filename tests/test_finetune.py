@@ -15,11 +15,37 @@ from test_dataset import make_split  # noqa: E402
 
 from show3d_kit.data.schema import read_manifest  # noqa: E402
 from show3d_kit.errors import KitError  # noqa: E402
+from show3d_kit.training import finetune as ft  # noqa: E402
 from show3d_kit.training.checkpoint import load_checkpoint  # noqa: E402
-from show3d_kit.training.finetune import finetune, finetune_all, object_targets  # noqa: E402
-from show3d_kit.training.loop import train  # noqa: E402
+from show3d_kit.training.finetune import object_targets  # noqa: E402
+from show3d_kit.training.loop import train as train_request  # noqa: E402
+from show3d_kit.training.predict import predict as predict_request  # noqa: E402
+from show3d_kit.training.requests import (  # noqa: E402
+    FinetuneRequest,
+    PredictRequest,
+    TrainRequest,
+)
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def train(*args, **kw) -> Path:
+    return train_request(TrainRequest(*args, **kw))
+
+
+def predict(*args, **kw) -> Path:
+    return predict_request(PredictRequest(*args, **kw))
+
+
+def finetune(base, alias, manifest, store, out, **kw) -> Path:
+    """One expert: ``base`` continued on ``alias``'s rows into ``out``."""
+    return ft.finetune(FinetuneRequest(base, manifest, store, out, object_alias=alias, **kw))
+
+
+def finetune_all(base, manifest, store, out, *, min_targets: int, **kw) -> dict[str, Path]:
+    return ft.finetune_all(FinetuneRequest(base, manifest, store, out, **kw), min_targets)
+
+
 TINY = {
     "epochs": 1,
     "global_batch": 2,
@@ -74,7 +100,6 @@ def test_expert_starts_from_the_base_and_sees_only_its_object(base):
 
 def test_finetune_all_respects_min_targets_and_predict_routes(base):
     from show3d_kit.submission.predfile import read_predictions
-    from show3d_kit.training.predict import predict
 
     manifest, store, df, ckpt, tmp = base
     counts = object_targets(manifest)
@@ -119,7 +144,6 @@ def test_unknown_object_is_one_clear_error(base):
 
 def test_stale_experts_are_refused_or_redone(base):
     """An expert is reused only for its own base; predict refuses an expert of another base."""
-    from show3d_kit.training.predict import predict
 
     manifest, store, df, ckpt, tmp = base
     alias = max(object_targets(manifest), key=object_targets(manifest).get)

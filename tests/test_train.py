@@ -31,9 +31,24 @@ from show3d_kit.errors import KitError  # noqa: E402
 from show3d_kit.models.batch import images_to_float  # noqa: E402
 from show3d_kit.training.checkpoint import load_checkpoint  # noqa: E402
 from show3d_kit.training.factory import ModelFactory  # noqa: E402
-from show3d_kit.training.loop import train  # noqa: E402
+from show3d_kit.training.loop import train as train_request  # noqa: E402
+from show3d_kit.training.requests import PredictRequest, TrainRequest  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def train(*args: Any, factory: ModelFactory | None = None, **kw: Any) -> Path:
+    """``train`` of the request these arguments name (TrainRequest's fields, in its order)."""
+    return train_request(TrainRequest(*args, **kw), factory=factory)
+
+
+def predict(*args: Any, factory: ModelFactory | None = None, **kw: Any) -> Path:
+    """``predict`` of the request these arguments name (PredictRequest's fields, in its order)."""
+    from show3d_kit.training.predict import predict as predict_request
+
+    return predict_request(PredictRequest(*args, **kw), factory=factory)
+
+
 BUILT: list[nn.Module] = []
 
 
@@ -127,10 +142,9 @@ SCRIPT = """
 import sys, torch
 sys.path.insert(0, {tests!r})
 import test_train as t
-from show3d_kit.training.loop import train
 resume = "--resume" in sys.argv
-train("dino_direct", {cfg!r}, {manifest!r}, {store!r}, sys.argv[1], model_config_path={model_cfg!r},
-      resume=resume, factory=t.FACTORY)
+t.train("dino_direct", {cfg!r}, {manifest!r}, {store!r}, sys.argv[1], model_config_path={model_cfg!r},
+        resume=resume, factory=t.FACTORY)
 import os
 torch.save(t.BUILT[-1].state_dict(), os.path.join(sys.argv[1], "rank%s.pt" % os.environ.get("RANK", "0")))
 """
@@ -349,7 +363,6 @@ def test_predict_rotates_to_world_for_every_row_without_labels(tmp_path: Path) -
     from show3d_kit.data.schema import read_manifest, write_manifest
     from show3d_kit.submission.predfile import read_predictions
     from show3d_kit.training.dataset import FieldDataset
-    from show3d_kit.training.predict import predict
 
     manifest, store, df = make_split(tmp_path)
     cfg, model_cfg = _configs(tmp_path)
@@ -488,7 +501,11 @@ def test_cli_real_models_and_bad_input(tmp_path: Path) -> None:
 
 def test_train_all_writes_the_table_and_resumes(tmp_path: Path) -> None:
     from show3d_kit.data.schema import read_manifest, write_manifest
-    from show3d_kit.training.ablation import train_all
+    from show3d_kit.training.ablation import train_all as train_all_request
+    from show3d_kit.training.requests import TrainAllRequest
+
+    def train_all(*args: Any, **kw: Any) -> Path:
+        return train_all_request(TrainAllRequest(*args, **kw))
 
     manifest, store, _ = make_split(tmp_path)
     eval_manifest = tmp_path / "eval.parquet"

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.cli.launching import launch_options, launcher_options
 from show3d_kit.cli.params import (
     POSITIVE_INT,
     config_set_option,
@@ -77,6 +78,7 @@ from show3d_kit.models.registry import TRAIN_SCALES
 @click.option(
     "--force", is_flag=True, help="Redo a run made for another request (instead of refusing)."
 )
+@launcher_options
 def finetune_cmd(
     base: Path,
     object_alias: str | None,
@@ -90,46 +92,43 @@ def finetune_cmd(
     workers: int | None,
     sets: tuple[str, ...],
     force: bool,
+    launch: dict,
 ) -> None:
     """Object-specific fine-tuning: continue BASE on one object's training targets (or every
     object's, one expert each). Writes OUT/checkpoint.pt, run.json, log.jsonl (per expert);
     `predict --experts DIR` then routes each sample to its object's expert."""
     from show3d_kit.training.config import parse_overrides
     from show3d_kit.training.finetune import finetune, finetune_all
+    from show3d_kit.training.requests import FinetuneRequest
 
     if all_objects == (object_alias is not None):
         raise KitError("give exactly one of --object ALIAS and --all-objects")
     overrides, model_overrides = parse_overrides(sets)
-    cfg = config_path
-    if object_alias is not None:
-        path = finetune(
-            base,
-            object_alias,
-            train_manifest,
-            store,
-            out,
-            config_path=cfg,
-            scale=scale,
-            overrides=overrides,
-            model_overrides=model_overrides,
-            workers=workers,
-            force=force,
-        )
-        click.echo(f"expert {object_alias}: {path}")
-        return
-    experts = finetune_all(
-        base,
-        train_manifest,
-        store,
-        out,
-        min_targets=min_targets,
-        config_path=cfg,
+    request = FinetuneRequest(
+        base_checkpoint=base,
+        train_manifest=train_manifest,
+        store=store,
+        out=out,
+        object_alias=object_alias,
+        config_path=config_path,
         scale=scale,
         overrides=overrides,
         model_overrides=model_overrides,
         workers=workers,
         force=force,
     )
+    options = launch_options(launch, out)
+    if object_alias is not None:
+        if options is not None:
+            raise KitError("--launcher fans out --all-objects; one --object runs here")
+        click.echo(f"expert {object_alias}: {finetune(request)}")
+        return
+    if options is None:
+        experts = finetune_all(request, min_targets)
+    else:
+        from show3d_kit.launch import fanout
+
+        experts = fanout.finetune_all(request, min_targets, options)
     click.echo(
         f"{len(experts)} experts in {out}: {', '.join(sorted(experts)) or 'none (no object has enough targets)'}"
     )

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.cli.launching import launch_options, launcher_options
 from show3d_kit.cli.models import weights_flags, with_weights_flags
 from show3d_kit.cli.params import (
     NON_NEGATIVE_INT,
@@ -77,15 +78,16 @@ def train_cmd(
     trains data-parallel."""
     from show3d_kit.training.config import parse_overrides
     from show3d_kit.training.loop import train
+    from show3d_kit.training.requests import TrainRequest
 
     overrides, model_overrides = parse_overrides(sets)
     with_weights_flags(model_overrides, allow_random_init, allow_partial_weights)
-    path = train(
-        variant,
-        config_path,
-        train_manifest,
-        store,
-        out,
+    request = TrainRequest(
+        variant=variant,
+        config_path=config_path,
+        train_manifest=train_manifest,
+        store=store,
+        out=out,
         model_config_path=model_config,
         resume=resume,
         force=force,
@@ -94,7 +96,7 @@ def train_cmd(
         overrides=overrides,
         model_overrides=model_overrides,
     )
-    click.echo(str(path))
+    click.echo(str(train(request)))
 
 
 @click.command("predict")
@@ -141,23 +143,21 @@ def predict_cmd(
     """Predict both hands of every row of MANIFEST with CHECKPOINT; writes OUT (.npz, world mm,
     the kit's prediction format) with the variant, checkpoint sha256 and configs as metadata."""
     from show3d_kit.training.predict import predict
+    from show3d_kit.training.requests import PredictRequest
 
-    click.echo(
-        str(
-            predict(
-                checkpoint,
-                manifest,
-                store,
-                out,
-                experts=experts,
-                variant=variant,
-                allow_incomplete=allow_incomplete,
-                batch_size=batch_size,
-                workers=workers,
-                device=device,
-            )
-        )
+    request = PredictRequest(
+        checkpoint=checkpoint,
+        manifest=manifest,
+        store=store,
+        out=out,
+        experts=experts,
+        variant=variant,
+        allow_incomplete=allow_incomplete,
+        batch_size=batch_size,
+        workers=workers,
+        device=device,
     )
+    click.echo(str(predict(request)))
 
 
 @click.command("train-all")
@@ -214,6 +214,15 @@ def predict_cmd(
 @click.option(
     "--force", is_flag=True, help="Redo a run made for another request (instead of refusing)."
 )
+@click.option(
+    "--seed",
+    "seeds",
+    multiple=True,
+    type=NON_NEGATIVE_INT,
+    help="Train every row with this seed (repeatable): RESULTS_DIR/seed<K>/ each, and "
+    "RESULTS_DIR/ablation.md their mean and sd. Default: the config's seed, one table.",
+)
+@launcher_options
 def train_all_cmd(
     train_manifest: Path,
     eval_manifest: Path,
@@ -228,14 +237,16 @@ def train_all_cmd(
     allow_random_init: bool,
     allow_partial_weights: bool,
     force: bool,
+    seeds: tuple[int, ...],
+    launch: dict,
 ) -> None:
     """Train the five variants of the paper's Table 1 on TRAIN, predict and score EVAL, and write the
     ablation table (Left, Right, Mean ADE in mm, Acc@10 in %; zeros and training-mean reference rows)
     to RESULTS_DIR/ablation.md and ablation.csv. Complete runs of the same request are reused
     (resumable); a run made for another request is refused with the difference, or redone with --force."""
     from show3d_kit.models.registry import check_variant_configs, train_all_model_overrides
-    from show3d_kit.training.ablation import train_all
     from show3d_kit.training.config import parse_overrides
+    from show3d_kit.training.requests import TrainAllRequest
 
     overrides, model_overrides = parse_overrides(sets)
     with_weights_flags(model_overrides, allow_random_init, allow_partial_weights)
@@ -243,11 +254,11 @@ def train_all_cmd(
         variants or VARIANTS, model_overrides, str(resnet_weights) if resnet_weights else None
     )
     check_variant_configs(scale, per_variant)  # refuse before the first row trains
-    path = train_all(
-        train_manifest,
-        eval_manifest,
-        store,
-        out,
+    request = TrainAllRequest(
+        train_manifest=train_manifest,
+        eval_manifest=eval_manifest,
+        store=store,
+        out=out,
         scale=scale,
         variants=variants or VARIANTS,
         train_config=config_path,
@@ -255,7 +266,17 @@ def train_all_cmd(
         overrides=overrides,
         model_overrides=per_variant,
         force=force,
+        seeds=tuple(dict.fromkeys(seeds)),
     )
+    options = launch_options(launch, out)
+    if options is None:
+        from show3d_kit.training.ablation import train_all
+
+        path = train_all(request)
+    else:
+        from show3d_kit.launch import fanout
+
+        path = fanout.train_all(request, options)
     click.echo(path.read_text(encoding="utf-8"))
 
 

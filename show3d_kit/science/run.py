@@ -66,6 +66,7 @@ def _run_row_seed(
     from show3d_kit.training.checkpoint import CHECKPOINT_NAME
     from show3d_kit.training.loop import read_run, run_complete, train
     from show3d_kit.training.predict import predict
+    from show3d_kit.training.requests import PredictRequest, TrainRequest
 
     run_dir = out / "runs" / row.key / f"seed{seed}"
     model_overrides: dict[str, Any] = {}
@@ -75,21 +76,23 @@ def _run_row_seed(
         model_overrides = {"encoder": "frozen", "feature_store": str(features)}
     if not run_complete(run_dir):  # complete runs are not trained again
         train(
-            row.variant,
-            _repo_path(row.train_config),
-            train_manifest,
-            store,
-            run_dir,
-            model_config_path=_repo_path(row.model_config),
-            resume=True,
-            workers=workers,
-            overrides={"seed": int(seed)},
-            model_overrides=model_overrides,
+            TrainRequest(
+                variant=row.variant,
+                config_path=_repo_path(row.train_config),
+                train_manifest=train_manifest,
+                store=store,
+                out=run_dir,
+                model_config_path=_repo_path(row.model_config),
+                resume=True,
+                workers=workers,
+                overrides={"seed": int(seed)},
+                model_overrides=model_overrides,
+            )
         )
     checkpoint = run_dir / CHECKPOINT_NAME
     pred = out / "predictions" / f"{row.key}_seed{seed}.npz"
     if not (pred.is_file() and pred.stat().st_mtime >= checkpoint.stat().st_mtime):
-        predict(checkpoint, eval_manifest, store, pred, workers=workers, progress=True)
+        predict(PredictRequest(checkpoint, eval_manifest, store, pred, workers=workers))
     return pred, (read_run(run_dir) or {}).get("train_seconds")
 
 

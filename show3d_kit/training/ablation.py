@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from show3d_kit.atomic import write_text_atomic
-from show3d_kit.constants import ABLATION_ROW_NAMES, ABLATION_VARIANTS
+from show3d_kit.constants import ABLATION_ROW_NAMES
 from show3d_kit.errors import KitError
 from show3d_kit.evaluation.baselines import (
     BASELINE_ROW_NAMES,
@@ -46,6 +46,7 @@ from show3d_kit.training.config import load_train_config
 from show3d_kit.training.distributed import setup, teardown
 from show3d_kit.training.factory import PIPELINES_DIR, default_model_config_path
 from show3d_kit.training.loop import read_run, train
+from show3d_kit.training.requests import PredictRequest, TrainAllRequest, TrainRequest
 
 #: The train config of each scale (the full scale names the one-GPU file; 8 GPUs: see docs/training.md).
 TRAIN_CONFIGS = {
@@ -148,84 +149,105 @@ def _evaluate(pred: Path, eval_manifest: Path, metrics_path: Path) -> dict[str, 
     return result
 
 
-def train_all(
-    train_manifest: str | Path,
-    eval_manifest: str | Path,
-    store: str | Path,
-    out: str | Path,
-    *,
-    scale: str = "smoke",
-    variants: tuple[str, ...] = ABLATION_VARIANTS,
-    train_config: str | Path | None = None,
-    workers: int | None = None,
-    overrides: dict[str, Any] | None = None,
-    model_overrides: dict[str, dict[str, Any]] | None = None,
-    progress: bool = True,
-    force: bool = False,
-) -> Path:
-    """Train, predict and score every variant; returns ``RESULTS_DIR/ablation.md``.
-    ``model_overrides``: each variant's model-config overrides (registry.train_all_model_overrides)."""
-    if scale not in SCALES:
-        raise KitError(f"unknown scale {scale!r}; expected one of {', '.join(SCALES)}")
-    for variant in variants:
+def train_config_path(request: TrainAllRequest) -> Path:
+    """The train config of every row: the request's, else its scale's; refuses a bad request."""
+    if request.scale not in SCALES:
+        raise KitError(f"unknown scale {request.scale!r}; expected one of {', '.join(SCALES)}")
+    for variant in request.variants:
         require_variant(variant)
-    train_manifest, eval_manifest, store, out = (
-        Path(train_manifest),
-        Path(eval_manifest),
-        Path(store),
-        Path(out),
-    )
-    config_path = Path(train_config) if train_config else TRAIN_CONFIGS[scale]
+    return Path(request.train_config) if request.train_config else TRAIN_CONFIGS[request.scale]
+
+
+def train_all(request: TrainAllRequest) -> Path:
+    """Train, predict and score every variant; returns ``RESULTS_DIR/ablation.md``.
+    With ``request.seeds``: every seed's table (``seed<k>/``), then their summary."""
+    train_config_path(request)
+    if not request.seeds:
+        return _train_all_one(request)
+    for sub in request.seed_requests():
+        _train_all_one(sub)
+    return write_seed_summary(request)
+
+
+def _train_all_one(request: TrainAllRequest) -> Path:
+    config_path = train_config_path(request)
     # Under torchrun every process trains; only rank 0 predicts, scores and writes the table.
     is_main = int(os.environ.get("RANK", "0")) == 0
     if is_main:
-        claim_folder(out, "train-all")  # never a folder the kit did not make
-    world = setup(
-        load_train_config(config_path, overrides).device
-    )  # one process group for all five runs
+        claim_folder(request.out, "train-all")  # never a folder the kit did not make
+    overrides = dict(request.overrides) or None
+    world = setup(load_train_config(config_path, overrides).device)  # one group for all runs
     try:
-        return _train_all(
-            train_manifest,
-            eval_manifest,
-            store,
-            out,
-            scale=scale,
-            variants=variants,
-            config_path=config_path,
-            workers=workers,
-            overrides=overrides,
-            model_overrides=model_overrides or {},
-            progress=progress,
-            is_main=is_main,
-            force=force,
-        )
+        return _train_all(request, config_path, is_main)
     finally:
         teardown(world)
 
 
-def _train_all(
-    train_manifest: Path,
-    eval_manifest: Path,
-    store: Path,
-    out: Path,
-    *,
-    scale: str,
-    variants: tuple[str, ...],
-    config_path: Path,
-    workers: int | None,
-    overrides: dict[str, Any] | None,
-    model_overrides: dict[str, dict[str, Any]],
-    progress: bool,
-    is_main: bool,
-    force: bool,
-) -> Path:
+def train_row(request: TrainAllRequest, variant: str) -> Path:
+    """One row of a ``train-all`` on its own (a launcher's job): its run trained (or reused,
+    resumed, refused as ``train`` does) and its eval prediction made unless current.
+    Returns the run folder; the table is the ``train_all`` call's once every row is done."""
+    config_path = train_config_path(request)
+    if variant not in request.variants:
+        raise KitError(f"variant {variant!r} is not a row of this request")
+    _train_and_predict(request, variant, config_path, int(os.environ.get("RANK", "0")) == 0)
+    return Path(request.out) / "runs" / variant
+
+
+def _train_and_predict(
+    request: TrainAllRequest, variant: str, config_path: Path, is_main: bool
+) -> float | None:
+    """Train ``variant``'s run and, on the main process, predict the eval manifest unless its
+    prediction is current; returns the seconds predict took (None: not predicted here)."""
     from show3d_kit.training.predict import predict
 
+    out, eval_manifest = Path(request.out), Path(request.eval_manifest)
+    run_dir = out / "runs" / variant
+    checkpoint = run_dir / CHECKPOINT_NAME
+    train(
+        TrainRequest(
+            variant=variant,
+            config_path=config_path,
+            train_manifest=Path(request.train_manifest),
+            store=Path(request.store),
+            out=run_dir,
+            model_config_path=default_model_config_path(variant, request.scale),
+            resume=True,
+            force=request.force,
+            workers=request.workers,
+            scale=request.scale,
+            overrides=dict(request.overrides),
+            model_overrides=dict(request.model_overrides.get(variant) or {}),
+        )
+    )
+    if not is_main:
+        return None
+    pred = out / "predictions" / f"{variant}.npz"
+    t_pred = time.perf_counter()
+    if not prediction_current(pred, checkpoint, eval_manifest):
+        # a request that stops the runs early (max_steps) predicts with their last checkpoints
+        stopped_early = load_train_config(config_path, dict(request.overrides) or None).max_steps
+        predict(
+            PredictRequest(
+                checkpoint=checkpoint,
+                manifest=eval_manifest,
+                store=Path(request.store),
+                out=pred,
+                workers=request.workers or 0,
+                progress=request.progress,
+                allow_incomplete=stopped_early > 0,
+            )
+        )
+    return time.perf_counter() - t_pred
+
+
+def _train_all(request: TrainAllRequest, config_path: Path, is_main: bool) -> Path:
+    out, eval_manifest = Path(request.out), Path(request.eval_manifest)
+    train_manifest = Path(request.train_manifest)
     rows: list[dict[str, Any]] = []
     row_predictions: list[Path] = []
     timings: dict[str, Any] = {}
-    # a request that stops the runs early (max_steps) predicts with their last checkpoints
-    stopped_early = load_train_config(config_path, overrides).max_steps > 0
+    stopped_early = load_train_config(config_path, dict(request.overrides) or None).max_steps > 0
     references = (
         write_reference_baselines(eval_manifest, train_manifest, out / "predictions")
         if is_main
@@ -236,44 +258,18 @@ def _train_all(
         metrics = _evaluate(pred, eval_manifest, out / "metrics" / f"{key}.json")
         row_predictions.append(pred)
         rows.append(_row(BASELINE_ROW_NAMES[kind], key, metrics, {}))
-    for variant in variants:
-        run_dir = out / "runs" / variant
-        checkpoint = run_dir / CHECKPOINT_NAME
+    for variant in request.variants:
         started = time.perf_counter()
-        train(
-            variant,
-            config_path,
-            train_manifest,
-            store,
-            run_dir,
-            model_config_path=default_model_config_path(variant, scale),
-            resume=True,
-            force=force,
-            workers=workers,
-            scale=scale,
-            overrides=overrides,
-            model_overrides=model_overrides.get(variant),
-        )
+        predict_seconds = _train_and_predict(request, variant, config_path, is_main)
         if not is_main:
             continue
+        run_dir = out / "runs" / variant
         pred = out / "predictions" / f"{variant}.npz"
-        t_pred = time.perf_counter()
-        if not prediction_current(pred, checkpoint, eval_manifest):
-            predict(
-                checkpoint,
-                eval_manifest,
-                store,
-                pred,
-                workers=workers or 0,
-                progress=progress,
-                allow_incomplete=stopped_early,
-            )
-        done = time.perf_counter()
         info = read_run(run_dir) or {}
         timings[variant] = {
             "train_seconds": info.get("train_seconds"),
-            "predict_seconds": done - t_pred,
-            "wall_seconds_this_call": done - started,
+            "predict_seconds": predict_seconds,
+            "wall_seconds_this_call": time.perf_counter() - started,
         }
         result = _evaluate(pred, eval_manifest, out / "metrics" / f"{variant}.json")
         row_predictions.append(pred)
@@ -282,16 +278,67 @@ def _train_all(
                 ABLATION_ROW_NAMES[variant],
                 variant,
                 result,
-                {"train_seconds": info.get("train_seconds"), "predict_seconds": done - t_pred},
+                {"train_seconds": info.get("train_seconds"), "predict_seconds": predict_seconds},
             )
         )
     if not is_main:
         return out / "ablation.md"
     _write_table(
-        rows, row_predictions, timings, train_manifest, eval_manifest, store, out,
-        scale=scale, config_path=config_path, stopped_early=stopped_early,
+        rows, row_predictions, timings, train_manifest, eval_manifest, Path(request.store), out,
+        scale=request.scale, config_path=config_path, stopped_early=stopped_early,
     )  # fmt: skip
     return out / "ablation.md"
+
+
+def write_seed_summary(request: TrainAllRequest) -> Path:
+    """``out/ablation.md`` and ``.json`` of a multi-seed ``train-all``: each row's Mean ADE and
+    Acc@10 as the mean and sample standard deviation over the seeds' tables (``seed<k>/``)."""
+    per_seed = {
+        s: json.loads((sub.out / "ablation.json").read_text(encoding="utf-8"))["rows"]
+        for s, sub in zip(request.seeds, request.seed_requests())
+    }
+    first = per_seed[request.seeds[0]]
+    rows = []
+    for i, row in enumerate(first):
+        ade = [per_seed[s][i]["mean_ade_mm"] for s in request.seeds]
+        acc = [per_seed[s][i]["acc10_percent"] for s in request.seeds]
+        rows.append(
+            {
+                "method": row["method"],
+                "key": row["key"],
+                "mean_ade_mm": _mean_sd(ade),
+                "acc10_percent": _mean_sd(acc),
+                "per_seed_mean_ade_mm": ade,
+                "per_seed_acc10_percent": acc,
+            }
+        )
+    seeds = ", ".join(str(s) for s in request.seeds)
+    lines = [
+        f"Ablation (tab:block-ablation) over seeds {seeds}, scale {request.scale}: mean ± sample "
+        "sd over the seeds' tables (seed<k>/ablation.md). ADE in mm; Acc@10 in %.",
+        "",
+        "| Method | Mean ADE | ± sd | Acc@10 | ± sd | Per-seed Mean ADE |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        (ade_m, ade_sd), (acc_m, acc_sd) = r["mean_ade_mm"], r["acc10_percent"]
+        per = " / ".join(f"{v:.3f}" for v in r["per_seed_mean_ade_mm"])
+        lines.append(
+            f"| {r['method']} | {ade_m:.3f} | {_f(ade_sd, 3)} | {acc_m:.2f} | {_f(acc_sd, 2)} | {per} |"
+        )
+    out = Path(request.out)
+    write_text_atomic(out / "ablation.md", "\n".join(lines) + "\n")
+    summary = {"seeds": list(request.seeds), "scale": request.scale, "rows": rows}
+    write_text_atomic(out / "ablation.json", json.dumps(summary, indent=2) + "\n")
+    return out / "ablation.md"
+
+
+def _mean_sd(values: list[float]) -> tuple[float, float | None]:
+    n = len(values)
+    mean = sum(values) / n
+    if n < 2:
+        return mean, None
+    return mean, (sum((v - mean) ** 2 for v in values) / (n - 1)) ** 0.5
 
 
 def _write_table(

@@ -30,6 +30,7 @@ from show3d_kit.provenance import file_sha256
 from show3d_kit.training import checkpoint as ckpt
 from show3d_kit.training.factory import PIPELINES_DIR, default_model_config_path
 from show3d_kit.training.loop import train
+from show3d_kit.training.requests import FinetuneRequest, TrainRequest
 
 OBJECT_MANIFEST = "train_object.parquet"
 
@@ -51,88 +52,59 @@ def object_targets(train_manifest: str | Path) -> dict[str, int]:
     return {str(k): int(v) for k, v in counts.groupby(df["object_alias"]).sum().items()}
 
 
-def finetune(
-    base_checkpoint: str | Path,
-    object_alias: str,
-    train_manifest: str | Path,
-    store: str | Path,
-    out: str | Path,
-    *,
-    config_path: str | Path | None = None,
-    scale: str = "smoke",
-    overrides: dict[str, Any] | None = None,
-    model_overrides: dict[str, Any] | None = None,
-    workers: int | None = None,
-    force: bool = False,
-) -> Path:
+def finetune(request: FinetuneRequest) -> Path:
     """Fine-tune ``base_checkpoint`` on ``object_alias``'s targets; returns ``out/checkpoint.pt``.
     ``model_overrides`` go on top of the base's model config (e.g. ``weights``).
 
     ``config_path`` defaults to the scale's ``finetune_<scale>.toml``. A complete expert of
     the same request is kept as it is; an interrupted one is resumed at its step."""
-    base = ckpt.load_checkpoint(base_checkpoint)
+    r = request
+    if r.object_alias is None:
+        raise KitError("finetune needs an object alias (finetune_all makes every expert)")
+    base = ckpt.load_checkpoint(r.base_checkpoint)
     variant = str(base["variant"])
-    df = read_manifest(train_manifest, ("train", "clean", "raw"))
-    subset = df[df["object_alias"] == object_alias].reset_index(drop=True)
+    df = read_manifest(r.train_manifest, ("train", "clean", "raw"))
+    subset = df[df["object_alias"] == r.object_alias].reset_index(drop=True)
     if subset.empty:
         known = ", ".join(sorted(df["object_alias"].unique()))
         raise KitError(
-            f"no training rows of object {object_alias!r} (objects: {known})", path=train_manifest
+            f"no training rows of object {r.object_alias!r} (objects: {known})",
+            path=r.train_manifest,
         )
-    out = Path(out)
+    out = Path(r.out)
     claim_folder(out, "finetune", accept=("train",))  # never a folder the kit did not make
-    manifest = _object_manifest(subset, df, train_manifest, object_alias, out, force)
+    manifest = _object_manifest(subset, df, r.train_manifest, r.object_alias, out, r.force)
     return train(
-        variant,
-        config_path or finetune_config(scale),
-        manifest,
-        store,
-        out,
-        model_config_path=default_model_config_path(variant),
-        model_overrides={**base["model_config"], **(model_overrides or {})},
-        weights=base_checkpoint,
-        resume=True,
-        force=force,
-        workers=workers,
-        scale=scale,
-        overrides=overrides,
+        TrainRequest(
+            variant=variant,
+            config_path=Path(r.config_path or finetune_config(r.scale)),
+            train_manifest=manifest,
+            store=Path(r.store),
+            out=out,
+            model_config_path=default_model_config_path(variant),
+            model_overrides={**base["model_config"], **(r.model_overrides or {})},
+            weights=Path(r.base_checkpoint),
+            resume=True,
+            force=r.force,
+            workers=r.workers,
+            scale=r.scale,
+            overrides=dict(r.overrides or {}),
+        )
     )
 
 
-def finetune_all(
-    base_checkpoint: str | Path,
-    train_manifest: str | Path,
-    store: str | Path,
-    out: str | Path,
-    *,
-    min_targets: int,
-    config_path: str | Path | None = None,
-    scale: str = "smoke",
-    overrides: dict[str, Any] | None = None,
-    model_overrides: dict[str, Any] | None = None,
-    workers: int | None = None,
-    force: bool = False,
-) -> dict[str, Path]:
+def expert_aliases(request: FinetuneRequest, min_targets: int) -> list[str]:
+    """The objects that get an expert: at least ``min_targets`` training targets, sorted."""
+    counts = object_targets(request.train_manifest)
+    return [alias for alias, n in sorted(counts.items()) if n >= min_targets]
+
+
+def finetune_all(request: FinetuneRequest, min_targets: int) -> dict[str, Path]:
     """One expert per object with at least ``min_targets`` targets: ``out/<alias>/checkpoint.pt``."""
-    experts: dict[str, Path] = {}
-    claim_folder(out, "finetune")  # never a folder the kit did not make
-    for alias, n in sorted(object_targets(train_manifest).items()):
-        if n < min_targets:
-            continue
-        experts[alias] = finetune(
-            base_checkpoint,
-            alias,
-            train_manifest,
-            store,
-            Path(out) / alias,
-            config_path=config_path,
-            scale=scale,
-            overrides=overrides,
-            model_overrides=model_overrides,
-            workers=workers,
-            force=force,
-        )
-    return experts
+    claim_folder(request.out, "finetune")  # never a folder the kit did not make
+    return {
+        alias: finetune(request.for_object(alias)) for alias in expert_aliases(request, min_targets)
+    }
 
 
 def _object_manifest(

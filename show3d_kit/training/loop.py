@@ -38,6 +38,7 @@ from show3d_kit.training.factory import ModelFactory, default_model_config_path,
 from show3d_kit.training.feature_dataset import dataset_for
 from show3d_kit.training.flip import flip_batch, flip_decisions
 from show3d_kit.training.optim import lr_factor, make_optimizer
+from show3d_kit.training.requests import TrainRequest
 from show3d_kit.training.resume import Request, checkpoint_to_resume, reusable
 from show3d_kit.training.run_record import (
     LOG_JSONL,
@@ -76,60 +77,46 @@ class Run:
         return self.req.config
 
 
-def train(
-    variant: str,
-    config_path: str | Path,
-    train_manifest: str | Path,
-    store: str | Path,
-    out: str | Path,
-    *,
-    model_config_path: str | Path | None = None,
-    resume: bool = False,
-    force: bool = False,
-    weights: str | Path | None = None,
-    workers: int | None = None,
-    scale: str | None = None,
-    overrides: dict[str, Any] | None = None,
-    model_overrides: dict[str, Any] | None = None,
-    factory: ModelFactory | None = None,
-) -> Path:
-    """Train ``variant`` on ``train_manifest``; returns ``RUN_DIR/checkpoint.pt`` (the last epoch's weights).
+def train(request: TrainRequest, *, factory: ModelFactory | None = None) -> Path:
+    """Train ``request.variant`` on its train manifest; returns ``RUN_DIR/checkpoint.pt`` (the last
+    epoch's weights).
 
     A complete run made for the same request is returned as it is; a run made for
     another request (staleness.py) is refused, or redone from scratch with ``force``."""
-    config = load_train_config(config_path, overrides)
-    if workers is not None:
-        config = replace(config, workers=int(workers))
+    r = request
+    config = load_train_config(r.config_path, dict(r.overrides) or None)
+    if r.workers is not None:
+        config = replace(config, workers=int(r.workers))
     factory = factory or registry_factory()
-    factory.check_variant(variant)
+    factory.check_variant(r.variant)
     model_config_path = (
-        Path(model_config_path) if model_config_path else default_model_config_path(variant)
+        Path(r.model_config_path) if r.model_config_path else default_model_config_path(r.variant)
     )
-    model_config = factory.resolve(model_config_path, dict(model_overrides or {}))
-    train_manifest = Path(train_manifest)
+    model_config = factory.resolve(model_config_path, dict(r.model_overrides or {}))
+    train_manifest = Path(r.train_manifest)
     manifest_sha = file_sha256(train_manifest) if train_manifest.is_file() else None
     df = load_manifest(train_manifest)
-    weights = Path(weights) if weights is not None else None
+    weights = Path(r.weights) if r.weights is not None else None
     base_sha = file_sha256(weights) if weights is not None and weights.is_file() else None
     provenance = run_provenance(
-        variant=variant,
+        variant=r.variant,
         config=config,
         model_config=model_config,
         train_manifest_sha256=manifest_sha,
-        store=store,
+        store=r.store,
         base_checkpoint_sha256=base_sha,
-        scale=scale,
+        scale=r.scale,
     )
     inputs = {
         "train_manifest": str(train_manifest),
         "train_manifest_sha256": manifest_sha,
-        "store": str(store),
+        "store": str(r.store),
         "base_checkpoint": None if weights is None else str(weights),
         "base_checkpoint_sha256": base_sha,
     }
     req = Request(
-        variant, config, model_config, df, train_manifest, Path(store), Path(out), provenance,
-        inputs, Path(config_path), model_config_path, weights, resume, force,
+        r.variant, config, model_config, df, train_manifest, Path(r.store), Path(r.out), provenance,
+        inputs, Path(r.config_path), model_config_path, weights, r.resume, r.force,
     )  # fmt: skip
     if reusable(req):
         return req.checkpoint_path

@@ -31,6 +31,7 @@ from show3d_kit.training.dataset import FieldDataset, load_manifest, make_loader
 from show3d_kit.training.distributed import pick_device
 from show3d_kit.training.factory import ModelFactory, registry_factory
 from show3d_kit.training.feature_dataset import dataset_for
+from show3d_kit.training.requests import PredictRequest
 from show3d_kit.training.run_record import read_run
 from show3d_kit.training.staleness import check_expert_base, refuse_incomplete
 
@@ -107,34 +108,22 @@ def predict_fields_world_mm(
     return out
 
 
-def predict(
-    checkpoint: str | Path,
-    manifest: str | Path,
-    store: str | Path,
-    out: str | Path,
-    *,
-    experts: str | Path | None = None,
-    variant: str | None = None,
-    batch_size: int = 16,
-    workers: int = 0,
-    device: str = "auto",
-    progress: bool = True,
-    allow_incomplete: bool = False,
-    factory: ModelFactory | None = None,
-) -> Path:
-    """Write ``out`` (.npz): both hands of every row of ``manifest``, world mm. Returns ``out``.
+def predict(request: PredictRequest, *, factory: ModelFactory | None = None) -> Path:
+    """Write ``request.out`` (.npz): both hands of every row of the manifest, world mm. Returns it.
 
     A checkpoint of an unfinished run is refused unless ``allow_incomplete``; an expert
     must be of the main checkpoint's variant and fine-tuned from exactly that checkpoint."""
     from show3d_kit.submission.predfile import write_predictions
 
-    checkpoint, out = Path(checkpoint), Path(out)
-    experts = Path(experts) if experts is not None else None
+    r = request
+    checkpoint, out, manifest, store = Path(r.checkpoint), Path(r.out), r.manifest, r.store
+    variant, allow_incomplete = r.variant, r.allow_incomplete
+    experts = Path(r.experts) if r.experts is not None else None
     if experts is not None and not experts.is_dir():
         raise KitError("experts folder not found", path=experts)
     factory = factory or registry_factory()
     df = load_manifest(manifest)
-    dev = pick_device(device)
+    dev = pick_device(r.device)
     chosen = np.array(
         [str(expert_checkpoint(checkpoint, experts, a)) for a in df["object_alias"].astype(str)]
     )
@@ -155,7 +144,7 @@ def predict(
         model = predictor(payload, path, factory, dev)
         ds = dataset_for(model, df.iloc[rows], store, targets_only=False)
         fields[rows] = predict_fields_world_mm(
-            model, ds, device=dev, batch_size=batch_size, workers=workers, progress=progress
+            model, ds, device=dev, batch_size=r.batch_size, workers=r.workers, progress=r.progress
         )
         used[path_str] = {
             "variant": payload["variant"],

@@ -1,0 +1,50 @@
+"""``train-all``, ``finetune --all-objects`` and ``science`` with their runs as jobs.
+
+Each fan-out makes one job per independent run (a row and seed of train-all or of
+the science table, an object's expert), runs them through the launcher, and then
+makes the command's own outputs in this process by calling the command itself:
+every run is then complete and every prediction current, so each is reused as the
+in-process command reuses it (provenance, ``force`` and resumption are its own), and
+the table is written once all rows are done. A killed job leaves its run folder
+with its last checkpoint; the next call submits it again and it resumes there.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from show3d_kit.launch.executor import job_gpus, run_jobs
+from show3d_kit.launch.jobs import Job
+from show3d_kit.launch.options import LaunchOptions
+from show3d_kit.ownership import claim_folder
+from show3d_kit.training import ablation, finetune
+from show3d_kit.training.requests import FinetuneRequest, TrainAllRequest
+
+
+def train_all(request: TrainAllRequest, options: LaunchOptions) -> Path:
+    """``train-all`` with one job per row and seed; returns ``OUT/ablation.md``."""
+    ablation.train_config_path(request)  # a bad request is refused before anything is submitted
+    claim_folder(request.out, "train-all")
+    gpus = job_gpus(options)
+    jobs = []
+    for seed, sub in zip(request.seeds or (None,), request.seed_requests()):
+        claim_folder(sub.out, "train-all")
+        for variant in sub.variants:
+            name = f"train-all {variant}" + ("" if seed is None else f" seed {seed}")
+            jobs.append(Job(name, ablation.train_row, (sub, variant), gpus))
+    run_jobs(jobs, options)
+    return ablation.train_all(request)
+
+
+def finetune_all(
+    request: FinetuneRequest, min_targets: int, options: LaunchOptions
+) -> dict[str, Path]:
+    """``finetune --all-objects`` with one job per expert; returns each expert's checkpoint."""
+    claim_folder(request.out, "finetune")
+    gpus = job_gpus(options)
+    jobs = [
+        Job(f"finetune {alias}", finetune.finetune, (request.for_object(alias),), gpus)
+        for alias in finetune.expert_aliases(request, min_targets)
+    ]
+    run_jobs(jobs, options)
+    return finetune.finetune_all(request, min_targets)
