@@ -8,6 +8,7 @@ uses the real registry.
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import socket
@@ -201,6 +202,11 @@ def test_train_writes_run_log_and_checkpoint(tmp_path: Path) -> None:
     assert [x["step"] for x in lines] == list(range(1, run["total_steps"] + 1))
     assert {"loss", "field_ade_mm", "lr_backbone", "lr_head", "epoch"} <= set(lines[0])
     assert lines[0]["lr_head"] == pytest.approx(1e-2 / 2)  # warm-up step 1 of 2
+    for line in lines:  # what each step measures beside the losses
+        assert line["step_time_s"] > 0 and 0.0 <= line["data_wait_share"] <= 1.0
+        assert line["samples_per_s"] == pytest.approx(4 / line["step_time_s"])
+        assert line["grad_norm"] > 0 and line["peak_memory_bytes"] > 50 * 2**20  # torch alone
+    assert run["peak_memory_kind"] == "process_peak_rss"
     payload = load_checkpoint(path)
     assert payload["step"] == run["total_steps"] and payload["variant"] == "dino_direct"
     assert {
@@ -630,6 +636,24 @@ def test_a_run_is_reused_only_for_its_own_request(tmp_path: Path) -> None:
         f"store_settings.width_px: {recorded['store_settings']['width_px']} -> 999"
     ]
     assert differences(recorded, dict(recorded, scale=None)) == []  # no scale asked: not compared
+
+
+def test_step_timings_split_model_time_from_data_wait(tmp_path: Path) -> None:
+    """A model that sleeps 30 ms per micro-batch: each step takes at least the two sleeps of its
+    micro-batches, nearly all of it outside the loader; the gradient norm is measured also
+    where nothing is clipped (grad_clip_norm = 0)."""
+    manifest, store, _ = make_split(tmp_path)
+    cfg, model_cfg = _configs(tmp_path, sleep_s=0.03)
+    out = tmp_path / "run"
+    over = {"epochs": 1, "max_steps": 3, "grad_clip_norm": 0.0, "checkpoint_every_steps": 100}
+    train("dino_direct", cfg, manifest, store, out, model_config_path=model_cfg, factory=FACTORY,
+          overrides=over)  # fmt: skip
+    lines = [json.loads(x) for x in (out / "log.jsonl").read_text().splitlines()]
+    assert len(lines) == 3
+    for line in lines:
+        assert line["step_time_s"] >= 2 * 0.03 and line["data_wait_share"] < 0.5
+        assert line["data_wait_s"] == pytest.approx(line["data_wait_share"] * line["step_time_s"])
+        assert math.isfinite(line["grad_norm"]) and line["grad_norm"] > 0
 
 
 def test_the_loop_syncs_once_per_optimizer_step(tmp_path: Path, monkeypatch) -> None:

@@ -218,6 +218,11 @@ def _train_and_predict(
             scale=request.scale,
             overrides=dict(request.overrides),
             model_overrides=dict(request.model_overrides.get(variant) or {}),
+            tensorboard_dir=(
+                None
+                if request.tensorboard_root is None
+                else Path(request.tensorboard_root) / variant
+            ),
         )
     )
     if not is_main:

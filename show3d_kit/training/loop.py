@@ -51,6 +51,12 @@ from show3d_kit.training.run_record import (
 )
 from show3d_kit.training.sampler import StepBatchSampler
 from show3d_kit.training.staleness import run_provenance
+from show3d_kit.training.tracking import (
+    StepClock,
+    TensorBoardWriter,
+    peak_memory_bytes,
+    peak_memory_kind,
+)
 
 __all__ = ["RUN_JSON", "LOG_JSONL", "read_run", "run_complete", "train", "default_workers"]
 
@@ -71,6 +77,8 @@ class Run:
     end_step: int
     accumulation: int
     info: dict[str, Any] = field(default_factory=dict)
+    #: The run's TensorBoard folder (None: no writer).
+    tensorboard_dir: Path | None = None
 
     @property
     def config(self) -> TrainConfig:
@@ -122,7 +130,8 @@ def train(request: TrainRequest, *, factory: ModelFactory | None = None) -> Path
         return req.checkpoint_path
     world = setup(config.device)
     try:
-        return _train(req, factory, world)
+        tb = Path(r.tensorboard_dir) if r.tensorboard_dir is not None else None
+        return _train(req, factory, world, tb)
     finally:
         teardown(world)
 
@@ -152,7 +161,7 @@ def _wrap(model: torch.nn.Module, world: World, config: TrainConfig) -> torch.nn
     )
 
 
-def _train(req: Request, factory: ModelFactory, world: World) -> Path:
+def _train(req: Request, factory: ModelFactory, world: World, tensorboard_dir: Path | None) -> Path:
     payload, redo = checkpoint_to_resume(req)
     barrier(world)
     if redo and world.is_main:
@@ -183,6 +192,7 @@ def _train(req: Request, factory: ModelFactory, world: World) -> Path:
     run = Run(
         req, world, model, _wrap(model, world, config), optimizer, scheduler, steps_per_epoch,
         total_steps, start_step, end_step, config.accumulation(world.size),
+        tensorboard_dir=tensorboard_dir,
     )  # fmt: skip
     _start_record(run, n, resumed=payload is not None)
     sampler = StepBatchSampler(
@@ -224,6 +234,7 @@ def _start_record(run: Run, n: int, resumed: bool) -> None:
         "total_steps": run.total_steps,
         "accumulation": run.accumulation,
         "schedule": req.config.schedule,
+        "peak_memory_kind": peak_memory_kind(world.device),
     }
     if world.is_main:
         claim_folder(req.out, "train", accept=("finetune",))  # never a folder the kit did not make
@@ -287,9 +298,9 @@ def _step(run: Run, batches: Iterator[dict[str, Any]], step: int) -> dict[str, t
         for key, value in {"loss": loss, **parts}.items():
             value = torch.as_tensor(value, device=device).detach().float() / run.accumulation
             totals[key] = totals[key] + value if key in totals else value
-    if config.grad_clip_norm > 0:
-        norm = torch.nn.utils.clip_grad_norm_(run.model.parameters(), config.grad_clip_norm)
-        totals["grad_norm"] = norm.detach().float()
+    # The gradient norm of every step (clipped to grad_clip_norm when set; measured only when 0).
+    max_norm = config.grad_clip_norm if config.grad_clip_norm > 0 else math.inf
+    totals["grad_norm"] = torch.nn.utils.clip_grad_norm_(run.model.parameters(), max_norm).detach()
     return totals
 
 
@@ -303,7 +314,6 @@ def _synced(run: Run, totals: dict[str, torch.Tensor], step: int) -> dict[str, f
     out = dict(zip(keys, values.tolist()))
     if not all(math.isfinite(v) for v in out.values()):
         raise KitError(f"loss is not finite at step {step}: {out}", path=run.req.out)
-    out.setdefault("grad_norm", float("nan"))
     return out
 
 
@@ -319,27 +329,41 @@ def _loop(run: Run, batches: Iterator[dict[str, Any]]) -> None:
         )  # fmt: skip
     run.net.train()
     log_file = open(run.req.out / LOG_JSONL, "a", encoding="utf-8") if world.is_main else None
+    board = (
+        TensorBoardWriter(run.tensorboard_dir)
+        if world.is_main and run.tensorboard_dir is not None
+        else None
+    )
+    clock = StepClock(batches)
     try:
         for step in range(run.start_step, run.end_step):
-            numbers = _synced(run, _step(run, batches, step), step)
+            numbers = _synced(run, _step(run, clock, step), step)
             lrs = {
                 f"lr_{g.get('name', i)}": g["lr"] for i, g in enumerate(run.optimizer.param_groups)
             }
             run.optimizer.step()
             run.scheduler.step()
             done = step + 1
+            timing = clock.lap(config.global_batch)
             if log_file is not None:
                 epoch = step // run.steps_per_epoch + 1
-                log_file.write(json.dumps({"step": done, "epoch": epoch, **numbers, **lrs}) + "\n")
+                line = {"step": done, "epoch": epoch, **numbers, **lrs, **timing}
+                line["peak_memory_bytes"] = peak_memory_bytes(world.device)
+                log_file.write(json.dumps(line) + "\n")
                 log_file.flush()
+                if board is not None:
+                    board.log(line)
             if progress is not None:
                 progress.update(1)
                 progress.set_postfix(loss=f"{numbers['loss']:.3g}", refresh=False)
             if done % config.checkpoint_every_steps == 0 or done == run.end_step:
                 _save(run, done)
+            clock.lap(0)  # a checkpoint's write is not the next step's time
     finally:
         if log_file is not None:
             log_file.close()
+        if board is not None:
+            board.close()
         if progress is not None:
             progress.close()
 

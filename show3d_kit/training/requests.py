@@ -33,6 +33,8 @@ class TrainRequest:
     scale: str | None = None
     overrides: dict[str, Any] = field(default_factory=dict)
     model_overrides: dict[str, Any] = field(default_factory=dict)
+    #: Write the run's curves as TensorBoard scalars here (the ``track`` extra); None: no writer.
+    tensorboard_dir: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -98,6 +100,8 @@ class TrainAllRequest:
     progress: bool = True
     force: bool = False
     seeds: tuple[int, ...] = ()
+    #: TensorBoard root: each run writes to ``<root>/[seed<k>/]<variant>/`` (the ``track`` extra).
+    tensorboard_root: Path | None = None
 
     def for_seed(self, seed: int) -> TrainAllRequest:
         """The request of one seed of a multi-seed ``train-all``: ``out/seed<k>/``."""
@@ -106,6 +110,11 @@ class TrainAllRequest:
             out=Path(self.out) / f"seed{seed}",
             overrides={**self.overrides, "seed": int(seed)},
             seeds=(),
+            tensorboard_root=(
+                None
+                if self.tensorboard_root is None
+                else Path(self.tensorboard_root) / f"seed{seed}"
+            ),
         )
 
     def seed_requests(self) -> list[TrainAllRequest]:
