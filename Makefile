@@ -42,6 +42,19 @@ SYSTEM_B  ?= twoview_endpoints
 MIN_OBJECT_TARGETS ?= 40
 # FORCE=1: redo runs made for another request (other SCALE, configs, data) instead of refusing.
 FORCE     ?=
+# LAUNCHER=slurm|local: train-all's rows, finetune's experts and science's seeds as jobs
+# (show3d_kit/launch/, the `cluster` extra; docs/training.md "On a SLURM cluster"), each with
+# GPUS_PER_JOB GPUs (several: torchrun inside the job) and TIME_LIMIT_MIN minutes, on
+# PARTITION under ACCOUNT. Empty: every run one after the other in the command's process.
+LAUNCHER  ?=
+PARTITION ?=
+ACCOUNT   ?=
+GPUS_PER_JOB ?= 1
+TIME_LIMIT_MIN ?= 240
+LAUNCH_FLAGS = $(if $(LAUNCHER),--launcher $(LAUNCHER) --gpus-per-job $(GPUS_PER_JOB) --time-limit-min $(TIME_LIMIT_MIN) \
+  $(if $(PARTITION),--partition $(PARTITION)) $(if $(ACCOUNT),--account $(ACCOUNT)))
+# TENSORBOARD=DIR: train-all's runs also write TensorBoard curves, DIR/<variant>/ (`track` extra).
+TENSORBOARD ?=
 VIEW_MODE ?= multi-view
 
 STAMP     := $(VENV)/.installed
@@ -66,10 +79,10 @@ help: ## list the targets
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
-	$(VENV)/bin/pip install -q -c constraints.txt -e '.[test,dev,science]'
+	$(VENV)/bin/pip install -q -c constraints.txt -e '.[test,dev,science,cluster,track]'
 	touch $@
 
-venv: $(STAMP) ## create .venv: the kit with its test, dev and science extras, versions from constraints.txt
+venv: $(STAMP) ## create .venv: the kit with its test, dev, science, cluster and track extras, versions from constraints.txt
 
 lint: $(STAMP) ## ruff: lint and formatting check of the whole tree (config in pyproject.toml)
 	$(VENV)/bin/ruff check .
@@ -107,7 +120,8 @@ $(REQUEST): .FORCE
 
 $(TRAINALL): $(SPLIT) $(STORE) $(REQUEST) $(wildcard pipelines/train/*.toml pipelines/variants/*.toml)
 	$(KIT) train-all --train $(OUT)/split/train.parquet --eval $(OUT)/split/eval.parquet --store $(STORE_DIR) --out $(OUT)/results --scale $(SCALE) $(if $(FORCE),--force) \
-	  $(if $(WEIGHTS),--set model.weights=$(WEIGHTS)) $(if $(RESNET_WEIGHTS),--resnet-weights $(RESNET_WEIGHTS)) $(if $(ALLOW_RANDOM_INIT),--allow-random-init)
+	  $(if $(WEIGHTS),--set model.weights=$(WEIGHTS)) $(if $(RESNET_WEIGHTS),--resnet-weights $(RESNET_WEIGHTS)) $(if $(ALLOW_RANDOM_INIT),--allow-random-init) \
+	  $(if $(TENSORBOARD),--tensorboard $(TENSORBOARD)) $(LAUNCH_FLAGS)
 
 train-all: $(TRAINALL) ## train the five ablation variants, predict, evaluate, write results/ablation.md
 
@@ -121,7 +135,7 @@ $(TEST_STORE): $(TEST_RAW) $(STORE)
 $(EXPERTS): $(TRAINALL) $(REQUEST)
 	for s in $(SYSTEM_A) $(SYSTEM_B); do \
 	  $(KIT) finetune --base $(OUT)/results/runs/$$s/checkpoint.pt --all-objects --min-targets $(MIN_OBJECT_TARGETS) \
-	    --train $(OUT)/split/train.parquet --store $(STORE_DIR) --out $(OUT)/experts/$$s --scale $(SCALE) $(if $(FORCE),--force) || exit 1; \
+	    --train $(OUT)/split/train.parquet --store $(STORE_DIR) --out $(OUT)/experts/$$s --scale $(SCALE) $(if $(FORCE),--force) $(LAUNCH_FLAGS) || exit 1; \
 	done
 	touch $@
 
@@ -200,7 +214,7 @@ $(SCI)/features/features.json: $(SCI)/store/store.json $(SCI_ENCODER)
 
 $(SCI)/ablation.md: $(SCI)/split/train_10fps.parquet $(SCI)/features/features.json pipelines/science/science.toml
 	$(KIT) science --config pipelines/science/science.toml --train $(SCI)/split/train_10fps.parquet --eval $(SCI)/split/eval.parquet \
-	  --store $(SCI)/store --features $(SCI)/features --out $(SCI) --workers 1
+	  --store $(SCI)/store --features $(SCI)/features --out $(SCI) --workers 1 $(LAUNCH_FLAGS)
 
 science: ## the ablation in the science regime: frozen pretrained encoder, 3 seeds, step-wise CIs (science/ablation.md)
 	@start=$$(date +%s); $(MAKE) --no-print-directory $(SCI)/ablation.md && echo "make science: $$(( $$(date +%s) - start )) s"

@@ -656,6 +656,25 @@ def test_step_timings_split_model_time_from_data_wait(tmp_path: Path) -> None:
         assert math.isfinite(line["grad_norm"]) and line["grad_norm"] > 0
 
 
+def test_tensorboard_gets_every_logged_number(tmp_path: Path) -> None:
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    manifest, store, _ = make_split(tmp_path)
+    cfg, model_cfg = _configs(tmp_path)
+    board = tmp_path / "tb" / "dino_direct"
+    train("dino_direct", cfg, manifest, store, tmp_path / "run", model_config_path=model_cfg,
+          factory=FACTORY, overrides={"epochs": 1}, tensorboard_dir=board)  # fmt: skip
+    lines = [json.loads(x) for x in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
+    events = EventAccumulator(str(board))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"loss/loss", "loss/field_ade_mm", "lr/head", "lr/backbone", "train/grad_norm"} <= tags
+    assert {"speed/samples_per_s", "speed/data_wait_share", "memory/peak_bytes"} <= tags
+    got = [(e.step, e.value) for e in events.Scalars("loss/loss")]
+    assert got == [(x["step"], pytest.approx(x["loss"], rel=1e-6)) for x in lines]
+
+
 def test_the_loop_syncs_once_per_optimizer_step(tmp_path: Path, monkeypatch) -> None:
     """Loss parts stay on the device: no float()/item() in the loop, one tolist() per step
     (calls made by the loop's own code, training/loop.py and flip.py; the optimizer's

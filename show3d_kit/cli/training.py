@@ -56,6 +56,13 @@ _PATH = click.Path(path_type=Path)
 )
 @loader_workers_option()
 @config_set_option("Override a config key (TOML value); model.KEY=VALUE for the model config.")
+@click.option(
+    "--tensorboard",
+    "tensorboard",
+    type=_PATH,
+    default=None,
+    help="Also write the run's curves as TensorBoard scalars to this folder (the track extra).",
+)
 @weights_flags
 def train_cmd(
     variant: str,
@@ -71,6 +78,7 @@ def train_cmd(
     sets: tuple[str, ...],
     allow_random_init: bool,
     allow_partial_weights: bool,
+    tensorboard: Path | None,
 ) -> None:
     """Train VARIANT on TRAIN with frames from STORE (the paper's protocol: AdamW, lr 1e-5/1e-4,
     global batch 16, 8 epochs, paired flipping, epoch 8 kept). Writes RUN_DIR/checkpoint.pt (every N
@@ -95,6 +103,7 @@ def train_cmd(
         workers=workers,
         overrides=overrides,
         model_overrides=model_overrides,
+        tensorboard_dir=tensorboard,
     )
     click.echo(str(train(request)))
 
@@ -222,6 +231,14 @@ def predict_cmd(
     help="Train every row with this seed (repeatable): RESULTS_DIR/seed<K>/ each, and "
     "RESULTS_DIR/ablation.md their mean and sd. Default: the config's seed, one table.",
 )
+@click.option(
+    "--tensorboard",
+    "tensorboard",
+    type=_PATH,
+    default=None,
+    help="TensorBoard root: each run also writes its curves to ROOT/[seed<K>/]<variant>/, so "
+    "`tensorboard --logdir ROOT` shows them side by side (the track extra).",
+)
 @launcher_options
 def train_all_cmd(
     train_manifest: Path,
@@ -238,6 +255,7 @@ def train_all_cmd(
     allow_partial_weights: bool,
     force: bool,
     seeds: tuple[int, ...],
+    tensorboard: Path | None,
     launch: dict,
 ) -> None:
     """Train the five variants of the paper's Table 1 on TRAIN, predict and score EVAL, and write the
@@ -267,6 +285,7 @@ def train_all_cmd(
         model_overrides=per_variant,
         force=force,
         seeds=tuple(dict.fromkeys(seeds)),
+        tensorboard_root=tensorboard,
     )
     options = launch_options(launch, out)
     if options is None:

@@ -56,6 +56,7 @@ from show3d_kit.training.tracking import (
     TensorBoardWriter,
     peak_memory_bytes,
     peak_memory_kind,
+    require_tensorboard,
 )
 
 __all__ = ["RUN_JSON", "LOG_JSONL", "read_run", "run_complete", "train", "default_workers"]
@@ -92,6 +93,8 @@ def train(request: TrainRequest, *, factory: ModelFactory | None = None) -> Path
     A complete run made for the same request is returned as it is; a run made for
     another request (staleness.py) is refused, or redone from scratch with ``force``."""
     r = request
+    if r.tensorboard_dir is not None:
+        require_tensorboard()
     config = load_train_config(r.config_path, dict(r.overrides) or None)
     if r.workers is not None:
         config = replace(config, workers=int(r.workers))

@@ -71,16 +71,21 @@ def peak_memory_bytes(device: torch.device) -> int:
     return int(rss if sys.platform == "darwin" else rss * 1024)  # Linux reports KiB
 
 
+def require_tensorboard() -> None:
+    """Refuse, before anything trains, a TensorBoard folder without TensorBoard installed."""
+    try:
+        import tensorboard  # noqa: F401
+    except ImportError:
+        raise KitError("--tensorboard needs TensorBoard: pip install 'show3d-kit[track]'") from None
+
+
 class TensorBoardWriter:
     """Every number of a log line as a TensorBoard scalar, at its step."""
 
     def __init__(self, logdir: Path) -> None:
-        try:
-            from torch.utils.tensorboard import SummaryWriter
-        except ImportError:
-            raise KitError(
-                "--tensorboard needs TensorBoard: pip install 'show3d-kit[track]'"
-            ) from None
+        require_tensorboard()
+        from torch.utils.tensorboard import SummaryWriter
+
         self._writer = SummaryWriter(log_dir=str(logdir))
 
     def log(self, line: dict[str, Any]) -> None:
