@@ -175,3 +175,35 @@ def test_jobs_return_their_results_and_a_failure_is_one_line_naming_its_log(tmp_
     assert log.is_file() and "Traceback" in log.read_text()
     with pytest.raises(KitError, match="unknown launcher 'pbs'"):
         LaunchOptions("pbs", tmp_path)
+
+
+@pytest.mark.slow
+def test_science_seeds_as_local_jobs_give_the_in_process_table(tmp_path: Path) -> None:
+    """One row of the science table with two seeds (the real smoke model, one short epoch)."""
+    manifest, _, store = _data(tmp_path)
+    train_cfg = tmp_path / "train.toml"
+    train_cfg.write_text(
+        'epochs = 1\nglobal_batch = 4\nmicro_batch = 4\nworkers = 0\ndevice = "cpu"\n'
+        "bf16 = false\nprogress = false\n"
+    )
+    model_cfg = REPO / "pipelines" / "variants" / "dino_direct.smoke.toml"
+    config = tmp_path / "science.toml"
+    config.write_text(
+        f'seeds = [0, 1]\nn_boot = 50\n\n[[rows]]\nkey = "direct"\nname = "Direct"\n'
+        f'variant = "dino_direct"\nmodel_config = "{model_cfg}"\ntrain_config = "{train_cfg}"\n'
+    )
+    common = ["science", "--config", str(config), "--train", str(manifest)]
+    common += ["--eval", str(manifest), "--store", str(store)]
+    here = _kit(*common, "--out", str(tmp_path / "here"))
+    assert here.wait() == 0, here.stdout.read()
+    jobs = _kit(
+        *common, "--out", str(tmp_path / "jobs"), "--launcher", "local", "--gpus-per-job", "0"
+    )
+    output = jobs.communicate()[0]
+    assert jobs.returncode == 0, output
+    assert output.count(": submitted as job ") == 2 and len(_job_dirs(tmp_path / "jobs")) == 2
+    a, b = (
+        json.loads((tmp_path / d / "ablation.json").read_text())["rows"] for d in ("here", "jobs")
+    )
+    assert [r["per_seed_mean_ade_mm"] for r in a] == [r["per_seed_mean_ade_mm"] for r in b]
+    assert len(a[0]["per_seed_mean_ade_mm"]) == 2

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.cli.launching import launch_options, launcher_options
 from show3d_kit.cli.params import NON_NEGATIVE_INT
 
 _PATH = click.Path(path_type=Path)
@@ -107,6 +108,7 @@ def features_cmd(
 @click.option(
     "--workers", type=NON_NEGATIVE_INT, default=0, show_default=True, help="Data-loader workers."
 )
+@launcher_options
 def science_cmd(
     config_path: Path,
     train_manifest: Path,
@@ -115,15 +117,32 @@ def science_cmd(
     features: Path | None,
     out: Path,
     workers: int,
+    launch: dict,
 ) -> None:
     """Train every row of the science table with each seed, score it, and write OUT/ablation.md
     (mean ± std over seeds, step-wise ΔADE with its 95 % CI), the JSSR diagnostics and the
     resolvability numbers."""
     from show3d_kit.science.run import run_science
 
-    path = run_science(
-        config_path, train_manifest, eval_manifest, store, out, features=features, workers=workers
-    )
+    options = launch_options(launch, out)
+    if options is None:
+        path = run_science(
+            config_path,
+            train_manifest,
+            eval_manifest,
+            store,
+            out,
+            features=features,
+            workers=workers,
+        )
+    else:
+        from show3d_kit.launch import fanout
+        from show3d_kit.science.run import ScienceRequest
+
+        request = ScienceRequest(
+            config_path, train_manifest, eval_manifest, store, out, features, workers
+        )
+        path = fanout.science(request, options)
     click.echo(path.read_text(), nl=False)
     click.echo(f"wrote {path}")
 

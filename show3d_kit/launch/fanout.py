@@ -17,6 +17,8 @@ from show3d_kit.launch.executor import job_gpus, run_jobs
 from show3d_kit.launch.jobs import Job
 from show3d_kit.launch.options import LaunchOptions
 from show3d_kit.ownership import claim_folder
+from show3d_kit.science import run
+from show3d_kit.science.run import ScienceRequest
 from show3d_kit.training import ablation, finetune
 from show3d_kit.training.requests import FinetuneRequest, TrainAllRequest
 
@@ -48,3 +50,18 @@ def finetune_all(
     ]
     run_jobs(jobs, options)
     return finetune.finetune_all(request, min_targets)
+
+
+def science(request: ScienceRequest, options: LaunchOptions) -> Path:
+    """``science`` with one job per row and seed; returns ``OUT/ablation.md``."""
+    gpus = job_gpus(options)
+    jobs = [
+        Job(f"science {key} seed {seed}", run.train_row_seed, (request, key, seed), gpus)
+        for key, seed in run.row_seeds(request.config_path)
+    ]
+    run_jobs(jobs, options)
+    r = request
+    return run.run_science(
+        r.config_path, r.train_manifest, r.eval_manifest, r.store, r.out,
+        features=r.features, workers=r.workers,
+    )  # fmt: skip

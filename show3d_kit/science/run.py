@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -94,6 +95,40 @@ def _run_row_seed(
     if not (pred.is_file() and pred.stat().st_mtime >= checkpoint.stat().st_mtime):
         predict(PredictRequest(checkpoint, eval_manifest, store, pred, workers=workers))
     return pred, (read_run(run_dir) or {}).get("train_seconds")
+
+
+@dataclass(frozen=True)
+class ScienceRequest:
+    """What ``science`` asks for: its config and its inputs (picklable: a launcher's job)."""
+
+    config_path: Path
+    train_manifest: Path
+    eval_manifest: Path
+    store: Path
+    out: Path
+    features: Path | None = None
+    workers: int = 0
+
+
+def row_seeds(config_path: str | Path) -> list[tuple[str, int]]:
+    """Every ``(row key, seed)`` run of the table: the independent runs a launcher fans out.
+    A config whose rows cannot make the table is refused here, before anything runs."""
+    config = load_science_config(config_path)
+    _check_budgets(config)
+    return [(row.key, int(seed)) for row in config.rows for seed in config.seeds]
+
+
+def train_row_seed(request: ScienceRequest, key: str, seed: int) -> Path:
+    """One row and seed on its own (a launcher's job): trained unless complete, predicted
+    unless current; returns its prediction. The table is ``run_science``'s."""
+    config = load_science_config(request.config_path)
+    row = next((r for r in config.rows if r.key == key), None)
+    if row is None:
+        raise KitError(f"no row {key!r} in the science config", path=request.config_path)
+    r = request
+    features = None if r.features is None else Path(r.features)
+    paths = map(Path, (r.train_manifest, r.eval_manifest, r.store))
+    return _run_row_seed(row, seed, *paths, features, Path(r.out), r.workers)[0]
 
 
 def seed_average(paths: list[Path], out: Path, metadata: dict[str, Any]) -> Path:
