@@ -137,6 +137,7 @@ def setup(tmp_path_factory):
         }
     ).to_csv(results / "ablation.csv", index=False)
     (results / "ablation.md").write_text("| Method | Left |\n|---|---|\n")
+    logs = {v: write_log(results / "runs" / v, rng) for v in ("dino_direct", "full_jssr")}
     out = tmp / "report"
     index = make_report(results, eval_path, store, out, frames=3, seed=1)
     return {
@@ -150,7 +151,33 @@ def setup(tmp_path_factory):
         "masks": masks,
         "mags": mags,
         "fields": fields,
+        "logs": logs,
     }
+
+
+def write_log(run_dir: Path, rng: np.random.Generator, steps: int = 6) -> list[dict]:
+    """A run's log.jsonl as training/loop.py writes it, cut mid-line at the end (a killed run)."""
+    run_dir.mkdir(parents=True)
+    lines = [
+        {
+            "step": s,
+            "epoch": 1,
+            "loss": float(10 - s + rng.random()),
+            "field_ade_mm": 50.0 / s,
+            "grad_norm": float(1 + rng.random()),
+            "lr_backbone": 1e-5 * s,
+            "lr_head": 1e-4 * s,
+            "step_time_s": 0.5,
+            "samples_per_s": float(30 + s),
+            "data_wait_s": 0.1,
+            "data_wait_share": 0.2,
+            "peak_memory_bytes": 2**30,
+        }  # fmt: skip
+        for s in range(1, steps + 1)
+    ]
+    text = "".join(json.dumps(x) + "\n" for x in lines) + '{"step": 7, "loss'
+    (run_dir / "log.jsonl").write_text(text)
+    return lines
 
 
 def test_index_references_every_plot_and_image(setup) -> None:
@@ -162,7 +189,12 @@ def test_index_references_every_plot_and_image(setup) -> None:
         assert (out / ref).is_file(), ref
     pngs = {p.relative_to(out).as_posix() for p in out.rglob("*.png")}
     assert {"error_cdf.png", "ade_per_joint.png", "ade_per_object.png"} <= pngs
-    assert pngs <= refs
+    assert "curves.html" in refs  # the page of training curves
+    curve_refs = set(re.findall(r'(?:src|href)="([^"]+)"', (out / "curves.html").read_text()))
+    for ref in curve_refs:
+        assert (out / ref).is_file(), ref
+    assert {"curves/dino_direct.png", "curves/full_jssr.png"} <= curve_refs
+    assert pngs <= refs | curve_refs
     overlays = json.loads((out / "overlays.json").read_text())
     assert len(overlays) == 3 * 2  # 3 frames x 2 variants
     assert {e["variant"] for e in overlays} == {"full_jssr", "dino_direct"}
@@ -410,6 +442,23 @@ def test_discovered_predictions_of_another_set_are_skipped(setup, tmp_path: Path
             "method,left_ade_mm,right_ade_mm,mean_ade_mm\nA,1,2,3\n"
         )
         make_report(results, s["eval"], s["store"], tmp_path / "r", {"mine": good})
+
+
+def test_training_curves_draw_each_runs_log(setup) -> None:
+    """The numbers drawn are the log's (the line cut by a kill is left out), per panel."""
+    for variant, lines in setup["logs"].items():
+        drawn = json.loads((setup["out"] / "curves" / f"{variant}.json").read_text())
+        assert drawn["run"] == variant and drawn["steps"] == [x["step"] for x in lines]
+        assert set(drawn["loss"]) == {"loss", "field_ade_mm"}
+        assert drawn["loss"]["loss"] == [x["loss"] for x in lines]
+        assert drawn["learning_rate"] == {
+            "backbone": [x["lr_backbone"] for x in lines],
+            "head": [x["lr_head"] for x in lines],
+        }
+        assert drawn["grad_norm"]["grad_norm"] == [x["grad_norm"] for x in lines]
+        assert drawn["throughput"]["samples_per_s"] == [x["samples_per_s"] for x in lines]
+    doc = json.loads((setup["out"] / "report.json").read_text())
+    assert doc["curves"] == ["dino_direct", "full_jssr"]
 
 
 def test_plot_labels_are_the_table_row_names() -> None:

@@ -6,11 +6,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import pandas as pd
 
 from show3d_kit.constants import HANDS
+from show3d_kit.report.curves import CURVES_PAGE
 from show3d_kit.report.index import Figure, Section, render_index
 from show3d_kit.report.inputs import ABLATION_CSV, ABLATION_MD, EvalSet, PredictionSet
 from show3d_kit.report.plots import label_of
@@ -28,6 +30,7 @@ def write_page(
     inputs: dict[str, str | Path],
     n_frames: int,
     seed: int,
+    curves: Sequence[str] = (),
 ) -> None:
     """``folder/index.html``: ``inputs`` names the results folder, eval manifest and store."""
     n_targets = {h: int(ev.has_target[h].sum()) for h in HANDS}
@@ -103,6 +106,7 @@ def write_page(
         ],
         notes=notes,
         links=[
+            (CURVES_PAGE, f"training curves of {len(curves)} runs: " + ", ".join(curves)),
             (ABLATION_MD, "train-all's table (Markdown)"),
             (ABLATION_CSV, "train-all's table (CSV)"),
             ("recomputed.csv", "the recomputed table"),

@@ -13,6 +13,7 @@ writes, atomically, ``REPORT_DIR``::
     ade_per_object.png / .json ADE per object per variant
     overlays/*.png             true (green) vs predicted (magenta) fields in both views
     overlays.json              which sample and variant each overlay shows
+    curves.html, curves/*.png  training curves of every run of RESULTS_DIR, from its log.jsonl
     report.json                provenance, inputs, skipped files, the recomputed metrics
 """
 
@@ -36,6 +37,7 @@ from show3d_kit.data.schema import CAMS
 from show3d_kit.errors import KitError
 from show3d_kit.progress import progress_bar
 from show3d_kit.provenance import provenance
+from show3d_kit.report.curves import write_curves
 from show3d_kit.report.defaults import DEFAULT_FRAMES, DEFAULT_SEED
 from show3d_kit.report.error_breakdown import (
     VariantErrors,
@@ -271,6 +273,7 @@ def make_report(
             shutil.copyfile(results_dir / ABLATION_MD, tmp / ABLATION_MD)
         recomputed.to_csv(tmp / "recomputed.csv", index=False)
         _write_plots(tmp, ev, errors)
+        curves = write_curves(tmp, results_dir)
         overlays = render_overlays(ev, fs, sets, rows, tmp)
         (tmp / "overlays.json").write_text(json.dumps(overlays, indent=1) + "\n", encoding="utf-8")
         config = {"frames": frames, "seed": seed, "store": str(store), "results": str(results_dir)}
@@ -282,6 +285,7 @@ def make_report(
             "overlay_rows": [ev.sample_ids[r] for r in rows],
             "skipped": [{"path": str(s.path), "reason": s.reason} for s in skipped],
             "notes": notes,
+            "curves": curves,
         }
         (tmp / "report.json").write_text(
             json.dumps(doc, indent=1, default=str) + "\n", encoding="utf-8"
@@ -297,5 +301,6 @@ def make_report(
             inputs={"results": results_dir, "eval": eval_manifest, "store": store},
             n_frames=len(rows),
             seed=seed,
+            curves=curves,
         )
     return out_dir / "index.html"
