@@ -147,7 +147,13 @@ def test_a_killed_job_names_its_log_and_resumes(tmp_path: Path) -> None:
     assert [json.loads(x)["step"] for x in log_after] == list(range(1, run["total_steps"] + 1))
     # resumed, not redone: the steps up to the checkpoint keep their lines (wall times included)
     assert log_after[:step] == log_before[:step]
-    assert (out / "ablation.md").is_file()
+    assert output.count(": submitted as job ") == 1 and (out / "ablation.md").is_file()
+    table = _scores(out / "ablation.csv")
+    # once every run is complete and predicted, nothing is submitted: the table is remade here
+    third = _kit(*args)
+    output = third.communicate()[0]
+    assert third.returncode == 0 and "submitted" not in output, output
+    assert _scores(out / "ablation.csv") == table
 
 
 def test_jobs_return_their_results_and_a_failure_is_one_line_naming_its_log(tmp_path: Path) -> None:

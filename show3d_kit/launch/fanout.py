@@ -6,7 +6,10 @@ makes the command's own outputs in this process by calling the command itself:
 every run is then complete and every prediction current, so each is reused as the
 in-process command reuses it (provenance, ``force`` and resumption are its own), and
 the table is written once all rows are done. A killed job leaves its run folder
-with its last checkpoint; the next call submits it again and it resumes there.
+with its last checkpoint; the next call submits it again and it resumes there. A run
+that is complete (with its prediction, where the command predicts) gets no job: the
+command's own pass reuses it, or refuses it when it was made for another request.
+``force`` submits every run (each job then redoes what is stale).
 """
 
 from __future__ import annotations
@@ -20,7 +23,9 @@ from show3d_kit.ownership import claim_folder
 from show3d_kit.science import run
 from show3d_kit.science.run import ScienceRequest
 from show3d_kit.training import ablation, finetune
+from show3d_kit.training.checkpoint import CHECKPOINT_NAME
 from show3d_kit.training.requests import FinetuneRequest, TrainAllRequest
+from show3d_kit.training.run_record import run_complete
 
 
 def train_all(request: TrainAllRequest, options: LaunchOptions) -> Path:
@@ -32,10 +37,22 @@ def train_all(request: TrainAllRequest, options: LaunchOptions) -> Path:
     for seed, sub in zip(request.seeds or (None,), request.seed_requests()):
         claim_folder(sub.out, "train-all")
         for variant in sub.variants:
+            if not request.force and _row_done(sub, variant):
+                continue
             name = f"train-all {variant}" + ("" if seed is None else f" seed {seed}")
             jobs.append(Job(name, ablation.train_row, (sub, variant), gpus))
-    run_jobs(jobs, options)
+    if jobs:
+        run_jobs(jobs, options)
     return ablation.train_all(request)
+
+
+def _row_done(request: TrainAllRequest, variant: str) -> bool:
+    """The row's run is complete and its eval prediction is of exactly its checkpoint."""
+    run_dir = Path(request.out) / "runs" / variant
+    pred = Path(request.out) / "predictions" / f"{variant}.npz"
+    return run_complete(run_dir) and ablation.prediction_current(
+        pred, run_dir / CHECKPOINT_NAME, Path(request.eval_manifest)
+    )
 
 
 def finetune_all(
@@ -47,8 +64,10 @@ def finetune_all(
     jobs = [
         Job(f"finetune {alias}", finetune.finetune, (request.for_object(alias),), gpus)
         for alias in finetune.expert_aliases(request, min_targets)
+        if request.force or not run_complete(request.for_object(alias).out)
     ]
-    run_jobs(jobs, options)
+    if jobs:
+        run_jobs(jobs, options)
     return finetune.finetune_all(request, min_targets)
 
 
@@ -58,8 +77,10 @@ def science(request: ScienceRequest, options: LaunchOptions) -> Path:
     jobs = [
         Job(f"science {key} seed {seed}", run.train_row_seed, (request, key, seed), gpus)
         for key, seed in run.row_seeds(request.config_path)
+        if not run_complete(Path(request.out) / "runs" / key / f"seed{seed}")
     ]
-    run_jobs(jobs, options)
+    if jobs:
+        run_jobs(jobs, options)
     r = request
     return run.run_science(
         r.config_path, r.train_manifest, r.eval_manifest, r.store, r.out,
