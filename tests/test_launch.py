@@ -213,3 +213,38 @@ def test_science_seeds_as_local_jobs_give_the_in_process_table(tmp_path: Path) -
     )
     assert [r["per_seed_mean_ade_mm"] for r in a] == [r["per_seed_mean_ade_mm"] for r in b]
     assert len(a[0]["per_seed_mean_ade_mm"]) == 2
+
+
+@pytest.mark.slow
+def test_experts_as_local_jobs_equal_the_in_process_experts(tmp_path: Path) -> None:
+    import torch
+
+    from show3d_kit.training.checkpoint import load_checkpoint
+    from show3d_kit.training.finetune import object_targets
+    from show3d_kit.training.loop import train
+    from show3d_kit.training.requests import TrainRequest
+
+    manifest, _, store = _data(tmp_path)
+    tiny = {"epochs": 1, "global_batch": 2, "micro_batch": 2, "max_steps": 2, "workers": 0}
+    tiny["progress"] = False
+    smoke = REPO / "pipelines" / "train" / "smoke.toml"
+    base = train(
+        TrainRequest("dino_direct", smoke, manifest, store, tmp_path / "base", overrides=tiny)
+    )
+    args = ["finetune", "--base", str(base), "--all-objects", "--min-targets", "1"]
+    args += ["--train", str(manifest), "--store", str(store)]
+    args += [a for k, v in tiny.items() for a in ("--set", f"{k}={str(v).lower()}")]
+    here = _kit(*args, "--out", str(tmp_path / "here"))  # in process, the same thread settings
+    assert here.wait() == 0, here.stdout.read()
+    aliases = sorted(p.name for p in (tmp_path / "here").iterdir() if p.is_dir())
+    assert aliases == sorted(object_targets(manifest)) and len(aliases) >= 2
+    jobs = _kit(
+        *args, "--out", str(tmp_path / "jobs"), "--launcher", "local", "--gpus-per-job", "0"
+    )
+    output = jobs.communicate()[0]
+    assert jobs.returncode == 0, output
+    assert output.count(": submitted as job ") == len(aliases)
+    for alias in aliases:
+        a = load_checkpoint(tmp_path / "here" / alias / "checkpoint.pt")["model"]
+        b = load_checkpoint(tmp_path / "jobs" / alias / "checkpoint.pt")["model"]
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), alias
