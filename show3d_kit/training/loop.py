@@ -31,6 +31,7 @@ from show3d_kit.errors import KitError
 from show3d_kit.ownership import claim_folder
 from show3d_kit.provenance import file_sha256, git_commit
 from show3d_kit.training import checkpoint as ckpt
+from show3d_kit.training import tracking
 from show3d_kit.training.config import TrainConfig, load_train_config
 from show3d_kit.training.dataset import load_manifest, make_loader
 from show3d_kit.training.distributed import World, barrier, setup, teardown
@@ -51,13 +52,6 @@ from show3d_kit.training.run_record import (
 )
 from show3d_kit.training.sampler import StepBatchSampler
 from show3d_kit.training.staleness import run_provenance
-from show3d_kit.training.tracking import (
-    StepClock,
-    TensorBoardWriter,
-    peak_memory_bytes,
-    peak_memory_kind,
-    require_tensorboard,
-)
 
 __all__ = ["RUN_JSON", "LOG_JSONL", "read_run", "run_complete", "train", "default_workers"]
 
@@ -94,7 +88,7 @@ def train(request: TrainRequest, *, factory: ModelFactory | None = None) -> Path
     another request (staleness.py) is refused, or redone from scratch with ``force``."""
     r = request
     if r.tensorboard_dir is not None:
-        require_tensorboard()
+        tracking.require_tensorboard()
     config = load_train_config(r.config_path, dict(r.overrides) or None)
     if r.workers is not None:
         config = replace(config, workers=int(r.workers))
@@ -237,7 +231,7 @@ def _start_record(run: Run, n: int, resumed: bool) -> None:
         "total_steps": run.total_steps,
         "accumulation": run.accumulation,
         "schedule": req.config.schedule,
-        "peak_memory_kind": peak_memory_kind(world.device),
+        "peak_memory_kind": tracking.peak_memory_kind(world.device),
     }
     if world.is_main:
         claim_folder(req.out, "train", accept=("finetune",))  # never a folder the kit did not make
@@ -332,12 +326,10 @@ def _loop(run: Run, batches: Iterator[dict[str, Any]]) -> None:
         )  # fmt: skip
     run.net.train()
     log_file = open(run.req.out / LOG_JSONL, "a", encoding="utf-8") if world.is_main else None
-    board = (
-        TensorBoardWriter(run.tensorboard_dir)
-        if world.is_main and run.tensorboard_dir is not None
-        else None
-    )
-    clock = StepClock(batches)
+    board = None
+    if world.is_main and run.tensorboard_dir is not None:
+        board = tracking.TensorBoardWriter(run.tensorboard_dir)
+    clock = tracking.StepClock(batches)
     try:
         for step in range(run.start_step, run.end_step):
             numbers = _synced(run, _step(run, clock, step), step)
@@ -351,7 +343,7 @@ def _loop(run: Run, batches: Iterator[dict[str, Any]]) -> None:
             if log_file is not None:
                 epoch = step // run.steps_per_epoch + 1
                 line = {"step": done, "epoch": epoch, **numbers, **lrs, **timing}
-                line["peak_memory_bytes"] = peak_memory_bytes(world.device)
+                line["peak_memory_bytes"] = tracking.peak_memory_bytes(world.device)
                 log_file.write(json.dumps(line) + "\n")
                 log_file.flush()
                 if board is not None:
