@@ -6,13 +6,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from pathlib import Path
 
 import pandas as pd
 
 from show3d_kit.constants import HANDS
-from show3d_kit.report.curves import CURVES_PAGE
+from show3d_kit.report.curves import CURVES_DIR, CURVES_PAGE
 from show3d_kit.report.index import Figure, Section, render_index
 from show3d_kit.report.inputs import ABLATION_CSV, ABLATION_MD, EvalSet, PredictionSet
 from show3d_kit.report.plots import label_of
@@ -30,10 +29,10 @@ def write_page(
     inputs: dict[str, str | Path],
     n_frames: int,
     seed: int,
-    curves: Sequence[str] = (),
 ) -> None:
     """``folder/index.html``: ``inputs`` names the results folder, eval manifest and store."""
     n_targets = {h: int(ev.has_target[h].sum()) for h in HANDS}
+    curves = sorted(p.stem for p in (folder / CURVES_DIR).glob("*.png"))  # report/curves.py
     html = render_index(
         folder,
         title="show3d-kit report",

@@ -301,6 +301,5 @@ def make_report(
             inputs={"results": results_dir, "eval": eval_manifest, "store": store},
             n_frames=len(rows),
             seed=seed,
-            curves=curves,
         )
     return out_dir / "index.html"
