@@ -102,6 +102,10 @@ def test_local_jobs_give_the_in_process_table(tmp_path: Path) -> None:
     )
     summary = [json.loads((tmp_path / d / "ablation.json").read_text()) for d in ("here", "jobs")]
     assert summary[0]["rows"] == summary[1]["rows"] and summary[0]["seeds"] == [0, 1]
+    # the multi-seed folder is the kit's: a second call reuses every run and remakes the tables
+    again = _kit(*_args(data, tmp_path / "here", *seeds))
+    assert again.wait() == 0, again.stdout.read()
+    assert json.loads((tmp_path / "here" / "ablation.json").read_text()) == summary[0]
 
 
 def _children(pid: int) -> list[int]:
@@ -248,3 +252,21 @@ def test_experts_as_local_jobs_equal_the_in_process_experts(tmp_path: Path) -> N
         a = load_checkpoint(tmp_path / "here" / alias / "checkpoint.pt")["model"]
         b = load_checkpoint(tmp_path / "jobs" / alias / "checkpoint.pt")["model"]
         assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), alias
+
+
+def record_rank(folder: str) -> None:
+    """A job's target: one file per torchrun process, named by its rank and world size."""
+    Path(folder, f"rank{os.environ['RANK']}_of_{os.environ['WORLD_SIZE']}").write_text("")
+
+
+def test_a_job_of_several_gpus_runs_torchrun_over_them(tmp_path: Path, monkeypatch) -> None:
+    """The job itself (no scheduler): gpus = 2 starts two processes under torchrun (on the CPU
+    here), each running the target with its rank; a failing rank fails the job."""
+    from show3d_kit.launch.jobs import Job
+
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(REPO), str(REPO / "tests")]))
+    monkeypatch.delenv("LOCAL_RANK", raising=False)
+    Job("two", record_rank, (str(tmp_path),), gpus=2)()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rank0_of_2", "rank1_of_2"]
+    with pytest.raises(RuntimeError, match="torchrun over 2 GPUs exited with status"):
+        Job("bad", record_rank, (str(tmp_path / "missing"),), gpus=2)()
