@@ -270,3 +270,42 @@ def test_a_job_of_several_gpus_runs_torchrun_over_them(tmp_path: Path, monkeypat
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rank0_of_2", "rank1_of_2"]
     with pytest.raises(RuntimeError, match="torchrun over 2 GPUs exited with status"):
         Job("bad", record_rank, (str(tmp_path / "missing"),), gpus=2)()
+
+
+def test_slurm_jobs_ask_for_the_options_and_no_slurm_is_one_line(
+    tmp_path: Path, monkeypatch
+) -> None:
+    """The sbatch script of a job names its partition, account, GPUs, CPUs and time limit (a
+    stand-in ``srun`` on PATH lets submitit write it); without SLURM the command is one line."""
+    from show3d_kit.launch.executor import executor_for
+    from show3d_kit.launch.jobs import Job
+    from show3d_kit.launch.options import LaunchOptions
+
+    options = LaunchOptions(
+        "slurm", tmp_path / "launch", gpus_per_job=2, time_limit_min=360, cpus_per_job=12,
+        partition="gpu", account="myproject",
+    )  # fmt: skip
+    job = Job("train-all full_jssr seed 1", os.path.getsize, ("x",), gpus=2)
+    here = subprocess.run(["which", "srun"], capture_output=True).returncode == 0
+    if not here:
+        res = _kit(*_args(_data(tmp_path), tmp_path / "r", "--launcher", "slurm"))
+        output = res.communicate()[0]
+        assert res.returncode == 2 and output.count("\n") == 1, output
+        assert "--launcher slurm: " in output and "srun" in output and "Traceback" not in output
+        assert not (tmp_path / "r").exists()  # refused before anything is written
+    fake = tmp_path / "bin"
+    fake.mkdir()
+    (fake / "srun").write_text("#!/bin/sh\nexit 0\n")
+    (fake / "srun").chmod(0o755)
+    monkeypatch.setenv("PATH", f"{fake}{os.pathsep}{os.environ['PATH']}")
+    script = executor_for(options, job)._executor._make_submission_file_text("python -m x", "u")
+    for line in (
+        "#SBATCH --partition=gpu",
+        "#SBATCH --account=myproject",
+        "#SBATCH --gpus-per-node=2",
+        "#SBATCH --cpus-per-task=12",
+        "#SBATCH --time=360",
+        "#SBATCH --job-name=show3d-train-all_full_jssr_seed_1",
+        "#SBATCH --ntasks-per-node=1",
+    ):
+        assert line in script.splitlines(), (line, script)

@@ -8,9 +8,12 @@ processes of this machine, at most ``max_parallel`` at a time, each on its own G
 
 from __future__ import annotations
 
+import re
 import sys
+import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 from show3d_kit.errors import KitError
@@ -38,19 +41,31 @@ def _submitit() -> Any:
     return submitit
 
 
-def _executor(options: LaunchOptions, gpus: int) -> Any:
+def executor_for(options: LaunchOptions, job: Job) -> Any:
+    """submitit's executor of one job: its files in ``<folder>/<job id>/``, its resources."""
     submitit = _submitit()
-    executor = submitit.AutoExecutor(folder=options.folder / "%j", cluster=options.launcher)
+    try:
+        executor = submitit.AutoExecutor(folder=options.folder / "%j", cluster=options.launcher)
+    except RuntimeError as err:  # no srun here: not a SLURM node
+        raise KitError(f"--launcher {options.launcher}: {err}") from None
     executor.update_parameters(
+        name="show3d-" + re.sub(r"[^A-Za-z0-9_.-]+", "_", job.name),
         timeout_min=options.time_limit_min,
         cpus_per_task=options.cpus_per_job,
-        gpus_per_node=gpus,
+        gpus_per_node=job.gpus,
         tasks_per_node=1,
         nodes=1,
         slurm_partition=options.partition,
         slurm_account=options.account,
     )
     return executor
+
+
+def require_launcher(options: LaunchOptions) -> None:
+    """Refuse, before anything is written, a launcher this machine cannot use (no submitit,
+    or ``slurm`` where there is no ``srun``); the trial executor's folder is a temporary one."""
+    with tempfile.TemporaryDirectory(prefix="show3d-kit-launch-") as tmp:
+        executor_for(replace(options, folder=Path(tmp)), Job("check", print, ()))
 
 
 def _local_gpu_sets(options: LaunchOptions) -> list[tuple[int, ...]]:
@@ -107,7 +122,7 @@ def run_jobs(jobs: list[Job], options: LaunchOptions) -> list[Any]:
         while pending and len(running) < parallel and (free or not gpu_sets):
             index, job = pending.pop(0)
             gpu_set = free.pop(0) if gpu_sets else None
-            executor = _executor(options, job.gpus)
+            executor = executor_for(options, job)
             if gpu_set is not None:
                 executor.update_parameters(local_visible_gpus=gpu_set)
             try:

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from show3d_kit.launch.executor import job_gpus, run_jobs
+from show3d_kit.launch.executor import job_gpus, require_launcher, run_jobs
 from show3d_kit.launch.jobs import Job
 from show3d_kit.launch.options import LaunchOptions
 from show3d_kit.ownership import claim_folder
@@ -31,6 +31,7 @@ from show3d_kit.training.run_record import run_complete
 def train_all(request: TrainAllRequest, options: LaunchOptions) -> Path:
     """``train-all`` with one job per row and seed; returns ``OUT/ablation.md``."""
     ablation.train_config_path(request)  # a bad request is refused before anything is submitted
+    require_launcher(options)
     claim_folder(request.out, "train-all")
     gpus = job_gpus(options)
     jobs = []
@@ -59,6 +60,7 @@ def finetune_all(
     request: FinetuneRequest, min_targets: int, options: LaunchOptions
 ) -> dict[str, Path]:
     """``finetune --all-objects`` with one job per expert; returns each expert's checkpoint."""
+    require_launcher(options)
     claim_folder(request.out, "finetune")
     gpus = job_gpus(options)
     jobs = [
@@ -73,6 +75,7 @@ def finetune_all(
 
 def science(request: ScienceRequest, options: LaunchOptions) -> Path:
     """``science`` with one job per row and seed; returns ``OUT/ablation.md``."""
+    require_launcher(options)
     gpus = job_gpus(options)
     jobs = [
         Job(f"science {key} seed {seed}", run.train_row_seed, (request, key, seed), gpus)
