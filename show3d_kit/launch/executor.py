@@ -118,6 +118,31 @@ def run_jobs(jobs: list[Job], options: LaunchOptions) -> list[Any]:
     running: dict[int, _Running] = {}
     finished: dict[int, _Running] = {}
     free = list(gpu_sets)
+    try:
+        _schedule(options, pending, running, finished, free, parallel)
+    except BaseException:  # stopped by hand or a refused submission: the jobs stop too
+        for run in running.values():  # (their runs resume from their checkpoints next time)
+            run.handle.cancel(check=False)
+        if running:
+            print(f"cancelled {len(running)} running jobs", file=sys.stderr, flush=True)
+        raise
+    failures = [line for line in (_failure(finished[i]) for i in sorted(finished)) if line]
+    if failures:
+        head = f"{len(failures)} of {len(jobs)} jobs failed: " if len(jobs) > 1 else ""
+        raise KitError(head + "; ".join(failures))
+    return [finished[i].handle.result() for i in sorted(finished)]
+
+
+def _schedule(
+    options: LaunchOptions,
+    pending: list[tuple[int, Job]],
+    running: dict[int, _Running],
+    finished: dict[int, _Running],
+    free: list[tuple[int, ...]],
+    parallel: int,
+) -> None:
+    """Submit while there is room (``parallel`` jobs, a free GPU set), until every job ended."""
+    gpu_sets = bool(free)
     while pending or running:
         while pending and len(running) < parallel and (free or not gpu_sets):
             index, job = pending.pop(0)
@@ -141,8 +166,3 @@ def run_jobs(jobs: list[Job], options: LaunchOptions) -> list[Any]:
                 finished[index] = running.pop(index)
                 if run.gpu_set is not None:
                     free.append(run.gpu_set)
-    failures = [line for line in (_failure(finished[i]) for i in sorted(finished)) if line]
-    if failures:
-        head = f"{len(failures)} of {len(jobs)} jobs failed: " if len(jobs) > 1 else ""
-        raise KitError(head + "; ".join(failures))
-    return [finished[i].handle.result() for i in sorted(finished)]

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from show3d_kit.errors import KitError
 from show3d_kit.launch.executor import job_gpus, require_launcher, run_jobs
 from show3d_kit.launch.jobs import Job
 from show3d_kit.launch.options import LaunchOptions
@@ -61,6 +62,10 @@ def finetune_all(
 ) -> dict[str, Path]:
     """``finetune --all-objects`` with one job per expert; returns each expert's checkpoint."""
     require_launcher(options)
+    if options.gpus_per_job > 1:
+        raise KitError(
+            f"--gpus-per-job {options.gpus_per_job}: an expert trains on one GPU (give 1)"
+        )
     claim_folder(request.out, "finetune")
     gpus = job_gpus(options)
     jobs = [

@@ -18,6 +18,7 @@ is not made again, so an interrupted run resumes.
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -92,6 +93,8 @@ def _run_row_seed(
         )
     checkpoint = run_dir / CHECKPOINT_NAME
     pred = out / "predictions" / f"{row.key}_seed{seed}.npz"
+    if int(os.environ.get("RANK", "0")) != 0:  # a job's torchrun: rank 0 alone predicts
+        return pred, None
     if not (pred.is_file() and pred.stat().st_mtime >= checkpoint.stat().st_mtime):
         predict(PredictRequest(checkpoint, eval_manifest, store, pred, workers=workers))
     return pred, (read_run(run_dir) or {}).get("train_seconds")
