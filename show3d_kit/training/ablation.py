@@ -164,11 +164,12 @@ def train_all(request: TrainAllRequest) -> Path:
     train_config_path(request)
     if not request.seeds:
         return _train_all_one(request)
-    if int(os.environ.get("RANK", "0")) == 0:
+    is_main = int(os.environ.get("RANK", "0")) == 0
+    if is_main:
         claim_folder(request.out, "train-all")  # the seeds' folders and their summary
     for sub in request.seed_requests():
         _train_all_one(sub)
-    return write_seed_summary(request)
+    return write_seed_summary(request) if is_main else Path(request.out) / "ablation.md"
 
 
 def _train_all_one(request: TrainAllRequest) -> Path:
