@@ -518,6 +518,9 @@ def test_train_all_writes_the_table_and_resumes(tmp_path: Path) -> None:
     write_manifest(read_manifest(manifest).iloc[::2], eval_manifest, "eval", view_rule="headset0")
     over = {"epochs": 1, "global_batch": 4, "micro_batch": 4, "workers": 0, "progress": False}
     variants = ("dino_direct", "twoview_endpoints")
+    import importlib.util
+
+    board = tmp_path / "tb" if importlib.util.find_spec("tensorboard") else None
     md = train_all(
         manifest,
         eval_manifest,
@@ -526,8 +529,12 @@ def test_train_all_writes_the_table_and_resumes(tmp_path: Path) -> None:
         variants=variants,
         overrides=over,
         progress=False,
+        tensorboard_root=board,
     )
     text = md.read_text()
+    if board is not None:  # one TensorBoard folder per run, side by side under the root
+        assert sorted(p.name for p in board.iterdir()) == sorted(variants)
+        assert all(any(p.glob("events.out.tfevents.*")) for p in board.iterdir())
     for name in (
         "Zeros (reference)",
         "Training mean (reference)",
