@@ -158,6 +158,12 @@ def test_a_killed_job_names_its_log_and_resumes(tmp_path: Path) -> None:
     output = third.communicate()[0]
     assert third.returncode == 0 and "submitted" not in output, output
     assert _scores(out / "ablation.csv") == table
+    # a request with other settings is refused as in process: one line, nothing submitted
+    other = _args(data, out, *local, sets=(*slow, "lr_head=1e-5"), variants=VARIANTS[:1])
+    refused = _kit(*other)
+    output = refused.communicate()[0]
+    assert refused.returncode == 2 and output.count("\n") == 1, output
+    assert "train_config.lr_head" in output and "pass --force" in output
 
 
 def test_jobs_return_their_results_and_a_failure_is_one_line_naming_its_log(tmp_path: Path) -> None:

@@ -100,6 +100,7 @@ def _failure(run: _Running) -> str:
         lines = [x for x in str(err).splitlines() if x.strip() and not x.startswith("----")]
         trace_end = [i for i, x in enumerate(lines) if x.startswith("You can check full logs")]
         reason = lines[trace_end[0] - 1] if trace_end and trace_end[0] > 0 else "raised an error"
+        reason = reason.removeprefix(f"{KitError.__module__}.{KitError.__name__}: ")  # bad input
     except Exception as err:  # killed, timed out, never started: submitit's UncompletedJobError
         reason = f"stopped before it finished ({run.handle.state}; {type(err).__name__})"
     else:
