@@ -8,6 +8,7 @@ uses the real registry.
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import socket
@@ -31,9 +32,24 @@ from show3d_kit.errors import KitError  # noqa: E402
 from show3d_kit.models.batch import images_to_float  # noqa: E402
 from show3d_kit.training.checkpoint import load_checkpoint  # noqa: E402
 from show3d_kit.training.factory import ModelFactory  # noqa: E402
-from show3d_kit.training.loop import train  # noqa: E402
+from show3d_kit.training.loop import train as train_request  # noqa: E402
+from show3d_kit.training.requests import PredictRequest, TrainRequest  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def train(*args: Any, factory: ModelFactory | None = None, **kw: Any) -> Path:
+    """``train`` of the request these arguments name (TrainRequest's fields, in its order)."""
+    return train_request(TrainRequest(*args, **kw), factory=factory)
+
+
+def predict(*args: Any, factory: ModelFactory | None = None, **kw: Any) -> Path:
+    """``predict`` of the request these arguments name (PredictRequest's fields, in its order)."""
+    from show3d_kit.training.predict import predict as predict_request
+
+    return predict_request(PredictRequest(*args, **kw), factory=factory)
+
+
 BUILT: list[nn.Module] = []
 
 
@@ -127,10 +143,9 @@ SCRIPT = """
 import sys, torch
 sys.path.insert(0, {tests!r})
 import test_train as t
-from show3d_kit.training.loop import train
 resume = "--resume" in sys.argv
-train("dino_direct", {cfg!r}, {manifest!r}, {store!r}, sys.argv[1], model_config_path={model_cfg!r},
-      resume=resume, factory=t.FACTORY)
+t.train("dino_direct", {cfg!r}, {manifest!r}, {store!r}, sys.argv[1], model_config_path={model_cfg!r},
+        resume=resume, factory=t.FACTORY)
 import os
 torch.save(t.BUILT[-1].state_dict(), os.path.join(sys.argv[1], "rank%s.pt" % os.environ.get("RANK", "0")))
 """
@@ -187,6 +202,11 @@ def test_train_writes_run_log_and_checkpoint(tmp_path: Path) -> None:
     assert [x["step"] for x in lines] == list(range(1, run["total_steps"] + 1))
     assert {"loss", "field_ade_mm", "lr_backbone", "lr_head", "epoch"} <= set(lines[0])
     assert lines[0]["lr_head"] == pytest.approx(1e-2 / 2)  # warm-up step 1 of 2
+    for line in lines:  # what each step measures beside the losses
+        assert line["step_time_s"] > 0 and 0.0 <= line["data_wait_share"] <= 1.0
+        assert line["samples_per_s"] == pytest.approx(4 / line["step_time_s"])
+        assert line["grad_norm"] > 0 and line["peak_memory_bytes"] > 50 * 2**20  # torch alone
+    assert run["peak_memory_kind"] == "process_peak_rss"
     payload = load_checkpoint(path)
     assert payload["step"] == run["total_steps"] and payload["variant"] == "dino_direct"
     assert {
@@ -299,7 +319,7 @@ def test_bad_input_is_refused(tmp_path: Path) -> None:
     with pytest.raises(KitError, match='variant: "dino_direct" -> "temporal7"'):
         go("temporal7", cfg, out, resume=True, overrides={"epochs": 1})
     with pytest.raises(KitError, match="variant 'dino_direct', not 'temporal7'"):
-        go("temporal7", cfg, tmp_path / "b", weights=out / "checkpoint.pt")
+        go("temporal7", cfg, tmp_path / "b", init_checkpoint=out / "checkpoint.pt")
     with pytest.raises(
         KitError, match=r"made for another request \(train_config.epochs: 1 -> 2\); pass --force"
     ):
@@ -349,7 +369,6 @@ def test_predict_rotates_to_world_for_every_row_without_labels(tmp_path: Path) -
     from show3d_kit.data.schema import read_manifest, write_manifest
     from show3d_kit.submission.predfile import read_predictions
     from show3d_kit.training.dataset import FieldDataset
-    from show3d_kit.training.predict import predict
 
     manifest, store, df = make_split(tmp_path)
     cfg, model_cfg = _configs(tmp_path)
@@ -409,7 +428,7 @@ def test_predict_rotates_to_world_for_every_row_without_labels(tmp_path: Path) -
         tmp_path / "run2",
         model_config_path=model_cfg,
         factory=FACTORY,
-        weights=ck,  # an expert is fine-tuned from the main checkpoint (predict checks it)
+        init_checkpoint=ck,  # an expert is fine-tuned from the main checkpoint (predict checks it)
         overrides={"epochs": 1, "seed": 5},
     )
     (experts / "obj1.pt").write_bytes(ck2.read_bytes())
@@ -488,13 +507,20 @@ def test_cli_real_models_and_bad_input(tmp_path: Path) -> None:
 
 def test_train_all_writes_the_table_and_resumes(tmp_path: Path) -> None:
     from show3d_kit.data.schema import read_manifest, write_manifest
-    from show3d_kit.training.ablation import train_all
+    from show3d_kit.training.ablation import train_all as train_all_request
+    from show3d_kit.training.requests import TrainAllRequest
+
+    def train_all(*args: Any, **kw: Any) -> Path:
+        return train_all_request(TrainAllRequest(*args, **kw))
 
     manifest, store, _ = make_split(tmp_path)
     eval_manifest = tmp_path / "eval.parquet"
     write_manifest(read_manifest(manifest).iloc[::2], eval_manifest, "eval", view_rule="headset0")
     over = {"epochs": 1, "global_batch": 4, "micro_batch": 4, "workers": 0, "progress": False}
     variants = ("dino_direct", "twoview_endpoints")
+    import importlib.util
+
+    board = tmp_path / "tb" if importlib.util.find_spec("tensorboard") else None
     md = train_all(
         manifest,
         eval_manifest,
@@ -503,8 +529,12 @@ def test_train_all_writes_the_table_and_resumes(tmp_path: Path) -> None:
         variants=variants,
         overrides=over,
         progress=False,
+        tensorboard_root=board,
     )
     text = md.read_text()
+    if board is not None:  # one TensorBoard folder per run, side by side under the root
+        assert sorted(p.name for p in board.iterdir()) == sorted(variants)
+        assert all(any(p.glob("events.out.tfevents.*")) for p in board.iterdir())
     for name in (
         "Zeros (reference)",
         "Training mean (reference)",
@@ -613,6 +643,43 @@ def test_a_run_is_reused_only_for_its_own_request(tmp_path: Path) -> None:
         f"store_settings.width_px: {recorded['store_settings']['width_px']} -> 999"
     ]
     assert differences(recorded, dict(recorded, scale=None)) == []  # no scale asked: not compared
+
+
+def test_step_timings_split_model_time_from_data_wait(tmp_path: Path) -> None:
+    """A model that sleeps 30 ms per micro-batch: each step takes at least the two sleeps of its
+    micro-batches, nearly all of it outside the loader; the gradient norm is measured also
+    where nothing is clipped (grad_clip_norm = 0)."""
+    manifest, store, _ = make_split(tmp_path)
+    cfg, model_cfg = _configs(tmp_path, sleep_s=0.03)
+    out = tmp_path / "run"
+    over = {"epochs": 1, "max_steps": 3, "grad_clip_norm": 0.0, "checkpoint_every_steps": 100}
+    train("dino_direct", cfg, manifest, store, out, model_config_path=model_cfg, factory=FACTORY,
+          overrides=over)  # fmt: skip
+    lines = [json.loads(x) for x in (out / "log.jsonl").read_text().splitlines()]
+    assert len(lines) == 3
+    for line in lines:
+        assert line["step_time_s"] >= 2 * 0.03 and line["data_wait_share"] < 0.5
+        assert line["data_wait_s"] == pytest.approx(line["data_wait_share"] * line["step_time_s"])
+        assert math.isfinite(line["grad_norm"]) and line["grad_norm"] > 0
+
+
+def test_tensorboard_gets_every_logged_number(tmp_path: Path) -> None:
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    manifest, store, _ = make_split(tmp_path)
+    cfg, model_cfg = _configs(tmp_path)
+    board = tmp_path / "tb" / "dino_direct"
+    train("dino_direct", cfg, manifest, store, tmp_path / "run", model_config_path=model_cfg,
+          factory=FACTORY, overrides={"epochs": 1}, tensorboard_dir=board)  # fmt: skip
+    lines = [json.loads(x) for x in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
+    events = EventAccumulator(str(board))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"loss/loss", "loss/field_ade_mm", "lr/head", "lr/backbone", "train/grad_norm"} <= tags
+    assert {"speed/samples_per_s", "speed/data_wait_share", "memory/peak_bytes"} <= tags
+    got = [(e.step, e.value) for e in events.Scalars("loss/loss")]
+    assert got == [(x["step"], pytest.approx(x["loss"], rel=1e-6)) for x in lines]
 
 
 def test_the_loop_syncs_once_per_optimizer_step(tmp_path: Path, monkeypatch) -> None:

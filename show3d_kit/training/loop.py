@@ -31,6 +31,7 @@ from show3d_kit.errors import KitError
 from show3d_kit.ownership import claim_folder
 from show3d_kit.provenance import file_sha256, git_commit
 from show3d_kit.training import checkpoint as ckpt
+from show3d_kit.training import tracking
 from show3d_kit.training.config import TrainConfig, load_train_config
 from show3d_kit.training.dataset import load_manifest, make_loader
 from show3d_kit.training.distributed import World, barrier, setup, teardown
@@ -38,6 +39,7 @@ from show3d_kit.training.factory import ModelFactory, default_model_config_path,
 from show3d_kit.training.feature_dataset import dataset_for
 from show3d_kit.training.flip import flip_batch, flip_decisions
 from show3d_kit.training.optim import lr_factor, make_optimizer
+from show3d_kit.training.requests import TrainRequest
 from show3d_kit.training.resume import Request, checkpoint_to_resume, reusable
 from show3d_kit.training.run_record import (
     LOG_JSONL,
@@ -70,72 +72,63 @@ class Run:
     end_step: int
     accumulation: int
     info: dict[str, Any] = field(default_factory=dict)
+    #: The run's TensorBoard folder (None: no writer).
+    tensorboard_dir: Path | None = None
 
     @property
     def config(self) -> TrainConfig:
         return self.req.config
 
 
-def train(
-    variant: str,
-    config_path: str | Path,
-    train_manifest: str | Path,
-    store: str | Path,
-    out: str | Path,
-    *,
-    model_config_path: str | Path | None = None,
-    resume: bool = False,
-    force: bool = False,
-    weights: str | Path | None = None,
-    workers: int | None = None,
-    scale: str | None = None,
-    overrides: dict[str, Any] | None = None,
-    model_overrides: dict[str, Any] | None = None,
-    factory: ModelFactory | None = None,
-) -> Path:
-    """Train ``variant`` on ``train_manifest``; returns ``RUN_DIR/checkpoint.pt`` (the last epoch's weights).
+def train(request: TrainRequest, *, factory: ModelFactory | None = None) -> Path:
+    """Train ``request.variant`` on its train manifest; returns ``RUN_DIR/checkpoint.pt`` (the last
+    epoch's weights).
 
     A complete run made for the same request is returned as it is; a run made for
     another request (staleness.py) is refused, or redone from scratch with ``force``."""
-    config = load_train_config(config_path, overrides)
-    if workers is not None:
-        config = replace(config, workers=int(workers))
+    r = request
+    if r.tensorboard_dir is not None:
+        tracking.require_tensorboard()
+    config = load_train_config(r.config_path, dict(r.overrides) or None)
+    if r.workers is not None:
+        config = replace(config, workers=int(r.workers))
     factory = factory or registry_factory()
-    factory.check_variant(variant)
+    factory.check_variant(r.variant)
     model_config_path = (
-        Path(model_config_path) if model_config_path else default_model_config_path(variant)
+        Path(r.model_config_path) if r.model_config_path else default_model_config_path(r.variant)
     )
-    model_config = factory.resolve(model_config_path, dict(model_overrides or {}))
-    train_manifest = Path(train_manifest)
+    model_config = factory.resolve(model_config_path, dict(r.model_overrides or {}))
+    train_manifest = Path(r.train_manifest)
     manifest_sha = file_sha256(train_manifest) if train_manifest.is_file() else None
     df = load_manifest(train_manifest)
-    weights = Path(weights) if weights is not None else None
+    weights = Path(r.weights) if r.weights is not None else None
     base_sha = file_sha256(weights) if weights is not None and weights.is_file() else None
     provenance = run_provenance(
-        variant=variant,
+        variant=r.variant,
         config=config,
         model_config=model_config,
         train_manifest_sha256=manifest_sha,
-        store=store,
+        store=r.store,
         base_checkpoint_sha256=base_sha,
-        scale=scale,
+        scale=r.scale,
     )
     inputs = {
         "train_manifest": str(train_manifest),
         "train_manifest_sha256": manifest_sha,
-        "store": str(store),
+        "store": str(r.store),
         "base_checkpoint": None if weights is None else str(weights),
         "base_checkpoint_sha256": base_sha,
     }
     req = Request(
-        variant, config, model_config, df, train_manifest, Path(store), Path(out), provenance,
-        inputs, Path(config_path), model_config_path, weights, resume, force,
+        r.variant, config, model_config, df, train_manifest, Path(r.store), Path(r.out), provenance,
+        inputs, Path(r.config_path), model_config_path, weights, r.resume, r.force,
     )  # fmt: skip
     if reusable(req):
         return req.checkpoint_path
     world = setup(config.device)
     try:
-        return _train(req, factory, world)
+        tb = Path(r.tensorboard_dir) if r.tensorboard_dir is not None else None
+        return _train(req, factory, world, tb)
     finally:
         teardown(world)
 
@@ -148,10 +141,10 @@ def _build_model(
     model = factory.build(req.variant, req.model_config)
     if getattr(model, "variant", req.variant) != req.variant:
         raise KitError(f"the model factory built variant {model.variant!r} for {req.variant!r}")
-    if req.weights is not None and not resuming:
-        init = ckpt.load_checkpoint(req.weights)
-        ckpt.check_variant(init, req.variant, req.weights)
-        ckpt.load_model_state(model, init["model"], req.weights)
+    if req.init_checkpoint is not None and not resuming:
+        init = ckpt.load_checkpoint(req.init_checkpoint)
+        ckpt.check_variant(init, req.variant, req.init_checkpoint)
+        ckpt.load_model_state(model, init["model"], req.init_checkpoint)
     return model.to(world.device)
 
 
@@ -165,7 +158,7 @@ def _wrap(model: torch.nn.Module, world: World, config: TrainConfig) -> torch.nn
     )
 
 
-def _train(req: Request, factory: ModelFactory, world: World) -> Path:
+def _train(req: Request, factory: ModelFactory, world: World, tensorboard_dir: Path | None) -> Path:
     payload, redo = checkpoint_to_resume(req)
     barrier(world)
     if redo and world.is_main:
@@ -196,6 +189,7 @@ def _train(req: Request, factory: ModelFactory, world: World) -> Path:
     run = Run(
         req, world, model, _wrap(model, world, config), optimizer, scheduler, steps_per_epoch,
         total_steps, start_step, end_step, config.accumulation(world.size),
+        tensorboard_dir=tensorboard_dir,
     )  # fmt: skip
     _start_record(run, n, resumed=payload is not None)
     sampler = StepBatchSampler(
@@ -237,6 +231,7 @@ def _start_record(run: Run, n: int, resumed: bool) -> None:
         "total_steps": run.total_steps,
         "accumulation": run.accumulation,
         "schedule": req.config.schedule,
+        "peak_memory_kind": tracking.peak_memory_kind(world.device),
     }
     if world.is_main:
         claim_folder(req.out, "train", accept=("finetune",))  # never a folder the kit did not make
@@ -301,9 +296,9 @@ def _step(run: Run, batches: Iterator[dict[str, Any]], step: int) -> dict[str, t
         for key, value in {"loss": loss, **parts}.items():
             value = torch.as_tensor(value, device=device).detach().float() / run.accumulation
             totals[key] = totals[key] + value if key in totals else value
-    if config.grad_clip_norm > 0:
-        norm = torch.nn.utils.clip_grad_norm_(run.model.parameters(), config.grad_clip_norm)
-        totals["grad_norm"] = norm.detach().float()
+    # The gradient norm of every step (clipped to grad_clip_norm when set; measured only when 0).
+    max_norm = config.grad_clip_norm if config.grad_clip_norm > 0 else math.inf
+    totals["grad_norm"] = torch.nn.utils.clip_grad_norm_(run.model.parameters(), max_norm).detach()
     return totals
 
 
@@ -317,7 +312,6 @@ def _synced(run: Run, totals: dict[str, torch.Tensor], step: int) -> dict[str, f
     out = dict(zip(keys, values.tolist()))
     if not all(math.isfinite(v) for v in out.values()):
         raise KitError(f"loss is not finite at step {step}: {out}", path=run.req.out)
-    out.setdefault("grad_norm", float("nan"))
     return out
 
 
@@ -333,27 +327,39 @@ def _loop(run: Run, batches: Iterator[dict[str, Any]]) -> None:
         )  # fmt: skip
     run.net.train()
     log_file = open(run.req.out / LOG_JSONL, "a", encoding="utf-8") if world.is_main else None
+    board = None
+    if world.is_main and run.tensorboard_dir is not None:
+        board = tracking.TensorBoardWriter(run.tensorboard_dir)
+    clock = tracking.StepClock(batches)
     try:
         for step in range(run.start_step, run.end_step):
-            numbers = _synced(run, _step(run, batches, step), step)
+            numbers = _synced(run, _step(run, clock, step), step)
             lrs = {
                 f"lr_{g.get('name', i)}": g["lr"] for i, g in enumerate(run.optimizer.param_groups)
             }
             run.optimizer.step()
             run.scheduler.step()
             done = step + 1
+            timing = clock.lap(config.global_batch)
             if log_file is not None:
                 epoch = step // run.steps_per_epoch + 1
-                log_file.write(json.dumps({"step": done, "epoch": epoch, **numbers, **lrs}) + "\n")
+                line = {"step": done, "epoch": epoch, **numbers, **lrs, **timing}
+                line["peak_memory_bytes"] = tracking.peak_memory_bytes(world.device)
+                log_file.write(json.dumps(line) + "\n")
                 log_file.flush()
+                if board is not None:
+                    board.log(line)
             if progress is not None:
                 progress.update(1)
                 progress.set_postfix(loss=f"{numbers['loss']:.3g}", refresh=False)
             if done % config.checkpoint_every_steps == 0 or done == run.end_step:
                 _save(run, done)
+            clock.lap(0)  # a checkpoint's write is not the next step's time
     finally:
         if log_file is not None:
             log_file.close()
+        if board is not None:
+            board.close()
         if progress is not None:
             progress.close()
 
