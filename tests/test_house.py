@@ -346,18 +346,10 @@ def test_models_import_nothing_of_data() -> None:
 
 MAX_PARAMETERS = 10
 
-#: Functions over the limit whose request objects are written on other branches (issue 19).
-#: The lead empties this set after merging; a function not listed over the limit fails, and
-#: so does a listed one that is no longer over it (the set only shrinks).
-KNOWN_PARAMETER_OFFENDERS: set[str] = {
-    "show3d_kit/training/ablation.py:_train_all",
-    "show3d_kit/training/ablation.py:train_all",
-    "show3d_kit/training/finetune.py:finetune",
-    "show3d_kit/training/finetune.py:finetune_all",
-    "show3d_kit/training/loop.py:train",
-    "show3d_kit/training/plan.py:make_plan",
-    "show3d_kit/training/predict.py:predict",
-}
+#: Functions still over the limit: none since the request objects of issue 19 (train,
+#: train_all, predict, finetune, finetune_all, make_plan, extract). A function not listed
+#: over the limit fails, and so does a listed one that is no longer over it.
+KNOWN_PARAMETER_OFFENDERS: set[str] = set()
 
 
 def _is_click_function(rel: str, node: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:

@@ -32,3 +32,59 @@ def test_dumps_refuses_non_finite_numbers_and_names_where(tmp_path: Path) -> Non
     write_json(out, {"y": 2.5, "z": None})
     assert orjson.loads(out.read_bytes()) == {"y": 2.5, "z": None}
     assert json.loads(out.read_text()) == {"y": 2.5, "z": None}
+
+
+#: Calls of ``json.dumps`` that write no file the kit hands on: the text of an error message
+#: (a value quoted as it was read) and a one-line console summary.
+NOT_OUTPUT = {
+    "show3d_kit/submission/jsonl.py",
+    "show3d_kit/summary.py",
+}
+
+
+def test_every_json_writer_of_the_kit_is_strict() -> None:
+    """No ``json.dump``/``json.dumps`` in the package that may write ``NaN`` or ``Infinity``:
+    writers go through ``strict_json.dumps`` / ``atomic.write_json`` (or pass
+    ``allow_nan=False``), so a non-finite number is an error to catch, never a bare token."""
+    import ast
+
+    root = Path(__file__).resolve().parents[1]
+    loose = []
+    for path in sorted((root / "show3d_kit").rglob("*.py")):
+        rel = path.relative_to(root).as_posix()
+        if rel == "show3d_kit/strict_json.py" or rel in NOT_OUTPUT:
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if (
+                isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Attribute)
+                and node.func.attr in {"dump", "dumps"}
+                and isinstance(node.func.value, ast.Name)
+                and node.func.value.id == "json"
+                and not any(
+                    k.arg == "allow_nan"
+                    and isinstance(k.value, ast.Constant)
+                    and k.value.value is False
+                    for k in node.keywords
+                )
+            ):
+                loose.append(f"{rel}:{node.lineno}")
+    assert loose == []
+    for rel in NOT_OUTPUT:  # the exemptions name real call sites
+        assert "json.dumps(" in (root / rel).read_text(encoding="utf-8"), rel
+
+
+def test_a_log_line_with_a_diverging_loss_is_strict_json() -> None:
+    """log.jsonl: a NaN loss is null and named in ``non_finite``; the line parses strictly."""
+    from show3d_kit.training.tracking import log_json_line
+
+    text = log_json_line({"step": 3, "loss": math.nan, "grad_norm": math.inf, "lr_head": 1e-4})
+    assert text.endswith("\n") and text.count("\n") == 1
+    assert orjson.loads(text) == {
+        "step": 3,
+        "loss": None,
+        "grad_norm": None,
+        "lr_head": 1e-4,
+        "non_finite": ["loss", "grad_norm"],
+    }
+    assert "non_finite" not in orjson.loads(log_json_line({"step": 1, "loss": 0.5}))

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
 
+from show3d_kit import strict_json
 from show3d_kit.cli.params import CONFIG_PATH
 from show3d_kit.constants import ABLATION_VARIANTS
 from show3d_kit.errors import KitError
@@ -137,7 +137,7 @@ def plan_cmd(
     plan = make_plan(request)
     if json_out is not None:
         json_out.parent.mkdir(parents=True, exist_ok=True)
-        write_text_atomic(json_out, json.dumps(plan, indent=1) + "\n")
+        write_text_atomic(json_out, strict_json.dumps(plan, indent=1) + "\n")
     click.echo("\n".join(plan_table(plan)))
 
 

@@ -3,11 +3,11 @@ p-value), features (frozen-encoder cache), science (the table), diagnose (the JS
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
 
+from show3d_kit import strict_json
 from show3d_kit.cli.launching import launch_options, launcher_options
 from show3d_kit.cli.models import backbone_weights_option
 from show3d_kit.cli.params import CONFIG_PATH, NON_NEGATIVE_INT
@@ -58,7 +58,7 @@ def compare_cmd(
     result = compare(pred_a, pred_b, labels, manifest=manifest, by=by, n_boot=n_boot, seed=seed)
     click.echo(format_comparison(result), nl=False)
     if json_out is not None:
-        write_text_atomic(json_out, json.dumps(result, indent=2) + "\n")
+        write_text_atomic(json_out, strict_json.dumps(result, indent=2) + "\n")
         click.echo(f"wrote {json_out}")
 
 
@@ -215,7 +215,7 @@ def diagnose_cmd(
     )
     click.echo(format_selector_only(result), nl=False)
     if json_out is not None:
-        write_text_atomic(json_out, json.dumps(result, indent=2) + "\n")
+        write_text_atomic(json_out, strict_json.dumps(result, indent=2) + "\n")
         click.echo(f"wrote {json_out}")
 
 

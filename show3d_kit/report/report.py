@@ -19,7 +19,6 @@ writes, atomically, ``REPORT_DIR``::
 
 from __future__ import annotations
 
-import json
 import math
 import re
 import shutil
@@ -29,6 +28,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from show3d_kit import strict_json
 from show3d_kit.atomic import atomic_dir
 from show3d_kit.constants import ACC_THRESHOLDS_MM, HANDS, VIEWS
 from show3d_kit.data.frame_store import FrameStore
@@ -273,7 +273,9 @@ def make_report(
         _write_plots(tmp, ev, errors)
         curves = write_curves(tmp, results_dir)
         overlays = render_overlays(ev, fs, sets, rows, tmp)
-        (tmp / "overlays.json").write_text(json.dumps(overlays, indent=1) + "\n", encoding="utf-8")
+        (tmp / "overlays.json").write_text(
+            strict_json.dumps(overlays, indent=1) + "\n", encoding="utf-8"
+        )
         config = {"frames": frames, "seed": seed, "store": str(store), "results": str(results_dir)}
         inputs = {"eval": Path(eval_manifest), **{f"pred:{ps.name}": ps.path for ps in sets}}
         doc = {
@@ -286,7 +288,7 @@ def make_report(
             "curves": curves,
         }
         (tmp / "report.json").write_text(
-            json.dumps(doc, indent=1, default=str) + "\n", encoding="utf-8"
+            strict_json.dumps(doc, indent=1, default=str) + "\n", encoding="utf-8"
         )
         write_page(
             tmp,

@@ -17,7 +17,6 @@ is not made again, so an interrupted run resumes.
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from dataclasses import dataclass
@@ -26,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from show3d_kit import strict_json
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.constants import HANDS
 from show3d_kit.errors import KitError
@@ -193,7 +193,7 @@ def write_resolvability(
         ),
         "smoke_regime": resolvability(eval_manifest, (128, 160), 16, r),
     }
-    write_text_atomic(out / "resolvability.json", json.dumps(doc, indent=2) + "\n")
+    write_text_atomic(out / "resolvability.json", strict_json.dumps(doc, indent=2) + "\n")
     return doc
 
 
@@ -222,9 +222,11 @@ def _write_steps(
     row_doc["comparisons"] = results
     for other, result in zip(others, results):
         path = out / "steps" / f"{key}_vs_{other}.json"
-        write_text_atomic(path, json.dumps(result, indent=2) + "\n")
+        write_text_atomic(path, strict_json.dumps(result, indent=2) + "\n")
     if results:
-        write_text_atomic(out / "steps" / f"{key}.json", json.dumps(results[0], indent=2) + "\n")
+        write_text_atomic(
+            out / "steps" / f"{key}.json", strict_json.dumps(results[0], indent=2) + "\n"
+        )
         row_doc["step"] = results[0]
 
 
@@ -279,7 +281,7 @@ def run_science(
             result = evaluate(pred, eval_manifest, by=())
             write_text_atomic(
                 out / "metrics" / f"{row.key}_seed{seed}.json",
-                json.dumps(result, indent=2, default=str) + "\n",
+                strict_json.dumps(result, indent=2, default=str) + "\n",
             )
             preds.append(pred)
             metrics.append(result)

@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from show3d_kit.atomic import write_text_atomic
+from show3d_kit.atomic import write_json, write_text_atomic
 from show3d_kit.constants import ABLATION_ROW_NAMES
 from show3d_kit.errors import KitError
 from show3d_kit.evaluation.baselines import (
@@ -146,7 +146,7 @@ def _evaluate(pred: Path, eval_manifest: Path, metrics_path: Path) -> dict[str, 
     from show3d_kit.evaluation.evaluate import evaluate
 
     result = evaluate(pred, eval_manifest, by=())
-    write_text_atomic(metrics_path, json.dumps(result, indent=2, default=str) + "\n")
+    write_json(metrics_path, result, default=str)
     return result
 
 
@@ -338,7 +338,7 @@ def write_seed_summary(request: TrainAllRequest) -> Path:
     out = Path(request.out)
     write_text_atomic(out / "ablation.md", "\n".join(lines) + "\n")
     summary = {"seeds": list(request.seeds), "scale": request.scale, "rows": rows}
-    write_text_atomic(out / "ablation.json", json.dumps(summary, indent=2) + "\n")
+    write_json(out / "ablation.json", summary)
     return out / "ablation.md"
 
 
@@ -395,4 +395,4 @@ def _write_outputs(
 ) -> None:
     write_text_atomic(out / "ablation.md", format_markdown(rows, caption))
     write_text_atomic(out / "ablation.csv", format_csv(rows))
-    write_text_atomic(out / "ablation.json", json.dumps(summary, indent=2, default=str) + "\n")
+    write_json(out / "ablation.json", summary, default=str)

@@ -12,7 +12,6 @@ The step itself is :func:`_step`; it syncs with the device once per optimizer st
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import os
 import random
@@ -345,7 +344,7 @@ def _loop(run: Run, batches: Iterator[dict[str, Any]]) -> None:
                 epoch = step // run.steps_per_epoch + 1
                 line = {"step": done, "epoch": epoch, **numbers, **lrs, **timing}
                 line["peak_memory_bytes"] = tracking.peak_memory_bytes(world.device)
-                log_file.write(json.dumps(line) + "\n")
+                log_file.write(tracking.log_json_line(line))
                 log_file.flush()
                 if board is not None:
                     board.log(line)

@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from show3d_kit import strict_json
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.training.checkpoint import CHECKPOINT_NAME
 
@@ -29,7 +30,7 @@ def read_run(run_dir: str | Path) -> dict[str, Any] | None:
 
 
 def write_run(run_dir: Path, info: dict[str, Any]) -> None:
-    write_text_atomic(run_dir / RUN_JSON, json.dumps(info, indent=2, default=str) + "\n")
+    write_text_atomic(run_dir / RUN_JSON, strict_json.dumps(info, indent=2, default=str) + "\n")
 
 
 def run_complete(run_dir: str | Path) -> bool:

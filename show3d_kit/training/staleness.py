@@ -19,6 +19,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from show3d_kit import strict_json
 from show3d_kit.config import to_dict
 from show3d_kit.data.frame_store import STORE_META
 from show3d_kit.errors import KitError
@@ -158,9 +159,9 @@ def _diff(old: Any, new: Any, prefix: str, out: list[str]) -> None:
 
 
 def _short(value: Any) -> str:
-    text = json.dumps(value, default=str)
+    text = strict_json.dumps(value, indent=None, default=str)
     return text if len(text) <= 24 else text[:12] + "..."
 
 
 def _plain(value: Any) -> Any:
-    return json.loads(json.dumps(value, default=str))
+    return json.loads(strict_json.dumps(value, indent=None, default=str))

@@ -23,7 +23,17 @@ from typing import Any
 
 import torch
 
+from show3d_kit import strict_json
 from show3d_kit.errors import KitError
+
+
+def log_json_line(line: dict[str, Any]) -> str:
+    """One ``log.jsonl`` line as strict JSON: a non-finite number (a diverging loss) is
+    written as null and its key listed in ``non_finite``, never as a bare NaN/Infinity."""
+    doc, non_finite = strict_json.finite_or_null(line)
+    if non_finite:
+        doc["non_finite"] = non_finite
+    return strict_json.dumps(doc, indent=None) + "\n"
 
 
 class StepClock:
