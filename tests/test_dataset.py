@@ -281,3 +281,45 @@ def test_loader_batches_equal_the_default_collate_of_samples(split, workers: int
                 assert torch.equal(ref[key], value), key
         seen += len(idx)
     assert seen == len(ds) and got["images"].shape[1:] == (7, 2, 32, STORE_W)
+
+
+WORKER_AFTER_BUSY_OPENCV = """
+import cv2, numpy as np, torch
+from show3d_kit.training.dataset import FieldLoader, _seed_worker
+
+cv2.setNumThreads(4)
+for _ in range(20):  # OpenCV's thread pool running in this process before the fork
+    cv2.resize(np.zeros((2048, 2048), np.uint8), (1024, 1024), interpolation=cv2.INTER_AREA)
+
+class Frames(torch.utils.data.Dataset):
+    def __len__(self):
+        return 4
+    def __getitem__(self, i):
+        small = cv2.resize(np.full((64, 64), i, np.uint8), (32, 32), interpolation=cv2.INTER_AREA)
+        return {"x": small, "threads": np.int64(cv2.getNumThreads())}
+
+for epoch in range(2):
+    loader = FieldLoader(Frames(), batch_size=2, num_workers=1, worker_init_fn=_seed_worker)
+    batches = list(loader)
+    assert [int(b["x"][0, 0, 0]) for b in batches] == [0, 2], batches
+    assert {int(t) for b in batches for t in b["threads"]} == {1}
+assert cv2.getNumThreads() == 4  # this process keeps its own setting
+print("ok")
+"""
+
+
+def test_a_worker_forked_while_opencv_runs_threads_does_not_hang() -> None:
+    """A loader worker forked from a process whose OpenCV thread pool is busy starts, runs
+    OpenCV on one thread, and delivers its batches (setting the thread count inside the
+    forked worker deadlocked in OpenCV's pool)."""
+    import subprocess
+    import sys
+
+    res = subprocess.run(
+        [sys.executable, "-c", WORKER_AFTER_BUSY_OPENCV],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "ok"

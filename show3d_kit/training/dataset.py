@@ -294,18 +294,31 @@ class FieldLoader(DataLoader):
     ``default_collate`` gives them."""
 
     def __iter__(self) -> Iterator[dict[str, Any]]:  # type: ignore[override]
-        for batch in super().__iter__():
+        for batch in self._batches():
             yield as_tensors(batch)
+
+    def _batches(self) -> Iterator[dict[str, Any]]:
+        """The DataLoader's iterator, its workers forked with OpenCV on one thread (one
+        worker, one core). Set here, in this process, around the fork: OpenCV's thread
+        count changed inside a forked worker deadlocks (its pool's locks are copied
+        without the threads that held them)."""
+        if self.num_workers == 0:
+            return super().__iter__()
+        import cv2
+
+        before = cv2.getNumThreads()
+        cv2.setNumThreads(1)
+        try:
+            return super().__iter__()
+        finally:
+            cv2.setNumThreads(before)
 
 
 def _seed_worker(worker_id: int) -> None:
-    """A worker's start: seeded, and OpenCV on one thread (one worker, one core; torch
-    already runs its workers on one thread)."""
+    """A worker's start: seeded (OpenCV's one thread is set before the fork:
+    :meth:`FieldLoader._batches`)."""
     import random
 
-    import cv2
-
-    cv2.setNumThreads(1)
     seed = torch.initial_seed() % (2**32)
     np.random.seed(seed)
     random.seed(seed)
