@@ -1,4 +1,4 @@
-"""The D4RT hook's side file (show3d_kit/models/aux_logits.py): per-sample logits of the 32
+"""The D4RT hook's side file (show3d_kit/models/jssr/aux_logits.py): per-sample logits of the 32
 ray depths, attached by the datasets by sample id, read by the model's epipolar stage."""
 
 from __future__ import annotations

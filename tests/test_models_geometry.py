@@ -20,17 +20,17 @@ from show3d_kit.constants import (
 from show3d_kit.errors import KitError
 from show3d_kit.geometry.camera import backproject, project
 from show3d_kit.models.batch import StereoRig
-from show3d_kit.models.epipolar import (
+from show3d_kit.models.jssr.epipolar import (
     EpipolarStage,
     depth_multipliers,
     epipolar_search,
     ray_candidates,
 )
-from show3d_kit.models.gate import ResidualGate, gated_field
+from show3d_kit.models.jssr.gate import ResidualGate, gated_field
+from show3d_kit.models.jssr.support import build_support, support_radius
+from show3d_kit.models.jssr.surface import SurfaceSelector, select_from_support
 from show3d_kit.models.losses import gate_target, kl_to_selection, soft_target
 from show3d_kit.models.sampling import project_to_views, sample_at_pixels
-from show3d_kit.models.support import build_support, support_radius
-from show3d_kit.models.surface import SurfaceSelector, select_from_support
 from show3d_kit.models.twoview import fuse_views
 
 W, H = 160, 120
@@ -153,7 +153,7 @@ def test_auxiliary_ray_logit_favouring_the_true_depth_improves_f_ray(tmp_path) -
     """The D4RT hook on the 32 ray depths, fed from a file keyed by sample id: a synthetic
     auxiliary logit that favours the candidate nearest the true endpoint makes f̂ray better;
     the flag off, the logits are ignored."""
-    from show3d_kit.models.aux_logits import read_aux_ray_logits
+    from show3d_kit.models.jssr.aux_logits import read_aux_ray_logits
 
     K, T = intrinsics(), rig()
     truth = torch.tensor([0.03, -0.02, 0.55])

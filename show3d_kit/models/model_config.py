@@ -90,7 +90,7 @@ class ModelConfig:
     #: Add batch["candidate_logits_aux"] (D4RT-style descriptor logits, one per ray depth:
     #: (B, 2, 21, 32)) to the epipolar scores, with a learned scale.
     use_aux_candidate_logits: bool = False
-    #: Side file of those logits keyed by sample id (show3d_kit/models/aux_logits.py); the
+    #: Side file of those logits keyed by sample id (show3d_kit/models/jssr/aux_logits.py); the
     #: datasets attach them. Needs use_aux_candidate_logits.
     aux_ray_logits: str | None = None
     #: Width σ of the selection's soft target π (eq:soft-target), mm; the paper's 35.

@@ -32,14 +32,14 @@ from show3d_kit.geometry.camera import inverse_transform, project, transform_poi
 from show3d_kit.models.batch import StereoRig, check_inputs, check_targets
 from show3d_kit.models.decoder import JointQueryDecoder
 from show3d_kit.models.encoder import batch_maps, make_encoder
-from show3d_kit.models.epipolar import EpipolarStage
-from show3d_kit.models.gate import ResidualGate, gated_field
 from show3d_kit.models.heads import JointFieldHeads, mlp
+from show3d_kit.models.jssr.epipolar import EpipolarStage
+from show3d_kit.models.jssr.gate import ResidualGate, gated_field
+from show3d_kit.models.jssr.support import build_support
+from show3d_kit.models.jssr.surface import SurfaceSelector, normalised_coords
 from show3d_kit.models.losses import SelectionTarget, masked_mean_l2, surface_loss
 from show3d_kit.models.model_config import ModelConfig
 from show3d_kit.models.precision import float32_region
-from show3d_kit.models.support import build_support
-from show3d_kit.models.surface import SurfaceSelector, normalised_coords
 from show3d_kit.models.temporal import HandTemporalAggregator
 from show3d_kit.models.tokens import TokenLayout
 from show3d_kit.models.twoview import TwoViewEndpoints

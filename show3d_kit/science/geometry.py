@@ -3,10 +3,10 @@
 For the labelled hands of a manifest, with the *true* endpoints as parents (the
 best case for the mechanism) and the model's input size and feature stride:
 
-- the 945 support candidates (``eq:support``, :func:`show3d_kit.models.support.build_support`)
+- the 945 support candidates (``eq:support``, :func:`show3d_kit.models.jssr.support.build_support`)
   projected into each view: how many distinct feature cells they fall on, and their
   extent (max − min, in cells, along u and v);
-- the 32 ray depths (``eq:epipolar``, :func:`show3d_kit.models.epipolar.ray_candidates`)
+- the 32 ray depths (``eq:epipolar``, :func:`show3d_kit.models.jssr.epipolar.ray_candidates`)
   through each true endpoint's camera-0 pixel, projected into view 1 (in view 0 they
   share one pixel by construction): distinct cells and extent along the epipolar line.
 
@@ -53,8 +53,8 @@ def resolvability(
 ) -> dict[str, Any]:
     """The numbers of the module docstring (percentiles over hands / joints)."""
     from show3d_kit.geometry.camera import inverse_transform, project, transform_points
-    from show3d_kit.models.epipolar import depth_multipliers, ray_candidates
-    from show3d_kit.models.support import build_support
+    from show3d_kit.models.jssr.epipolar import depth_multipliers, ray_candidates
+    from show3d_kit.models.jssr.support import build_support
     from show3d_kit.training.dataset import camera_targets, load_manifest
 
     df = load_manifest(manifest)

@@ -87,8 +87,8 @@ def dataset_for(
     else:
         ds = FieldDataset(df, store, **kwargs)
     aux = getattr(getattr(model, "config", None), "aux_ray_logits", None)
-    if aux:  # the D4RT hook's side file (show3d_kit/models/aux_logits.py)
-        from show3d_kit.models.aux_logits import read_aux_ray_logits
+    if aux:  # the D4RT hook's side file (show3d_kit/models/jssr/aux_logits.py)
+        from show3d_kit.models.jssr.aux_logits import read_aux_ray_logits
 
         ds.arrays["candidate_logits_aux"] = read_aux_ray_logits(aux).rows_for(ds.sample_ids)
     return ds

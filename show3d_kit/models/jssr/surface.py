@@ -11,7 +11,7 @@ from the two current-frame maps at its projections, and
 
 ``z_k`` in ``g_k`` is the candidate's camera-0 depth. The paper's D4RT auxiliary
 logit is not added here: it "only reorders" the epipolar stage's 32 ray depths
-(:mod:`show3d_kit.models.epipolar`).
+(:mod:`show3d_kit.models.jssr.epipolar`).
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ from torch import nn
 
 from show3d_kit.constants import PAIR_FEATURE_DIM
 from show3d_kit.models.heads import mlp
+from show3d_kit.models.jssr.support import SupportSet
 from show3d_kit.models.sampling import masked_softmax, sample_views
-from show3d_kit.models.support import SupportSet
 
 
 @dataclass

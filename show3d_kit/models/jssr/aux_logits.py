@@ -7,7 +7,7 @@ an ``.npz`` with
 
 - ``sample_ids (N,)``: official sample ids (``<subject>/<scene>:<frame, 6 digits>``), unique;
 - ``logits (N, 2, 21, 32)``: float, per hand (left, right), joint and ray depth
-  (in the order of ``models/epipolar.py``: depth multipliers ``exp(linspace(-r, r, 32))``).
+  (in the order of ``models/jssr/epipolar.py``: depth multipliers ``exp(linspace(-r, r, 32))``).
 
 With ``use_aux_candidate_logits`` on, the model reads ``batch["candidate_logits_aux"]
 (B, 2, 21, 32)``; with the model-config key ``aux_ray_logits`` = the file, the training and
