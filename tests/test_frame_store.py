@@ -280,7 +280,10 @@ def test_resize_area_gives_cv2_inter_area_pixels(size_in, size_out) -> None:
 def test_window_writes_into_the_given_array(mirror, tmp_path) -> None:
     root, raw = mirror
     store = tmp_path / "jpeg"
-    E.extract(raw, store, root=root, window=7, max_side=0, store_format="jpeg", progress=False)
+    E.extract(
+        E.ExtractRequest(raw, store, root=root, window=7, max_side=0, store_format="jpeg"),
+        progress=False,
+    )
     fs = FrameStore(store)
     size = (hm.W, hm.H * 4 // 5)
     want = fs.window(hm.SUBJECT, hm.SCENES[0], 18, 7, size_px=size)

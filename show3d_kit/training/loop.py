@@ -100,7 +100,7 @@ def train(request: TrainRequest, *, factory: ModelFactory | None = None) -> Path
     train_manifest = Path(r.train_manifest)
     manifest_sha = file_sha256(train_manifest) if train_manifest.is_file() else None
     df = load_manifest(train_manifest)
-    weights = Path(r.weights) if r.weights is not None else None
+    weights = Path(r.init_checkpoint) if r.init_checkpoint is not None else None
     base_sha = file_sha256(weights) if weights is not None and weights.is_file() else None
     provenance = run_provenance(
         variant=r.variant,
@@ -140,10 +140,10 @@ def _build_model(
     model = factory.build(req.variant, req.model_config)
     if getattr(model, "variant", req.variant) != req.variant:
         raise KitError(f"the model factory built variant {model.variant!r} for {req.variant!r}")
-    if req.init_checkpoint is not None and not resuming:
-        init = ckpt.load_checkpoint(req.init_checkpoint)
-        ckpt.check_variant(init, req.variant, req.init_checkpoint)
-        ckpt.load_model_state(model, init["model"], req.init_checkpoint)
+    if req.weights is not None and not resuming:
+        init = ckpt.load_checkpoint(req.weights)
+        ckpt.check_variant(init, req.variant, req.weights)
+        ckpt.load_model_state(model, init["model"], req.weights)
     return model.to(world.device)
 
 
