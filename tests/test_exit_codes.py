@@ -37,7 +37,8 @@ def test_usage_errors_are_bad_input(tmp_path: Path) -> None:
     assert _run("split-check", str(tmp_path / "absent.parquet"), str(tmp_path / "b")) == BAD_INPUT
 
 
-def test_validate(tmp_path: Path) -> None:
+def _zeros_predictions(tmp_path: Path) -> tuple[Path, Path, list[str]]:
+    """A small test manifest and a valid predictions.jsonl of zeros for it."""
     manifest = tmp_path / "test_manifest.jsonl"
     ids = _small_manifest(manifest)
     jl = tmp_path / "predictions.jsonl"
@@ -45,6 +46,12 @@ def test_validate(tmp_path: Path) -> None:
     write_rows(
         jl, ids, {h: np.zeros((n, 21, 3)) for h in HANDS}, {h: np.ones(n, bool) for h in HANDS}
     )
+    return manifest, jl, ids
+
+
+def test_validate(tmp_path: Path) -> None:
+    manifest, jl, ids = _zeros_predictions(tmp_path)
+    n = len(ids)
     assert _run("validate", str(jl), "--manifest", str(manifest)) == OK
     write_rows(
         jl,
@@ -137,13 +144,7 @@ def test_a_bug_exits_with_its_own_code_and_says_where_the_traceback_is(
 def test_v_and_q_work_after_the_command(tmp_path: Path) -> None:
     import logging
 
-    manifest = tmp_path / "test_manifest.jsonl"
-    ids = _small_manifest(manifest)
-    jl = tmp_path / "predictions.jsonl"
-    n = len(ids)
-    write_rows(
-        jl, ids, {h: np.zeros((n, 21, 3)) for h in HANDS}, {h: np.ones(n, bool) for h in HANDS}
-    )
+    manifest, jl, _ids = _zeros_predictions(tmp_path)
     kit = logging.getLogger("show3d_kit")
     try:
         for argv, level in [
