@@ -1,7 +1,7 @@
 """Every fixed fact of the task and the paper, in one place.
 
-Imports nothing of the kit. Sources: ``FORMAT.md`` of the official starter kit
-(joint order, label rule, submission keys, metric thresholds) and the JSSR paper
+Imports nothing of the kit. Sources: the official starter kit (restated in docs/format.md:
+joint order, label rule, submission keys, metric thresholds) and the JSSR paper
 with its supplement (the constants of the geometric stage and its losses).
 
 Units are part of the names: ``_MM`` millimetres, ``_M`` metres, ``_PX`` pixels.
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Final
 
-# --- joints (21 UmeTrack landmarks, as in HOT3D; FORMAT.md "Joint order") ---
+# --- joints (21 UmeTrack landmarks, as in HOT3D; docs/format.md "Joint order")
 NUM_JOINTS: Final = 21
 JOINT_NAMES: Final[tuple[str, ...]] = (
     "thumb_tip",
@@ -85,7 +85,7 @@ VIDEO_FPS: Final = 60
 OFFICIAL_IMAGE_WIDTH_PX: Final = 1024
 OFFICIAL_IMAGE_HEIGHT_PX: Final = 1280
 
-# --- label rule (FORMAT.md "The target") -----------------------------------
+# --- label rule (docs/format.md "The label rule") ---------------------------
 #: A hand (and the object) count only with confidence strictly above this.
 CONFIDENCE_THRESHOLD: Final = 0.5
 #: Which views' ``is_synthesized`` flags remove a frame's targets.
@@ -106,11 +106,11 @@ def make_sample_id(subject: str, scene: str, frame_index: int) -> str:
 
 
 def object_alias_of_scene(scene_id: str) -> str:
-    """The object alias is the scene id up to its first ``_`` (FORMAT.md)."""
+    """The object alias is the scene id up to its first ``_`` (docs/format.md "A mirror on disk")."""
     return scene_id.split("_", 1)[0]
 
 
-# --- metrics (FORMAT.md "Metrics") -----------------------------------------
+# --- metrics (docs/format.md "The metrics") ---------------------------------
 ACC_THRESHOLDS_MM: Final[tuple[float, ...]] = (10.0, 50.0, 100.0)
 
 # --- the JSSR paper and its supplement -------------------------------------
@@ -118,8 +118,8 @@ ACC_THRESHOLDS_MM: Final[tuple[float, ...]] = (10.0, 50.0, 100.0)
 TEMPORAL_WINDOW: Final = 7
 #: Video frames between the frames of a temporal window (``f + stride k``, ``k = -3..3``).
 #: The paper gives seven stereo pairs but not their spacing; the kit spaces them one
-#: step of the official baseline's 10 fps sampling apart (FORMAT.md "Reference
-#: numbers": 10 fps of the 60 fps videos), as docs/data.md and docs/clean_split.md say.
+#: step of the official baseline's 10 fps sampling apart (docs/format.md
+#: "Reference numbers": 10 fps of the 60 fps videos), as docs/data.md and docs/clean_split.md say.
 WINDOW_STRIDE_FRAMES: Final = 6
 #: Formats of the frame store (show3d_kit/data/frame_codec.py): plain uint8 arrays,
 #: lossless PNG rows, visually lossless JPEG rows.
@@ -168,7 +168,7 @@ PAPER_REMOVED_ANNOTATIONS: Final = 535
 PAPER_TRAIN_TARGETS: Final = 72_307
 PAPER_EVAL_TARGETS: Final = 12_201
 
-# --- the official ResNet-50 baseline (FORMAT.md "Reference numbers") -------
+# --- the official ResNet-50 baseline (docs/format.md "Reference numbers")
 OFFICIAL_BASELINE_INPUT_PX: Final = 224
 OFFICIAL_BASELINE_MLP: Final[tuple[int, int]] = (512, 512)
 OFFICIAL_BASELINE_DROPOUT: Final = 0.5

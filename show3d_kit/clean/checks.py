@@ -8,7 +8,7 @@ measured) and the rows it flags. Checks flag whatever is inconsistent;
 :mod:`show3d_kit.clean.clean` keeps only flags on rows and hands that have a target.
 All rows serve as context (recording medians, temporal neighbours, object extents).
 
-The label rule the checks test against is FORMAT.md "The target": each joint's
+The label rule the checks test against is docs/format.md "The label rule": each joint's
 field vector ends on the nearest vertex of the object mesh posed by the frame's
 ``R, t`` (world from object, ``V_world = V_object R^T + t``).
 

@@ -1,4 +1,4 @@
-"""Checks of the labels against the label rule (FORMAT.md "The target"): each joint's field
+"""Checks of the labels against the label rule (docs/format.md "The label rule"): each joint's field
 vector ends on the nearest vertex of the object mesh posed by the frame's ``R, t``.
 """
 
@@ -23,7 +23,7 @@ from show3d_kit.errors import KitError
 
 
 def check_label_rule(arr: FrameArrays, cfg: CleanConfig) -> list[Finding]:
-    """A target the label rule (FORMAT.md "The target") would not give: hand or object
+    """A target the label rule (docs/format.md "The label rule") would not give: hand or object
     confidence not above 0.5, no object pose, or an untracked frame."""
     out = []
     for hand in HANDS:

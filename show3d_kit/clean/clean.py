@@ -113,7 +113,7 @@ def clean_manifest(
     """Check ``raw_path`` (a raw manifest), write the clean and rejected manifests, return the summary.
 
     With ``meshes_dir`` the label check is exact: every endpoint must be a vertex of
-    ``<meshes_dir>/<alias>.glb`` posed by the frame's pose (FORMAT.md "The target")."""
+    ``<meshes_dir>/<alias>.glb`` posed by the frame's pose (docs/format.md "The label rule")."""
     raw_path = Path(raw_path)
     df = read_manifest(raw_path, "raw").reset_index(drop=True)
     if df.empty:

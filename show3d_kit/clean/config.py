@@ -121,7 +121,7 @@ class LabelConfig(_Thresholds):
     #: A field vector longer than this is not plausible (mm).
     max_field_mm: float = 600.0
     #: Nearest-vertex rule: a joint's endpoint may be farther than another endpoint of the
-    #: same frame by at most this (mm); the label is the nearest vertex (FORMAT.md "The target").
+    #: same frame by at most this (mm); the label is the nearest vertex (docs/format.md "The label rule").
     nearest_tolerance_mm: float = 0.01
     #: Object extent without the mesh: this upper quantile (its complement) of each labelled
     #: hand's farthest endpoint from the object's centre (object frame)...

@@ -1,6 +1,6 @@
 """Binary glTF (GLB) meshes: the object surfaces that define the target.
 
-The official meshes (FORMAT.md) hold one mesh whose ``POSITION`` attribute is in
+The official meshes (docs/format.md "A mirror on disk") hold one mesh whose ``POSITION`` attribute is in
 millimetres, in the object frame. The reader returns the vertices exactly as
 stored (float32 widened to float64), every primitive of every mesh
 concatenated, and the triangle indices. Node transforms are not applied: the

@@ -1,6 +1,6 @@
 """The official label rule: for every joint, the vector to the nearest posed mesh vertex.
 
-FORMAT.md "The target": for each valid hand, a (21, 3) array holding, for every
+docs/format.md "The label rule": for each valid hand, a (21, 3) array holding, for every
 joint, the vector from the joint to the **nearest vertex** of the object mesh
 posed by that frame's ``R, t`` (``V_world = V_object @ R.T + t``), world frame,
 millimetres; nearest vertex, not nearest surface point; no clamping.
@@ -119,7 +119,7 @@ def fields_indexed(
 
 
 def hand_has_target(confidence: float | None, landmarks: np.ndarray | None) -> bool:
-    """A hand is valid with confidence strictly above 0.5 and landmarks (FORMAT.md)."""
+    """A hand is valid with confidence strictly above 0.5 and landmarks (docs/format.md "The label rule")."""
     return (
         confidence is not None
         and landmarks is not None
@@ -128,5 +128,5 @@ def hand_has_target(confidence: float | None, landmarks: np.ndarray | None) -> b
 
 
 def object_is_valid(confidence: float | None) -> bool:
-    """The object counts with confidence strictly above 0.5 (FORMAT.md)."""
+    """The object counts with confidence strictly above 0.5 (docs/format.md "The label rule")."""
     return confidence is not None and float(confidence) > CONFIDENCE_THRESHOLD

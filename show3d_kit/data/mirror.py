@@ -1,4 +1,5 @@
-"""Reading an official SHOW3D mirror, exactly as FORMAT.md lays it out.
+"""Reading an official SHOW3D mirror, exactly as docs/format.md "A mirror on disk"
+lays it out.
 
 Layout (``<root>`` is the mirror)::
 

@@ -1,4 +1,4 @@
-"""Reference predictors (FORMAT.md "Reference numbers": zeros, the train-mean field).
+"""Reference predictors (docs/format.md "Reference numbers": zeros, the train-mean field).
 
 - ``zeros``: every field is 0 (both hands, every frame);
 - ``train-mean``: per hand and per joint, the mean of the training manifest's

@@ -1,4 +1,4 @@
-"""Breakdowns of the official metrics (FORMAT.md "Metrics") by object, subject and joint.
+"""Breakdowns of the official metrics (docs/format.md "The metrics") by object, subject and joint.
 
 Each entry has the top level's structure: ``{"left_to_object": {...},
 "right_to_object": {...}, "mean_ade_mm", "mean_recall"}``, computed with the

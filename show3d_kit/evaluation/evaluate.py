@@ -1,4 +1,4 @@
-"""The local leaderboard: score predictions against reference labels (FORMAT.md "Metrics").
+"""The local leaderboard: score predictions against reference labels (docs/format.md "The metrics").
 
 :func:`evaluate` is the one public function (the ``evaluate`` command calls it).
 

@@ -1,4 +1,4 @@
-"""The official metrics (FORMAT.md "Metrics"), in one place.
+"""The official metrics (docs/format.md "The metrics"), in one place.
 
 Per field (``left_to_object``, ``right_to_object``), over the frames that have a
 target for that hand:
@@ -158,7 +158,7 @@ def temporal_acc_sums(
     mask: np.ndarray,
     fps: float = VIDEO_FPS,
 ) -> tuple[float, int]:
-    """``(sum of |a| in m/s^2, count)`` of the temporal ACC of one hand's field (FORMAT.md "Metrics").
+    """``(sum of |a| in m/s^2, count)`` of the temporal ACC of one hand's field (docs/format.md "The metrics").
 
     The frames of ``mask`` are sorted by (recording, frame index). Each run of
     three *consecutive* frames of one recording with equal frame-index steps

@@ -1,7 +1,7 @@
 """Reference labels: read them from a parquet manifest or a ``labels.jsonl``; write ``labels.jsonl``.
 
-``labels.jsonl`` is the starter kit's reference-label format (FORMAT.md "The
-target": label rows look like submission rows): one line per frame with at
+``labels.jsonl`` is the starter kit's reference-label format (docs/format.md
+"The label rule": label rows look like submission rows): one line per frame with at
 least one target, ``{"sample_id", "left_to_object": 21x3 or null,
 "right_to_object": 21x3 or null}``, ``null`` for a hand without a target,
 numbers written as their shortest round-trip text (they read back as the same

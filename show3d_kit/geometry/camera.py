@@ -1,4 +1,5 @@
-"""Pinhole cameras and frame changes, as FORMAT.md defines them.
+"""Pinhole cameras and frame changes, as docs/format.md "Camera calibration"
+defines them.
 
 ``T_WorldFromCamera`` is camera-to-world with its translation in millimetres:
 world to camera is ``X_cam = R^T (X_world - t)``; pixels are

@@ -100,7 +100,7 @@ class ModelConfig:
     #: Optimizer steps at the start during which only the weighted L_surf trains (the main
     #: terms are reported, not trained); the paper's 0 (full_jssr only).
     selector_warmup_steps: int = field(default=SELECTOR_WARMUP_STEPS, metadata=in_range(ge=0))
-    #: The official baseline's MLP and dropout (FORMAT.md "Reference numbers").
+    #: The official baseline's MLP and dropout (docs/format.md "Reference numbers").
     official_mlp: tuple[int, ...] = OFFICIAL_BASELINE_MLP
     official_dropout: float = field(
         default=OFFICIAL_BASELINE_DROPOUT, metadata=in_range(ge=0.0, lt=1.0)

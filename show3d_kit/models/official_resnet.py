@@ -1,5 +1,5 @@
-"""The official ResNet-50 baseline (FORMAT.md "Reference numbers"; Table 1 row
-"Official ResNet-50").
+"""The official ResNet-50 baseline (docs/format.md "Reference numbers";
+Table 1 row "Official ResNet-50").
 
 headset0 only (view 0 of the target frame), the whole frame resized to 224x224
 by the dataset, grayscale repeated to 3 channels and ImageNet-normalised

@@ -1,7 +1,7 @@
 """Per-joint errors of one prediction set and their breakdowns (by joint, by object, CDF).
 
 The error of a joint is the official per-joint L2 error
-(:func:`show3d_kit.evaluation.metrics.joint_errors_mm`, FORMAT.md "Metrics"),
+(:func:`show3d_kit.evaluation.metrics.joint_errors_mm`, docs/format.md "The metrics"),
 over the targets that were predicted. The breakdowns pool both hands' predicted
 joints (a joint of the left hand and one of the right hand weigh the same);
 the headline columns are the official ones (:func:`~show3d_kit.evaluation.metrics.paper_columns`,

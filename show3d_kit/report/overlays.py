@@ -1,9 +1,9 @@
 """Overlay images: ground-truth and predicted interaction fields projected into both views.
 
 For each hand, every joint ``p_j`` (the manifest's world landmarks) and the
-endpoint ``p_j + f_j`` of the field (FORMAT.md "The target": the vector from the
+endpoint ``p_j + f_j`` of the field (docs/format.md "The label rule": the vector from the
 joint to the nearest object vertex) are projected with the view's calibration
-(FORMAT.md cameras; :meth:`PinholeCamera.project_world`). Ground truth is drawn
+(docs/format.md "Camera calibration"; :meth:`PinholeCamera.project_world`). Ground truth is drawn
 green, the prediction magenta; the joints of both hands are drawn last, so the
 pixel at a joint's projection is always the ground-truth green. The stored frames are small, so
 each view is upscaled by an integer factor (the intrinsics follow with

@@ -54,7 +54,7 @@ def write_page(
             (
                 "Recomputed on the evaluation manifest",
                 "The same columns computed here from each prediction file against the manifest's labels "
-                "(official metrics, FORMAT.md 'Metrics'); recall = predicted targets / targets.",
+                '(official metrics, docs/format.md "The metrics"); recall = predicted targets / targets.',
                 recomputed,
             ),
         ],

@@ -1,6 +1,7 @@
 """The list of frames to predict: an official test manifest (``.jsonl``) or a kit parquet manifest.
 
-The official test manifest (FORMAT.md, ``test_manifest_5fps_202607.jsonl``) has
+The official test manifest (docs/format.md "A mirror on disk",
+``test_manifest_5fps_202607.jsonl``) has
 one JSON object a line with ``sample_id``, ``subject_id``, ``scene_id``,
 ``frame_index`` and ``object_alias``. A parquet manifest of any kind
 (:func:`show3d_kit.data.schema.read_manifest`) gives the same columns.

@@ -1,6 +1,6 @@
 """The one reader (and writer) of the official JSON-lines rows: ``predictions.jsonl``, ``labels.jsonl``.
 
-FORMAT.md "Submission": one JSON object per line,
+docs/format.md "The submission": one JSON object per line,
 ``{"sample_id": "<subject>/<scene>:<frame, 6 digits>", "left_to_object": [[x, y, z] x 21],
 "right_to_object": [...]}``, world frame, millimetres, lines in any order. A
 missing field or ``null`` is a hand without a value (not predicted / no target).

@@ -1,4 +1,4 @@
-"""The official submission zip (FORMAT.md "Submission") and its report.
+"""The official submission zip (docs/format.md "The submission") and its report.
 
 :func:`package` reads predictions (anything ``read_any_predictions`` reads) and
 the test manifest (official ``.jsonl`` or a parquet manifest), checks them

@@ -1,6 +1,6 @@
 """The kit's prediction file (``.npz``): what ``predict``, ``baseline`` and ``ensemble`` write.
 
-One file holds the predicted interaction fields (FORMAT.md "The target") of a
+One file holds the predicted interaction fields (docs/format.md "The label rule") of a
 set of frames, in the **world frame, millimetres**, with a per-hand mask.
 It is a plain numpy ``.npz`` (no pickles) with these arrays:
 
@@ -195,7 +195,7 @@ def write_predictions(
     metadata: dict[str, Any] | None = None,
 ) -> Predictions:
     """Write predictions atomically: a ``.npz`` (the module docstring's format) or, for a
-    ``.jsonl`` path, the official rows (FORMAT.md "Submission"; the metadata is not kept
+    ``.jsonl`` path, the official rows (docs/format.md "The submission"; the metadata is not kept
     there). Any other suffix is refused. Returns what was written."""
     check_prediction_suffix(path)
     preds = make_predictions(sample_ids, fields_mm, predicted, metadata, path=path)

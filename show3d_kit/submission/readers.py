@@ -1,7 +1,7 @@
 """One reader for every prediction container the kit accepts.
 
 - a prediction ``.npz`` (:mod:`show3d_kit.submission.predfile`);
-- a ``predictions.jsonl`` (FORMAT.md "Submission" rows, :mod:`show3d_kit.submission.jsonl`);
+- a ``predictions.jsonl`` (docs/format.md "The submission" rows, :mod:`show3d_kit.submission.jsonl`);
 - a submission ``.zip`` with ``predictions.jsonl`` at its root, read safely
   (:mod:`show3d_kit.submission.zipfile_safe`).
 

@@ -1,6 +1,6 @@
 """Check a submission (``.zip`` or ``predictions.jsonl``) against a manifest; list every problem.
 
-Rules (FORMAT.md "Submission"): ``predictions.jsonl`` at the root of the zip;
+Rules (docs/format.md "The submission"): ``predictions.jsonl`` at the root of the zip;
 the rows are read by the kit's one reader of rows
 (:mod:`show3d_kit.submission.jsonl`, which ``evaluate`` uses too: the official
 reader's rules, so a UTF-8 byte-order mark, two objects on one line, a row

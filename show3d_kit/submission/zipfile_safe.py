@@ -1,4 +1,4 @@
-"""Safe reading of a submission zip (FORMAT.md "Submission": ``predictions.jsonl`` at the root).
+"""Safe reading of a submission zip (docs/format.md "The submission": ``predictions.jsonl`` at the root).
 
 Nothing is ever extracted to disk: the one member is read into memory, with a
 byte limit. A zip is refused, with one line naming it, when

@@ -7,7 +7,7 @@ neighbour that was not stored is clamped to the nearest stored frame of the
 recording), resized to the model's input size with the intrinsics rescaled by
 :meth:`PinholeCamera.resized`, and the targets in the camera-0 frame:
 
-- ``field_cam0 = R0^T field_world`` (a vector: no translation; FORMAT.md "The target"),
+- ``field_cam0 = R0^T field_world`` (a vector: no translation; docs/format.md "The label rule"),
 - ``joints_cam0 = world_to_camera(T0, landmarks_world)``,
 - ``T_cam0_from_cam = T0^-1 T_view`` with its translation in metres.
 

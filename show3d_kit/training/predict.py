@@ -3,8 +3,8 @@
 Both hands of every frame are predicted (recall 1.0), labels or not (a manifest
 whose labels are all null, e.g. an ingest of the test manifest, works). The model
 predicts the field in camera 0; it is rotated to the world with the rotation of
-camera 0's ``T_WorldFromCamera`` (a vector: the translation cancels; FORMAT.md
-"The target"). Output: the kit's prediction file (``submission/predfile.py``).
+camera 0's ``T_WorldFromCamera`` (a vector: the translation cancels; docs/format.md
+"Camera calibration"). Output: the kit's prediction file (``submission/predfile.py``).
 
 Object-specific experts (the paper's "Challenge result"): with ``experts`` a
 folder, :func:`expert_checkpoint` picks the checkpoint of each row's object alias

@@ -1,7 +1,7 @@
 """The synthetic SHOW3D mirror: the kit's embedded default data set.
 
 ``generate_mirror(out_dir, config, seed)`` writes the official on-disk layout
-(FORMAT.md "On-disk layout of a SHOW3D mirror") from a rendered scene: a moving
+(docs/format.md "A mirror on disk") from a rendered scene: a moving
 stereo headset, two 21-joint hands and a textured object, with the messy parts
 of real annotations and a list of inconsistent annotations planted on purpose
 (``synth_truth.json``). See ``docs/synth.md``.

@@ -15,7 +15,7 @@ from show3d_kit.config import in_range
 class SynthConfig:
     """What to render and how messy to make it (see ``docs/synth.md``)."""
 
-    # --- videos and cameras (FORMAT.md "On-disk layout", calibration) -----
+    # --- videos and cameras (docs/format.md "A mirror on disk", "Camera calibration") -----
     width_px: int = field(default=128, metadata=in_range(ge=16))
     height_px: int = field(default=160, metadata=in_range(ge=16))
     #: fx = fy = focal_ratio * width_px (1.0: about 53 deg wide, 64 deg high).

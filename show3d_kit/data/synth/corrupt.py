@@ -1,6 +1,6 @@
 """The messy parts of real annotations, and inconsistent annotations made on purpose.
 
-Messy (FORMAT.md "The target"; these frames lose their targets by the label rule):
+Messy (docs/format.md "The label rule"; these frames lose their targets by the label rule):
 ``is_synthesized`` camera poses (re-interpolated, in one view or both), frames
 with no object pose key or an object confidence <= 0.5, frames with no hand key,
 with ``null`` landmarks, or with a hand confidence <= 0.5 (exactly 0.5 included).
@@ -119,7 +119,7 @@ def add_messy(ann: Annotations, config: SynthConfig, rng: np.random.Generator) -
 
 
 def has_target(ann: Annotations, frame: int) -> np.ndarray:
-    """(2,) bool: which hands have a target at ``frame`` (FORMAT.md "The target", either view's flag)."""
+    """(2,) bool: which hands have a target at ``frame`` (docs/format.md "The label rule", either view's flag)."""
     if (
         ann.synthesized[:, frame].any()
         or not ann.object_present[frame]

@@ -1,4 +1,4 @@
-"""21-joint hands in UmeTrack order (FORMAT.md "Joint order"): kinematics and skin.
+"""21-joint hands in UmeTrack order (docs/format.md "Joint order"): kinematics and skin.
 
 The hand frame has its origin at the wrist: ``x`` points along the fingers,
 ``y`` to the thumb side of a right hand, ``z`` out of the back of the hand

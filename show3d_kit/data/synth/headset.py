@@ -1,6 +1,6 @@
 """The moving stereo headset: two pinhole cameras, their intrinsics and poses.
 
-World is the capture rig's frame (FORMAT.md "camera_calibration"): ``x`` right,
+World is the capture rig's frame (docs/format.md "Camera calibration"): ``x`` right,
 ``y`` forward, ``z`` up, millimetres; the table top is ``z = 0``. Cameras use the
 OpenCV frame (``x`` right, ``y`` down, ``z`` forward), so ``T_WorldFromCamera``
 has the columns (right, down, forward) and the optical centre.

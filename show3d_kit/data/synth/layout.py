@@ -1,4 +1,4 @@
-"""The official files of one recording (FORMAT.md "On-disk layout of a SHOW3D mirror").
+"""The official files of one recording (docs/format.md "A mirror on disk").
 
 Paths below the mirror root::
 

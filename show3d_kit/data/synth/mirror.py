@@ -1,4 +1,5 @@
-"""Write a synthetic SHOW3D mirror in the official layout (FORMAT.md), plus its truth file.
+"""Write a synthetic SHOW3D mirror in the official layout (docs/format.md "A mirror on
+disk"), plus its truth file.
 
 ``generate_mirror(out_dir, config, seed)`` draws subjects, objects and
 recordings, the true motion of each, the messy and the inconsistent

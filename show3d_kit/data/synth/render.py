@@ -4,7 +4,7 @@ Each surface (the object mesh, the hands' skin) is sampled densely once; per
 frame the samples are moved to the world, shaded once (Lambertian under a light
 fixed in the world, so a surface point has the same grey value in both views),
 then for each camera: back-facing samples are dropped, the rest projected with
-the pinhole model of FORMAT.md (``X_cam = R^T (X_world - t)``, ``u = fx X/Z + cx``)
+the pinhole model of docs/format.md "Camera calibration" (``X_cam = R^T (X_world - t)``, ``u = fx X/Z + cx``)
 and splatted onto the 2x2 pixel centres around their projection, keeping the
 nearest depth per pixel (one ``np.minimum.at`` on a packed depth|label|grey key).
 The background is the textured table plane ``z = 0`` (ray-plane intersection
