@@ -48,7 +48,7 @@ def write_page(
             (
                 "Ablation (train-all)",
                 "RESULTS_DIR/ablation.csv as train-all wrote it: the paper's Table 1 columns "
-                "(tab:block-ablation). ADE in mm, Acc@10 in %.",
+                "(the block ablation). ADE in mm, Acc@10 in %.",
                 ablation,
             ),
             (

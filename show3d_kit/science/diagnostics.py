@@ -182,10 +182,10 @@ def format_markdown(doc: dict[str, Any], title: str) -> str:
     lines = [
         f"# JSSR-stage diagnostics: {title}, eval split, mean over {len(doc['seeds'])} seeds",
         "",
-        f"- gate γ: mean {m['gamma_mean']:+.3f} (eq:final: f̂final = f̂par + γ (f̂surf − f̂par))",
+        f"- gate γ: mean {m['gamma_mean']:+.3f} (the gated final field: f̂final = f̂par + γ (f̂surf − f̂par))",
         f"- entropy of P over the support: {m['surface_entropy_nats']:.2f} nats "
         f"({100 * m['surface_entropy_normalised']:.1f} % of log #valid; 100 % = uniform); "
-        f"of its target π (eq:soft-target): {m['target_entropy_nats']:.2f} nats "
+        f"of its target π (the soft target): {m['target_entropy_nats']:.2f} nats "
         f"({100 * m['target_entropy_normalised']:.1f} %)",
         f"- valid support candidates: {100 * m['support_valid_fraction']:.1f} % of 945; valid ray depths: "
         f"{100 * m['ray_valid_fraction']:.1f} % of 32; ray entropy {m['ray_entropy_nats']:.2f} nats",

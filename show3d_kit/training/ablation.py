@@ -323,7 +323,7 @@ def write_seed_summary(request: TrainAllRequest) -> Path:
         )
     seeds = ", ".join(str(s) for s in request.seeds)
     lines = [
-        f"Ablation (tab:block-ablation) over seeds {seeds}, scale {request.scale}: mean ± sample "
+        f"Ablation (the paper's Table 1) over seeds {seeds}, scale {request.scale}: mean ± sample "
         "sd over the seeds' tables (seed<k>/ablation.md). ADE in mm; Acc@10 in %.",
         "",
         "| Method | Mean ADE | ± sd | Acc@10 | ± sd | Per-seed Mean ADE |",
@@ -369,7 +369,7 @@ def _write_table(
     for r, step in zip(rows, steps):
         r["step"] = step
     caption = (
-        f"Ablation (tab:block-ablation) on {eval_manifest.name}, scale {scale}, last epoch without "
+        f"Ablation (the paper's Table 1) on {eval_manifest.name}, scale {scale}, last epoch without "
         f"selection. ADE in mm; Acc@10 in %. Train: {train_manifest.name}. ΔADE: this row − the row above "
         f"(mm), 95 % CI by bootstrap over {steps[1]['groups'] if len(steps) > 1 else '-'} "
         f"{steps[1]['by'] if len(steps) > 1 else 'group'}s (show3d-kit compare)."
