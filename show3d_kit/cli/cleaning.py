@@ -17,7 +17,7 @@ _PATH = click.Path(path_type=Path)
 _EXISTING = click.Path(exists=False, path_type=Path)
 
 
-@click.command("clean")
+@click.command("clean", short_help="Drop geometrically inconsistent annotations from RAW.")
 @click.argument("raw", type=_EXISTING)
 @click.option(
     "--out", "out_clean", type=_PATH, required=True, help="clean manifest to write (kind clean)"
@@ -70,7 +70,7 @@ def clean_cmd(
     click.echo(format_summary(summary))
 
 
-@click.command("clean-score")
+@click.command("clean-score", short_help="Score a rejected set against a synthetic mirror's truth.")
 @click.option(
     "--rejected",
     "rejected_path",
@@ -141,7 +141,7 @@ def clean_score_cmd(
         sys.exit(CHECK_FAILED)
 
 
-@click.command("split")
+@click.command("split", short_help="Split CLEAN into training and evaluation manifests.")
 @click.argument("clean", type=_EXISTING)
 @click.option(
     "--out",
@@ -199,7 +199,7 @@ def split_cmd(
     click.echo(format_report(report))
 
 
-@click.command("split-check")
+@click.command("split-check", short_help="Prove that TRAIN and EVAL do not overlap.")
 @click.argument("train", type=_EXISTING)
 @click.argument("eval_", metavar="EVAL", type=_EXISTING)
 @click.option(

@@ -16,7 +16,7 @@ from show3d_kit.constants import (
 )
 
 
-@click.command("ingest")
+@click.command("ingest", short_help="Read a mirror and its manifest into raw.parquet.")
 @click.option(
     "--root",
     required=True,
@@ -69,7 +69,7 @@ def ingest_cmd(
         click.echo("  " + line)
 
 
-@click.command("extract")
+@click.command("extract", short_help="Decode the videos once into a random-access frame store.")
 @click.option(
     "--manifest",
     required=True,

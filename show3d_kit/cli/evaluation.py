@@ -23,7 +23,7 @@ def _parse_by(text: str) -> tuple[str, ...]:
     return parts
 
 
-@click.command("evaluate")
+@click.command("evaluate", short_help="Score PRED against the labels with the official metrics.")
 @click.argument("pred", type=click.Path(path_type=Path))
 @click.option(
     "--labels",
@@ -96,7 +96,7 @@ def evaluate_cmd(
         click.echo(f"wrote {json_out}")
 
 
-@click.command("labels")
+@click.command("labels", short_help="Write the official labels.jsonl of a labelled MANIFEST.")
 @click.argument("manifest", type=click.Path(path_type=Path))
 @click.option(
     "--out",
@@ -115,7 +115,7 @@ def labels_cmd(manifest: Path, out: Path) -> None:
     )
 
 
-@click.command("baseline")
+@click.command("baseline", short_help="Write a reference predictor's predictions (a floor).")
 @click.option(
     "--kind",
     type=click.Choice(["zeros", "train-mean"]),

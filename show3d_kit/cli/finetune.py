@@ -17,7 +17,7 @@ from show3d_kit.errors import KitError
 from show3d_kit.models.registry import TRAIN_SCALES
 
 
-@click.command("finetune")
+@click.command("finetune", short_help="Fine-tune BASE on one object's targets, or one per object.")
 @click.option(
     "--base",
     "base",

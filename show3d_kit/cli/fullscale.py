@@ -12,7 +12,7 @@ from show3d_kit.exit_codes import CHECK_FAILED
 _PATH = click.Path(path_type=Path)
 
 
-@click.command("rehearse")
+@click.command("rehearse", short_help="Rehearse the full-scale path on this CPU, stage by stage.")
 @click.option(
     "--run",
     "run",

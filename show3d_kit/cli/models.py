@@ -57,7 +57,7 @@ def with_weights_flags(
     return model_overrides
 
 
-@click.command("models")
+@click.command("models", short_help="List the five variants with their parameter counts.")
 @click.option(
     "--scale",
     type=click.Choice(SCALES),
@@ -89,7 +89,7 @@ def models_command(scale: str, config_dir: str | None, backbone_weights: str | N
 COMMANDS.append(models_command)
 
 
-@click.command("weights")
+@click.command("weights", short_help="Check that a weights FILE loads into the encoder.")
 @click.argument("file")
 @click.option(
     "--model-config",

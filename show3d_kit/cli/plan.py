@@ -15,7 +15,7 @@ from show3d_kit.models.registry import TRAIN_SCALES
 _PATH = click.Path(path_type=Path)
 
 
-@click.command("plan")
+@click.command("plan", short_help="What each variant costs at SCALE, before it trains.")
 @click.option("--scale", type=click.Choice(TRAIN_SCALES), default="full", show_default=True)
 @click.option(
     "--variant",

@@ -11,7 +11,7 @@ from show3d_kit.errors import KitError
 from show3d_kit.report.defaults import DEFAULT_FRAMES, DEFAULT_SEED
 
 
-@click.command("report")
+@click.command("report", short_help="Write the HTML report: tables, error plots, overlays.")
 @click.option(
     "--results",
     "results_dir",

@@ -15,7 +15,7 @@ from show3d_kit.cli.params import CONFIG_PATH, NON_NEGATIVE_INT
 _PATH = click.Path(path_type=Path)
 
 
-@click.command("compare")
+@click.command("compare", short_help="Paired ΔADE of PRED_B against PRED_A, with its 95 % CI.")
 @click.argument("pred_a", type=_PATH)
 @click.argument("pred_b", type=_PATH)
 @click.option(
@@ -62,7 +62,7 @@ def compare_cmd(
         click.echo(f"wrote {json_out}")
 
 
-@click.command("features")
+@click.command("features", short_help="Cache a frozen encoder's features of every stored frame.")
 @click.option("--store", required=True, type=_PATH, help="Frame store (show3d-kit extract).")
 @click.option(
     "--model-config",
@@ -98,7 +98,7 @@ def features_cmd(
     )
 
 
-@click.command("science")
+@click.command("science", short_help="Train and score the science table's rows over seeds.")
 @click.option(
     "--config",
     "config_path",
@@ -160,7 +160,7 @@ def science_cmd(
     click.echo(f"wrote {path}")
 
 
-@click.command("diagnose")
+@click.command("diagnose", short_help="Diagnose the JSSR stage of full_jssr checkpoints.")
 @click.argument("checkpoints", nargs=-1, required=True, type=_PATH)
 @click.option("--manifest", required=True, type=_PATH, help="Samples to diagnose (parquet).")
 @click.option("--store", required=True, type=_PATH, help="Frame store.")
@@ -219,7 +219,7 @@ def diagnose_cmd(
         click.echo(f"wrote {json_out}")
 
 
-@click.command("subsample")
+@click.command("subsample", short_help="Keep the rows whose frame index is a multiple of --every.")
 @click.argument("manifest", type=_PATH)
 @click.option(
     "--every", type=int, required=True, help="Keep frames whose index is a multiple of this."

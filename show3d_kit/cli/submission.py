@@ -10,7 +10,7 @@ import click
 from show3d_kit.exit_codes import CHECK_FAILED
 
 
-@click.command("ensemble")
+@click.command("ensemble", short_help="Average prediction files per sample and hand.")
 @click.argument("inputs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option(
     "--input-weights",
@@ -33,7 +33,7 @@ def ensemble_cmd(inputs: tuple[Path, ...], weights: str | None, out: Path) -> No
     click.echo(f"wrote {out}: ensemble of {len(inputs)} files, {len(preds)} samples")
 
 
-@click.command("package")
+@click.command("package", short_help="Check predictions and write the official submission zip.")
 @click.argument("predictions", type=click.Path(path_type=Path))
 @click.option(
     "--manifest",
@@ -90,7 +90,7 @@ def package_cmd(
     click.echo(format_report(report), nl=False)
 
 
-@click.command("validate")
+@click.command("validate", short_help="List every problem of a submission against the manifest.")
 @click.argument("submission", type=click.Path(path_type=Path))
 @click.option(
     "--manifest",

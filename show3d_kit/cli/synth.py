@@ -14,7 +14,7 @@ COMMANDS: list[click.Command] = []
 _PATH = click.Path(path_type=Path)
 
 
-@click.command("synth")
+@click.command("synth", short_help="Render a synthetic SHOW3D mirror into --out.")
 @click.option(
     "--out", "out_dir", type=_PATH, required=True, help="mirror folder to write (official layout)"
 )

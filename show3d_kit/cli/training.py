@@ -20,7 +20,7 @@ from show3d_kit.models.registry import TRAIN_SCALES, VARIANTS, variant_choice
 _PATH = click.Path(path_type=Path)
 
 
-@click.command("train")
+@click.command("train", short_help="Train one VARIANT on TRAIN with frames from STORE.")
 @click.option("--variant", required=True, type=variant_choice(), help="The Table 1 row.")
 @click.option(
     "--config",
@@ -122,7 +122,7 @@ def train_cmd(
     click.echo(str(train(request)))
 
 
-@click.command("predict")
+@click.command("predict", short_help="Predict both hands of every row of MANIFEST.")
 @click.option("--checkpoint", required=True, type=_PATH, help="A checkpoint.pt written by `train`.")
 @click.option(
     "--manifest",
@@ -183,7 +183,7 @@ def predict_cmd(
     click.echo(str(predict(request)))
 
 
-@click.command("train-all")
+@click.command("train-all", short_help="Train, predict and score the five rows of Table 1.")
 @click.option(
     "--train",
     "train_manifest",
