@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
+from show3d_kit.provenance import machine_line
+
 
 def _rows(path: Path) -> str:
     return f"{pq.read_metadata(path).num_rows} rows" if path.is_file() else "not built"
@@ -23,6 +25,7 @@ def _json(path: Path) -> dict:
 
 def summary_lines(out: Path, submission: Path) -> list[str]:
     lines = ["", "show3d-kit demo summary", "=" * 23]
+    lines.append(f"machine          {machine_line()}")
     lines.append(f"raw manifest     {out / 'raw.parquet'}: {_rows(out / 'raw.parquet')}")
     lines.append(
         f"clean manifest   {out / 'clean.parquet'}: {_rows(out / 'clean.parquet')}; "

@@ -22,6 +22,7 @@ from show3d_kit.constants import HANDS, JOINT_NAMES, NUM_JOINTS, make_sample_id
 from show3d_kit.data.frame_store import FrameStore
 from show3d_kit.data.schema import write_manifest
 from show3d_kit.errors import KitError
+from show3d_kit.provenance import cpu_model
 from show3d_kit.report.inputs import read_eval
 from show3d_kit.report.overlays import GT_BGR, PRED_BGR, camera_of, draw_overlay
 from show3d_kit.report.report import choose_frames, make_report
@@ -408,7 +409,9 @@ def test_cli_writes_the_report(setup, tmp_path: Path) -> None:
         ],
     )
     assert result.exit_code == 0, result.output
-    assert (out / "index.html").is_file()
+    html = (out / "index.html").read_text(encoding="utf-8")
+    # the page names the machine and commit it was written on (provenance.py)
+    assert "this page" in html and cpu_model() in html and "Commit " in html
     assert {e["variant"] for e in json.loads((out / "overlays.json").read_text())} == {
         "full_jssr",
         "dino_direct",

@@ -6,15 +6,26 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pandas as pd
 
 from show3d_kit.constants import HANDS
+from show3d_kit.provenance import machine_line, results_stamp
 from show3d_kit.report.curves import CURVES_DIR, CURVES_PAGE
 from show3d_kit.report.index import Figure, Section, render_index
 from show3d_kit.report.inputs import ABLATION_CSV, ABLATION_MD, EvalSet, PredictionSet
 from show3d_kit.report.plots import label_of
+
+
+def _table_machine(results: Path) -> str:
+    """The machine train-all recorded in ``ablation.json`` (older tables recorded none)."""
+    try:
+        recorded = json.loads((results / "ablation.json").read_text(encoding="utf-8"))["machine"]
+        return machine_line(recorded)
+    except (OSError, ValueError, KeyError, TypeError):
+        return "not recorded (ablation.json from a kit before machines were recorded)"
 
 
 def write_page(
@@ -43,6 +54,8 @@ def write_page(
             + ")",
             "frame store": str(inputs["store"]),
             "prediction sets": ", ".join(f"{ps.name} = {ps.path}" for ps in sets),
+            "ablation table's machine": _table_machine(Path(inputs["results"])),
+            "this page": results_stamp(),
         },
         tables=[
             (

@@ -19,6 +19,7 @@ from typing import Any
 from show3d_kit import strict_json
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.evaluation.steps import STEP_CSV_COLUMNS, step_cells, step_csv
+from show3d_kit.provenance import machine, results_stamp
 
 #: Columns of ``ablation.csv``.
 CSV_COLUMNS: tuple[str, ...] = (
@@ -92,7 +93,8 @@ def write_tables(
         f"Each step: ΔADE = ADE(row) − ADE(step from: the row above unless named) of the "
         f"seed-averaged predictions, 95 % BCa CI by bootstrap over "
         f"{first['groups'] if first else '-'} {first['by'] if first else ''}s ({config.n_boot} draws); "
-        f"p: two-sided sign-flip permutation test over the same groups.{partial}"
+        f"p: two-sided sign-flip permutation test over the same groups.{partial} "
+        + results_stamp(info := machine())
     )
     text = format_markdown(rows, caption)
     if provenance.get("references"):
@@ -110,5 +112,6 @@ def write_tables(
     write_text_atomic(out / "ablation.md", text)
     write_text_atomic(out / "ablation.csv", format_csv(rows))
     doc = {"rows": rows, "seeds": list(config.seeds), "n_boot": config.n_boot, **provenance}
+    doc["machine"] = info
     write_text_atomic(out / "ablation.json", strict_json.dumps(doc, indent=2, default=str) + "\n")
     return out / "ablation.md"

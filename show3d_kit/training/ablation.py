@@ -40,7 +40,7 @@ from show3d_kit.evaluation.steps import STEP_CSV_COLUMNS, step_cells, step_compa
 from show3d_kit.models.registry import TRAIN_SCALES as SCALES
 from show3d_kit.models.registry import require_variant
 from show3d_kit.ownership import claim_folder
-from show3d_kit.provenance import file_sha256, git_commit
+from show3d_kit.provenance import file_sha256, git_commit, machine, results_stamp
 from show3d_kit.resources import pipeline_file
 from show3d_kit.training.checkpoint import CHECKPOINT_NAME
 from show3d_kit.training.config import load_train_config
@@ -324,7 +324,7 @@ def write_seed_summary(request: TrainAllRequest) -> Path:
     seeds = ", ".join(str(s) for s in request.seeds)
     lines = [
         f"Ablation (the paper's Table 1) over seeds {seeds}, scale {request.scale}: mean ± sample "
-        "sd over the seeds' tables (seed<k>/ablation.md). ADE in mm; Acc@10 in %.",
+        f"sd over the seeds' tables (seed<k>/ablation.md). ADE in mm; Acc@10 in %. {results_stamp()}",
         "",
         "| Method | Mean ADE | ± sd | Acc@10 | ± sd | Per-seed Mean ADE |",
         "|---|---|---|---|---|---|",
@@ -337,8 +337,8 @@ def write_seed_summary(request: TrainAllRequest) -> Path:
         )
     out = Path(request.out)
     write_text_atomic(out / "ablation.md", "\n".join(lines) + "\n")
-    summary = {"seeds": list(request.seeds), "scale": request.scale, "rows": rows}
-    write_json(out / "ablation.json", summary)
+    summary = {"seeds": list(request.seeds), "scale": request.scale, "machine": machine()}
+    write_json(out / "ablation.json", {**summary, "rows": rows})
     return out / "ablation.md"
 
 
@@ -374,6 +374,7 @@ def _write_table(
         f"(mm), 95 % CI by bootstrap over {steps[1]['groups'] if len(steps) > 1 else '-'} "
         f"{steps[1]['by'] if len(steps) > 1 else 'group'}s (show3d-kit compare)."
         + (" Runs stopped early (max_steps): not the protocol's 8 epochs." if stopped_early else "")
+        + f" {results_stamp(info := machine())}"
     )
     summary = {
         "rows": rows,
@@ -381,6 +382,7 @@ def _write_table(
         "scale": scale,
         "train_config": str(config_path),
         "git_commit": git_commit(),
+        "machine": info,
         "inputs": {
             "train": {"path": str(train_manifest), "sha256": file_sha256(train_manifest)},
             "eval": {"path": str(eval_manifest), "sha256": file_sha256(eval_manifest)},
