@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from show3d_kit.provenance import cpu_model, machine, machine_line, results_stamp
+from show3d_kit.provenance import KERNEL_ENV, cpu_model, machine, machine_line, results_stamp
 from show3d_kit.summary import summary_lines
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,6 +34,8 @@ print(json.dumps({"info": info, "line": machine_line(info), "torch": "torch" in 
 
 def test_the_record_names_this_cpu_and_the_builds(monkeypatch: pytest.MonkeyPatch) -> None:
     torch = pytest.importorskip("torch")
+    for name in KERNEL_ENV:
+        monkeypatch.delenv(name, raising=False)
     monkeypatch.setenv("ATEN_CPU_CAPABILITY", torch.backends.cpu.get_cpu_capability().lower())
     info = machine()
     cpuinfo = Path("/proc/cpuinfo")
