@@ -64,6 +64,7 @@ def test_science_end_to_end(tmp_path: Path) -> None:
     text = md.read_text()
     assert "direct (tiny ViT, frozen)" in text and " ± " in text and "95 % CI" in text
     assert "Resolvability" in text and "Training mean (reference)" in text
+    assert "; machine: " in text.splitlines()[0]  # the caption: commit, date, machine
     refs = json.loads((out / "ablation.json").read_text())["references"]
     assert refs["zeros"]["mean_ade_mm"] > 0 and refs["train-mean"]["mean_ade_mm"] > 0
     with open(out / "ablation.csv") as f:

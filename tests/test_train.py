@@ -542,6 +542,13 @@ def test_train_all_writes_the_table_and_resumes(tmp_path: Path) -> None:
         "+ Two-view Endpoints",
     ):
         assert f"| {name} |" in text
+    # the caption names the commit, date and machine; ablation.json records the machine
+    from show3d_kit.provenance import cpu_model
+
+    assert "Commit " in text.splitlines()[0] and f"machine: {cpu_model()}" in text
+    assert (
+        "cpu_model" in json.loads((tmp_path / "results" / "ablation.json").read_text())["machine"]
+    )
     lines = (tmp_path / "results" / "ablation.csv").read_text().splitlines()
     assert lines[0].startswith("method,key,left_ade_mm,right_ade_mm,mean_ade_mm,acc10_percent")
     assert [x.split(",")[1] for x in lines[1:]] == ["zeros", "train_mean", *variants]
