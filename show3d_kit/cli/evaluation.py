@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.cli.leaderboard import DEFAULT_DB, db_option, record_scored, resolve_db
 from show3d_kit.errors import KitError
 
 
@@ -62,6 +63,14 @@ def _parse_by(text: str) -> tuple[str, ...]:
     show_default=True,
     help="Breakdowns to compute and print: some of object,subject,joint, or none.",
 )
+@click.option(
+    "--record",
+    "record",
+    default=None,
+    metavar="NAME",
+    help="Also record the score on the leaderboard (--db) as NAME (docs/leaderboard.md).",
+)
+@db_option()
 def evaluate_cmd(
     pred: Path,
     labels: Path,
@@ -70,18 +79,31 @@ def evaluate_cmd(
     subjects: str | None,
     json_out: Path | None,
     by: str,
+    record: str | None,
+    db: str | None,
 ) -> None:
     """Score PRED (prediction .npz, predictions.jsonl or submission .zip) against the labels
     with the official metrics (ADE, acc@10/50/100mm, recall per field; the paper's columns;
     temporal ACC; breakdowns). Predictions without a label are ignored and counted, as the
-    official evaluator does. Prints a table; --json writes the metrics."""
+    official evaluator does. Prints a table; --json writes the metrics; --record NAME keeps
+    the score on the local leaderboard."""
     from show3d_kit.atomic import write_json
     from show3d_kit.evaluation.evaluate import evaluate, format_table
 
     chosen = tuple(s.strip() for s in subjects.split(",") if s.strip()) if subjects else None
-    result = evaluate(
-        pred, labels, by=_parse_by(by), manifest=manifest, strict=strict, subjects=chosen
-    )
+    entry = None
+    if record is not None:
+        from show3d_kit.leaderboard.record import score_entry
+
+        if chosen:
+            raise KitError("--record scores on the whole labels file: leave out --subjects")
+        result, entry = score_entry(
+            record, pred, labels, by=_parse_by(by), manifest=manifest, strict=strict
+        )
+    else:
+        result = evaluate(
+            pred, labels, by=_parse_by(by), manifest=manifest, strict=strict, subjects=chosen
+        )
     if result["ignored_predictions"]:
         click.echo(
             f"note: ignored {result['ignored_predictions']} of {result['num_samples']} predictions "
@@ -94,6 +116,8 @@ def evaluate_cmd(
     if json_out is not None:
         write_json(json_out, result, default=str)
         click.echo(f"wrote {json_out}")
+    if entry is not None:
+        click.echo(record_scored(resolve_db(db) or DEFAULT_DB, entry))
 
 
 @click.command("labels")

@@ -48,6 +48,7 @@ AREAS = (
     "synth",
     "cleaning",
     "evaluation",
+    "leaderboard",
     "science",
     "models",
     "training",
@@ -118,7 +119,16 @@ STAGES: tuple[tuple[str, tuple[str, ...]], ...] = (
     ),
     (
         "Score and submit",
-        ("labels", "baseline", "evaluate", "compare", "ensemble", "package", "validate"),
+        (
+            "labels",
+            "baseline",
+            "evaluate",
+            "compare",
+            "leaderboard",
+            "ensemble",
+            "package",
+            "validate",
+        ),
     ),
     ("Report", ("report",)),
 )

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from show3d_kit.cli.leaderboard import db_option, open_for_package, record_package
 from show3d_kit.exit_codes import CHECK_FAILED
 
 
@@ -61,8 +62,15 @@ def ensemble_cmd(inputs: tuple[Path, ...], weights: str | None, out: Path) -> No
     help="Declare external training data.",
 )
 @click.option("--force", is_flag=True, help="Replace an existing NAME.zip / NAME.json.")
+@db_option(default_if_exists=True)
 def package_cmd(
-    predictions: Path, manifest: Path, out: Path, view_mode: str, external_data: bool, force: bool
+    predictions: Path,
+    manifest: Path,
+    out: Path,
+    view_mode: str,
+    external_data: bool,
+    force: bool,
+    db: str | None,
 ) -> None:
     """Check PREDICTIONS (.npz, predictions.jsonl or .zip) against the manifest (every frame, both hands, finite, nothing
     extra; all problems listed at once) and write the official submission zip
@@ -70,6 +78,7 @@ def package_cmd(
     from show3d_kit.submission.package import format_report, package
     from show3d_kit.submission.problems import ProblemsError
 
+    database = open_for_package(db)
     try:
         report = package(
             predictions,
@@ -79,7 +88,11 @@ def package_cmd(
             external_data=external_data,
             force=force,
         )
-    except ProblemsError as err:
+    except BaseException as err:
+        if database is not None:
+            database.close()
+        if not isinstance(err, ProblemsError):
+            raise
         for line in err.problems.lines():
             click.echo(f"problem: {line}", err=True)
         click.echo(
@@ -88,6 +101,8 @@ def package_cmd(
         )
         sys.exit(2)
     click.echo(format_report(report), nl=False)
+    if database is not None:
+        click.echo(record_package(database, report))
 
 
 @click.command("validate")

@@ -111,6 +111,29 @@ def _aligned(preds: Predictions, labels: LabelSet, hand: str) -> tuple[np.ndarra
     return field, mask
 
 
+def predicted_targets(preds: Predictions, labels: LabelSet, hand: str) -> np.ndarray:
+    """``(N_labels,)`` bool: the label rows where ``hand`` has a target that ``preds`` predicts."""
+    return labels.has_target[hand] & _aligned(preds, labels, hand)[1]
+
+
+def group_error_sums(
+    preds: Predictions,
+    labels: LabelSet,
+    hand: str,
+    codes: np.ndarray,
+    num_groups: int,
+    on: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(error sum mm, joint count)`` per group, each ``(num_groups,)``, of ``hand`` over the
+    label rows ``on`` (predicted targets; ``codes``: each label row's group). The one source of
+    the group sums of a paired bootstrap: :func:`paired_sums` here, and the leaderboard's
+    stored sums (show3d_kit/leaderboard/), which give the same numbers for the same targets."""
+    field, _ = _aligned(preds, labels, hand)
+    errors = joint_errors_mm(field[on], labels.fields_mm[hand][on])
+    sums = field_sums(errors, codes[on], None, num_groups)
+    return sums.error_sum_mm, sums.num_joints.astype(np.float64)
+
+
 def paired_sums(a: Predictions, b: Predictions, labels: LabelSet, names: np.ndarray) -> PairedSums:
     """Error sums of A and B per group (``names`` per label row) on the targets both predict."""
     groups, codes = np.unique(names.astype(str), return_inverse=True)
@@ -118,14 +141,9 @@ def paired_sums(a: Predictions, b: Predictions, labels: LabelSet, names: np.ndar
     sb: dict[str, np.ndarray] = {}
     nj: dict[str, np.ndarray] = {}
     for hand in HANDS:
-        fa, ma = _aligned(a, labels, hand)
-        fb, mb = _aligned(b, labels, hand)
-        common = labels.has_target[hand] & ma & mb
-        gt = labels.fields_mm[hand][common]
-        sum_a = field_sums(joint_errors_mm(fa[common], gt), codes[common], None, len(groups))
-        sum_b = field_sums(joint_errors_mm(fb[common], gt), codes[common], None, len(groups))
-        sa[hand], sb[hand] = sum_a.error_sum_mm, sum_b.error_sum_mm
-        nj[hand] = sum_a.num_joints.astype(np.float64)
+        common = predicted_targets(a, labels, hand) & predicted_targets(b, labels, hand)
+        sa[hand], nj[hand] = group_error_sums(a, labels, hand, codes, len(groups), common)
+        sb[hand], _ = group_error_sums(b, labels, hand, codes, len(groups), common)
     return PairedSums(groups, sa, sb, nj)
 
 
