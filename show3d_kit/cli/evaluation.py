@@ -104,6 +104,8 @@ def evaluate_cmd(
         result = evaluate(
             pred, labels, by=_parse_by(by), manifest=manifest, strict=strict, subjects=chosen
         )
+    # recorded before anything is printed: a refused database is the one line on stderr
+    recorded = None if entry is None else record_scored(resolve_db(db) or DEFAULT_DB, entry)
     if result["ignored_predictions"]:
         click.echo(
             f"note: ignored {result['ignored_predictions']} of {result['num_samples']} predictions "
@@ -116,8 +118,8 @@ def evaluate_cmd(
     if json_out is not None:
         write_json(json_out, result, default=str)
         click.echo(f"wrote {json_out}")
-    if entry is not None:
-        click.echo(record_scored(resolve_db(db) or DEFAULT_DB, entry))
+    if recorded is not None:
+        click.echo(recorded)
 
 
 @click.command("labels")

@@ -85,12 +85,10 @@ def add_cmd(pred: Path, labels: Path, name: str, db: str | None) -> None:
     from show3d_kit.leaderboard.record import score_entry
 
     result, entry = score_entry(name, pred, labels)
-    click.echo(
-        f"{pred}: mean ADE {result['mean_ade_mm']:.3f} mm"
-        if result["mean_ade_mm"] is not None
-        else f"{pred}: no ADE (nothing predicted)"
-    )
-    click.echo(record_scored(resolve_db(db) or DEFAULT_DB, entry))
+    line = record_scored(resolve_db(db) or DEFAULT_DB, entry)
+    ade = result["mean_ade_mm"]
+    click.echo(f"{pred}: mean ADE {'-' if ade is None else f'{ade:.3f}'} mm")
+    click.echo(line)
 
 
 @leaderboard_group.command("show")
