@@ -57,6 +57,13 @@ from show3d_kit.report.defaults import DEFAULT_FRAMES, DEFAULT_SEED
     type=int,
     help="Seed of the overlay frame choice.",
 )
+@click.option(
+    "--leaderboard",
+    "leaderboard",
+    default=None,
+    metavar="FILE|URL",
+    help="A leaderboard database: its entries on --eval go to leaderboard.html, linked from the page.",
+)
 def report_cmd(
     results_dir: Path,
     eval_manifest: Path,
@@ -65,6 +72,7 @@ def report_cmd(
     preds: tuple[str, ...],
     frames: int,
     seed: int,
+    leaderboard: str | None,
 ) -> None:
     """Write an HTML report of the ablation: tables, error plots and overlays.
 
@@ -86,7 +94,14 @@ def report_cmd(
             raise KitError(f"--pred names {name!r} twice ({explicit[name]} and {path})")
         explicit[name] = path
     index = make_report(
-        results_dir, eval_manifest, store, out_dir, explicit, frames=frames, seed=seed
+        results_dir,
+        eval_manifest,
+        store,
+        out_dir,
+        explicit,
+        frames=frames,
+        seed=seed,
+        leaderboard=leaderboard,
     )
     click.echo(str(index))
 

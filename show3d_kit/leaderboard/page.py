@@ -45,7 +45,7 @@ def rows(board: dict[str, Any]) -> list[dict[str, str]]:
                 "Variant": str(
                     e["provenance"].get("variant") or e["provenance"].get("made_by") or ""
                 ),
-                "Recorded (UTC)": e["recorded_utc"],
+                "Recorded (UTC)": str(e["recorded_utc"])[:16].replace("T", " "),
             }
         )
     return out

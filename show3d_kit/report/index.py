@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import html
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -32,13 +33,16 @@ class Section:
 
 _CSS = """
 body { font-family: system-ui, sans-serif; max-width: 1400px; margin: 2em auto; padding: 0 1em; color: #222; }
-table { border-collapse: collapse; margin: 0.5em 0 1.5em; }
+table { border-collapse: collapse; margin: 0.5em 0 1.5em; max-width: 100%; }
 th, td { border: 1px solid #bbb; padding: 0.25em 0.6em; text-align: right; }
+td { overflow-wrap: anywhere; }
+td.num { white-space: nowrap; }
+td:not(.num) { text-align: left; }
 th:first-child, td:first-child { text-align: left; }
 figure { margin: 1em 0 2em; }
 figure img { max-width: 100%; border: 1px solid #ccc; }
 figcaption { font-size: 0.9em; color: #444; max-width: 70em; }
-code { background: #f3f3f3; padding: 0 0.2em; }
+code { background: #f3f3f3; padding: 0 0.2em; overflow-wrap: anywhere; }
 .note { color: #666; font-size: 0.9em; }
 """
 
@@ -47,20 +51,29 @@ def _esc(value: object) -> str:
     return html.escape(str(value), quote=True)
 
 
+#: A cell that reads as a number or an interval (kept on one line; text cells may wrap, so
+#: that a long path never widens the page past the window).
+_NUMERIC = re.compile(r"^[\[\]0-9+\-−.,% e]*$")
+
+
 def table_html(df: pd.DataFrame, floatfmt: str = "{:.3f}") -> str:
     """An HTML table of ``df`` (cells escaped; floats formatted; missing values blank)."""
 
-    def cell(v: object) -> str:
+    def text(v: object) -> str:
         if v is None or (isinstance(v, float) and v != v):
             return ""
         if isinstance(v, float):
             return floatfmt.format(v)
-        return _esc(v)
+        return str(v)
+
+    def cell(v: object) -> str:
+        t = text(v)
+        num = ' class="num"' if t and (isinstance(v, (int, float)) or _NUMERIC.match(t)) else ""
+        return f"<td{num}>{_esc(t)}</td>"
 
     head = "".join(f"<th>{_esc(c)}</th>" for c in df.columns)
     body = "\n".join(
-        "<tr>" + "".join(f"<td>{cell(v)}</td>" for v in row) + "</tr>"
-        for row in df.itertuples(index=False)
+        "<tr>" + "".join(cell(v) for v in row) + "</tr>" for row in df.itertuples(index=False)
     )
     return f"<table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n{body}\n</tbody>\n</table>"
 

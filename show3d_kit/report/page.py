@@ -11,10 +11,14 @@ from pathlib import Path
 import pandas as pd
 
 from show3d_kit.constants import HANDS
+from show3d_kit.report.ablation_table import display_table
 from show3d_kit.report.curves import CURVES_DIR, CURVES_PAGE
 from show3d_kit.report.index import Figure, Section, render_index
 from show3d_kit.report.inputs import ABLATION_CSV, ABLATION_MD, EvalSet, PredictionSet
 from show3d_kit.report.plots import label_of
+
+#: The leaderboard page (``report --leaderboard DB``), linked when it is there.
+LEADERBOARD_PAGE = "leaderboard.html"
 
 
 def write_page(
@@ -47,14 +51,17 @@ def write_page(
         tables=[
             (
                 "Ablation (train-all)",
-                "RESULTS_DIR/ablation.csv as train-all wrote it: the paper's Table 1 columns "
-                "(tab:block-ablation). ADE in mm, Acc@10 in %.",
-                ablation,
+                "RESULTS_DIR/ablation.csv as train-all wrote it, with the headings of the "
+                "paper's block ablation table. Left, Right and Mean ADE in mm; Acc@10 in %, "
+                "pooled over both hands' joints. ΔADE = ADE(row) - ADE(row above), mm, with its "
+                "95 % BCa interval by bootstrap over clips and the two-sided sign-flip p "
+                "(as `show3d-kit compare`).",
+                display_table(ablation),
             ),
             (
                 "Recomputed on the evaluation manifest",
                 "The same columns computed here from each prediction file against the manifest's labels "
-                "(official metrics, FORMAT.md 'Metrics'); recall = predicted targets / targets.",
+                "(the official metrics of docs/format.md); recall = predicted targets / targets.",
                 recomputed,
             ),
         ],
@@ -105,6 +112,11 @@ def write_page(
         ],
         notes=notes,
         links=[
+            (
+                LEADERBOARD_PAGE,
+                "the local leaderboard on the evaluation manifest: every recorded entry, ranked "
+                "with paired intervals, local against server",
+            ),
             (CURVES_PAGE, f"training curves of {len(curves)} runs: " + ", ".join(curves)),
             (ABLATION_MD, "train-all's table (Markdown)"),
             (ABLATION_CSV, "train-all's table (CSV)"),
