@@ -78,10 +78,10 @@ help: ## list the targets
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
-	$(VENV)/bin/pip install -q -c constraints.txt -e '.[train,test,dev,science,cluster,track]'
+	$(VENV)/bin/pip install -q -c constraints.txt -e '.[train,test,dev,science,cluster,track,postgres]'
 	touch $@
 
-venv: $(STAMP) ## create .venv: the kit with its train, test, dev, science, cluster and track extras, versions from constraints.txt
+venv: $(STAMP) ## create .venv: the kit with its train, test, dev, science, cluster, track and postgres extras, versions from constraints.txt
 
 lint: $(STAMP) ## ruff: lint and formatting check of the whole tree (config in pyproject.toml)
 	$(VENV)/bin/ruff check .

@@ -6,14 +6,12 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import pytest
 from click.testing import CliRunner
 
 from show3d_kit.cli.main import cli
 from show3d_kit.report.ablation_table import HEADINGS, display_table
 from show3d_kit.report.index import table_html
 from show3d_kit.report.inputs import read_ablation_table
-from show3d_kit.report.report import make_report
 from tests.test_report import setup  # noqa: F401 - the report's hand-made inputs (a fixture)
 
 # The paper's three last rows (mean ADE 16.194, 15.925, 15.740 mm) as train-all writes them,
@@ -88,15 +86,16 @@ def test_the_report_links_the_leaderboard_page(setup, tmp_path: Path) -> None:  
     args = ["leaderboard", "add", pred, "--labels", setup["eval"], "--name", "jssr", "--db", db]
     assert CliRunner().invoke(cli, [str(a) for a in args]).exit_code == 0
     out = tmp_path / "report"
-    index = make_report(
-        setup["results"], setup["eval"], setup["store"], out, frames=0, leaderboard=db
-    )
-    assert 'href="leaderboard.html"' in index.read_text()
+    args = ["report", "--results", setup["results"], "--eval", setup["eval"], "--store"]
+    args += [setup["store"], "--frames", 0]
+    r = CliRunner().invoke(cli, [str(a) for a in [*args, "--out", out, "--leaderboard", db]])
+    assert r.exit_code == 0, r.output
+    assert 'href="leaderboard.html"' in (out / "index.html").read_text()
     board = (out / "leaderboard.html").read_text()
     assert "<td>jssr</td>" in board and "<th>Mean ADE (mm)</th>" in board
-    with pytest.raises(Exception, match="no leaderboard database"):
-        make_report(
-            setup["results"], setup["eval"], setup["store"], tmp_path / "r2", frames=0,
-            leaderboard=tmp_path / "missing.sqlite",
-        )  # fmt: skip
-    assert not (tmp_path / "r2").exists()
+    missing = tmp_path / "missing.sqlite"
+    r = CliRunner().invoke(
+        cli, [str(a) for a in [*args, "--out", tmp_path / "r2", "--leaderboard", missing]]
+    )
+    assert r.exit_code == 2 and "no leaderboard database" in r.output
+    assert not (tmp_path / "r2").exists() and not missing.exists()

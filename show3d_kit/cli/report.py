@@ -93,6 +93,7 @@ def report_cmd(
         if name in explicit:
             raise KitError(f"--pred names {name!r} twice ({explicit[name]} and {path})")
         explicit[name] = path
+    board_page = None if leaderboard is None else _board_page(leaderboard, eval_manifest, out_dir)
     index = make_report(
         results_dir,
         eval_manifest,
@@ -101,9 +102,22 @@ def report_cmd(
         explicit,
         frames=frames,
         seed=seed,
-        leaderboard=leaderboard,
+        leaderboard_html=board_page,
     )
     click.echo(str(index))
+
+
+def _board_page(target: str, labels: Path, out_dir: Path) -> str:
+    """The leaderboard page (``leaderboard show --html``) of the database on ``labels``."""
+    from show3d_kit.leaderboard.board import show
+    from show3d_kit.leaderboard.page import board_html
+    from show3d_kit.leaderboard.schema import open_leaderboard
+
+    db = open_leaderboard(target, create=False)
+    try:
+        return board_html(show(db, labels), out_dir)
+    finally:
+        db.close()
 
 
 COMMANDS: list[click.Command] = [report_cmd]

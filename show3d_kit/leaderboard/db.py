@@ -108,8 +108,10 @@ def _psycopg() -> Any:
     try:
         import psycopg
     except ModuleNotFoundError:
+        from show3d_kit.extras import POSTGRES, install_hint
+
         raise KitError(
-            "a PostgreSQL --db needs psycopg: pip install 'show3d-kit[postgres]'"
+            f"a PostgreSQL --db needs the [{POSTGRES}] extra (psycopg): {install_hint(POSTGRES)}"
         ) from None
     return psycopg
 

@@ -26,6 +26,13 @@ HEADINGS: tuple[str, ...] = (
     "95 % CI (mm)",
     "p",
 )
+#: The table's caption on the page.
+CAPTION = (
+    "RESULTS_DIR/ablation.csv as train-all wrote it, with the headings of the paper's block "
+    "ablation table. Left, Right and Mean ADE in mm; Acc@10 in %, pooled over both hands' "
+    "joints. ΔADE = ADE(row) - ADE(row above), mm, with its 95 % BCa interval by bootstrap "
+    "over clips and the two-sided sign-flip p (as `show3d-kit compare`)."
+)
 #: train-all's step columns (evaluation.steps.STEP_CSV_COLUMNS) behind the last three.
 _STEP = ("step_delta_mean_ade_mm", "step_ci95_low_mm", "step_ci95_high_mm", "step_p_value")
 

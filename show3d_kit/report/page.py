@@ -11,6 +11,7 @@ from pathlib import Path
 import pandas as pd
 
 from show3d_kit.constants import HANDS
+from show3d_kit.report.ablation_table import CAPTION as ABLATION_CAPTION
 from show3d_kit.report.ablation_table import display_table
 from show3d_kit.report.curves import CURVES_DIR, CURVES_PAGE
 from show3d_kit.report.index import Figure, Section, render_index
@@ -51,11 +52,7 @@ def write_page(
         tables=[
             (
                 "Ablation (train-all)",
-                "RESULTS_DIR/ablation.csv as train-all wrote it, with the headings of the "
-                "paper's block ablation table. Left, Right and Mean ADE in mm; Acc@10 in %, "
-                "pooled over both hands' joints. ΔADE = ADE(row) - ADE(row above), mm, with its "
-                "95 % BCa interval by bootstrap over clips and the two-sided sign-flip p "
-                "(as `show3d-kit compare`).",
+                ABLATION_CAPTION,
                 display_table(ablation),
             ),
             (
@@ -112,11 +109,7 @@ def write_page(
         ],
         notes=notes,
         links=[
-            (
-                LEADERBOARD_PAGE,
-                "the local leaderboard on the evaluation manifest: every recorded entry, ranked "
-                "with paired intervals, local against server",
-            ),
+            (LEADERBOARD_PAGE, "the local leaderboard on the evaluation manifest"),
             (CURVES_PAGE, f"training curves of {len(curves)} runs: " + ", ".join(curves)),
             (ABLATION_MD, "train-all's table (Markdown)"),
             (ABLATION_CSV, "train-all's table (CSV)"),

@@ -224,18 +224,6 @@ def _write_plots(folder: Path, ev: EvalSet, errors: list[VariantErrors]) -> None
     )
 
 
-def _leaderboard_of(target: str | Path, labels: str | Path) -> dict:
-    """The leaderboard on ``labels`` (``leaderboard show``'s numbers) of the database ``target``."""
-    from show3d_kit.leaderboard.board import show
-    from show3d_kit.leaderboard.schema import open_leaderboard
-
-    db = open_leaderboard(target, create=False)
-    try:
-        return show(db, labels)
-    finally:
-        db.close()
-
-
 def make_report(
     results_dir: str | Path,
     eval_manifest: str | Path,
@@ -245,11 +233,11 @@ def make_report(
     *,
     frames: int = DEFAULT_FRAMES,
     seed: int = DEFAULT_SEED,
-    leaderboard: str | Path | None = None,
+    leaderboard_html: str | None = None,
 ) -> Path:
     """Write the report folder (module docstring) atomically; returns ``out_dir/index.html``.
-    ``leaderboard``: a leaderboard database (file or URL) whose entries on the evaluation
-    manifest go to ``leaderboard.html``, linked from the page."""
+    ``leaderboard_html``: the leaderboard's page on the evaluation manifest (``report
+    --leaderboard`` makes it), written as ``leaderboard.html`` and linked from the page."""
     results_dir, out_dir = Path(results_dir), Path(out_dir)
     if not results_dir.is_dir():
         raise KitError(
@@ -274,7 +262,6 @@ def make_report(
     errors = [variant_errors(ev, ps) for ps in sets]
     recomputed, metrics = _recomputed_table(errors, sets)
     notes = [f"skipped {s.path}: {s.reason}" for s in skipped] + _cross_check(ablation, recomputed)
-    board = None if leaderboard is None else _leaderboard_of(leaderboard, eval_manifest)
     rows = choose_frames(ev, fs, frames, seed)
     if frames and not rows:
         notes.append(
@@ -289,10 +276,8 @@ def make_report(
         _write_plots(tmp, ev, errors)
         curves = write_curves(tmp, results_dir)
         overlays = render_overlays(ev, fs, sets, rows, tmp)
-        if board is not None:
-            from show3d_kit.leaderboard.page import board_html
-
-            (tmp / LEADERBOARD_PAGE).write_text(board_html(board, tmp), encoding="utf-8")
+        if leaderboard_html is not None:
+            (tmp / LEADERBOARD_PAGE).write_text(leaderboard_html, encoding="utf-8")
         (tmp / "overlays.json").write_text(
             strict_json.dumps(overlays, indent=1) + "\n", encoding="utf-8"
         )
