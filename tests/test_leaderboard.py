@@ -268,6 +268,22 @@ def test_the_same_predictions_twice_are_one_entry(db: str, files: dict) -> None:
     (e,) = board["entries"]
     assert e["provenance"]["variant"] == "v0" and len(e["predictions_sha256"]) == 64
     assert e["mean_ade_mm"] == pytest.approx(compare(p0, p0, labels)["mean_ade_a_mm"], abs=1e-12)
+    scored = kit(
+        "evaluate", p0, "--labels", labels, "--by", "none", "--json", files["tmp"] / "m.json"
+    )
+    assert scored[0] == 0
+    official = json.loads((files["tmp"] / "m.json").read_text())
+    for name in (
+        "fields.left_to_object.acc@50mm",
+        "mean_recall",
+        "paper.acc@10_percent",
+        "acc_m_s2",
+    ):
+        section, *rest = name.split(".")
+        want = official[section]
+        for part in rest:
+            want = want[part]
+        assert e["metrics"][name] == want, name  # every official metric, stored exactly
 
 
 def test_other_targets_are_not_paired_and_the_row_says_so(db: str, files: dict) -> None:

@@ -53,6 +53,13 @@ def _entries(db: Database, labels_sha256: str) -> list[dict[str, Any]]:
     entries = [dict(zip(_ENTRY_COLUMNS, r)) for r in rows]
     for e in entries:
         e["provenance"] = json.loads(e["provenance"])
+        e["metrics"] = {
+            str(name): None if value is None else float(value)
+            for name, value in db.execute(
+                "SELECT metric, value FROM metrics WHERE entry_id = ? ORDER BY metric",
+                (e["entry_id"],),
+            )
+        }
     # lowest mean ADE first; an entry without one (nothing predicted) last; ties by time
     entries.sort(
         key=lambda e: (e["mean_ade_mm"] is None, e["mean_ade_mm"] or 0.0, e["recorded_utc"])
