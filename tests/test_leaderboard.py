@@ -376,3 +376,38 @@ def test_a_file_that_is_no_database_is_refused(tmp_path: Path, files: dict) -> N
     code, text = kit("leaderboard", "show", "--labels", files["manifest"], "--db", junk)
     one_error_line(code, text, "junk.sqlite")
     assert junk.read_bytes() == b"this is no database" * 100
+
+
+def test_the_leaderboard_runs_on_the_core_install(tmp_path: Path, files: dict) -> None:
+    """No torch, no module of any extra: add, show and server work (SQLite is the standard
+    library's), and a PostgreSQL --db names the extra to install."""
+    from tests.test_core_install import EXTRA_MODULES, _kit
+
+    db, labels = tmp_path / "core.sqlite", files["manifest"]
+    for k, p in enumerate(files["preds"][:2]):
+        r = _kit(
+            [
+                "leaderboard",
+                "add",
+                str(p),
+                "--labels",
+                str(labels),
+                "--name",
+                f"c{k}",
+                "--db",
+                str(db),
+            ],
+            tmp_path,
+            EXTRA_MODULES,
+        )
+        assert r.returncode == 0, r.stderr
+    r = _kit(
+        ["leaderboard", "show", "--labels", str(labels), "--db", str(db)], tmp_path, EXTRA_MODULES
+    )
+    assert r.returncode == 0 and "[+" in r.stdout, r.stderr
+    r = _kit(
+        ["leaderboard", "show", "--labels", str(labels), "--db", "postgresql://kit@127.0.0.1:1/x"],
+        tmp_path,
+        [*EXTRA_MODULES, "psycopg"],
+    )
+    assert r.returncode == 2 and "pip install 'show3d-kit[postgres]'" in r.stderr, r.stderr

@@ -19,7 +19,9 @@ def _ci(ci: list[float] | None) -> str:
 
 
 def _p(p: float | None) -> str:
-    return _DASH if p is None else f"{p:.3f}"
+    if p is None:
+        return _DASH
+    return "<0.001" if p < 0.001 else f"{p:.3f}"
 
 
 def rows(board: dict[str, Any]) -> list[dict[str, str]]:
