@@ -57,6 +57,13 @@ from show3d_kit.report.defaults import DEFAULT_FRAMES, DEFAULT_SEED
     type=int,
     help="Seed of the overlay frame choice.",
 )
+@click.option(
+    "--leaderboard",
+    "leaderboard",
+    default=None,
+    metavar="FILE|URL",
+    help="A leaderboard database: its entries on --eval go to leaderboard.html, linked from the page.",
+)
 def report_cmd(
     results_dir: Path,
     eval_manifest: Path,
@@ -65,6 +72,7 @@ def report_cmd(
     preds: tuple[str, ...],
     frames: int,
     seed: int,
+    leaderboard: str | None,
 ) -> None:
     """Write an HTML report of the ablation: tables, error plots and overlays.
 
@@ -85,10 +93,31 @@ def report_cmd(
         if name in explicit:
             raise KitError(f"--pred names {name!r} twice ({explicit[name]} and {path})")
         explicit[name] = path
+    board_page = None if leaderboard is None else _board_page(leaderboard, eval_manifest, out_dir)
     index = make_report(
-        results_dir, eval_manifest, store, out_dir, explicit, frames=frames, seed=seed
+        results_dir,
+        eval_manifest,
+        store,
+        out_dir,
+        explicit,
+        frames=frames,
+        seed=seed,
+        leaderboard_html=board_page,
     )
     click.echo(str(index))
+
+
+def _board_page(target: str, labels: Path, out_dir: Path) -> str:
+    """The leaderboard page (``leaderboard show --html``) of the database on ``labels``."""
+    from show3d_kit.leaderboard.board import show
+    from show3d_kit.leaderboard.page import board_html
+    from show3d_kit.leaderboard.schema import open_leaderboard
+
+    db = open_leaderboard(target, create=False)
+    try:
+        return board_html(show(db, labels), out_dir)
+    finally:
+        db.close()
 
 
 COMMANDS: list[click.Command] = [report_cmd]

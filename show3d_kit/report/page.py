@@ -13,10 +13,15 @@ import pandas as pd
 
 from show3d_kit.constants import HANDS
 from show3d_kit.provenance import machine_line, results_stamp
+from show3d_kit.report.ablation_table import CAPTION as ABLATION_CAPTION
+from show3d_kit.report.ablation_table import display_table
 from show3d_kit.report.curves import CURVES_DIR, CURVES_PAGE
 from show3d_kit.report.index import Figure, Section, render_index
 from show3d_kit.report.inputs import ABLATION_CSV, ABLATION_MD, EvalSet, PredictionSet
 from show3d_kit.report.plots import label_of
+
+#: The leaderboard page (``report --leaderboard DB``), linked when it is there.
+LEADERBOARD_PAGE = "leaderboard.html"
 
 
 def _table_machine(results: Path) -> str:
@@ -60,9 +65,8 @@ def write_page(
         tables=[
             (
                 "Ablation (train-all)",
-                "RESULTS_DIR/ablation.csv as train-all wrote it: the paper's Table 1 columns "
-                "(the block ablation). ADE in mm, Acc@10 in %.",
-                ablation,
+                ABLATION_CAPTION,
+                display_table(ablation),
             ),
             (
                 "Recomputed on the evaluation manifest",
@@ -118,6 +122,7 @@ def write_page(
         ],
         notes=notes,
         links=[
+            (LEADERBOARD_PAGE, "the local leaderboard on the evaluation manifest"),
             (CURVES_PAGE, f"training curves of {len(curves)} runs: " + ", ".join(curves)),
             (ABLATION_MD, "train-all's table (Markdown)"),
             (ABLATION_CSV, "train-all's table (CSV)"),

@@ -56,7 +56,7 @@ from show3d_kit.report.inputs import (
     read_eval,
 )
 from show3d_kit.report.overlays import camera_of, draw_overlay
-from show3d_kit.report.page import write_page
+from show3d_kit.report.page import LEADERBOARD_PAGE, write_page
 from show3d_kit.report.plots import (
     label_of,
     plot_ade_per_joint,
@@ -233,8 +233,11 @@ def make_report(
     *,
     frames: int = DEFAULT_FRAMES,
     seed: int = DEFAULT_SEED,
+    leaderboard_html: str | None = None,
 ) -> Path:
-    """Write the report folder (module docstring) atomically; returns ``out_dir/index.html``."""
+    """Write the report folder (module docstring) atomically; returns ``out_dir/index.html``.
+    ``leaderboard_html``: the leaderboard's page on the evaluation manifest (``report
+    --leaderboard`` makes it), written as ``leaderboard.html`` and linked from the page."""
     results_dir, out_dir = Path(results_dir), Path(out_dir)
     if not results_dir.is_dir():
         raise KitError(
@@ -273,6 +276,8 @@ def make_report(
         _write_plots(tmp, ev, errors)
         curves = write_curves(tmp, results_dir)
         overlays = render_overlays(ev, fs, sets, rows, tmp)
+        if leaderboard_html is not None:
+            (tmp / LEADERBOARD_PAGE).write_text(leaderboard_html, encoding="utf-8")
         (tmp / "overlays.json").write_text(
             strict_json.dumps(overlays, indent=1) + "\n", encoding="utf-8"
         )
