@@ -96,6 +96,23 @@ def required_form(synopsis: str) -> str:
     return " ".join(text.split())
 
 
+def _parse_command(name: str, args: list[str], parent: click.Context) -> None:
+    """``make_context`` of command ``name`` under ``parent``; a group's subcommand in turn."""
+    group = parent.command
+    assert isinstance(group, click.Group)
+    command = group.get_command(parent, name)
+    assert command is not None, f"no command {name!r}"
+    if not isinstance(command, click.Group):
+        command.make_context(name, args, parent=parent, resilient_parsing=False)
+        return
+    at = next((i for i, a in enumerate(args) if not a.startswith("-")), len(args))
+    with click.Context(command, info_name=name, parent=parent, resilient_parsing=False) as ctx:
+        if at:
+            command.parse_args(ctx, list(args[:at]))
+        if at < len(args):
+            _parse_command(args[at], args[at + 1 :], ctx)
+
+
 def _parse(args: list[str], placeholders: bool = False) -> None:
     """``make_context`` of the group and then of the command; --help exits early (fine).
     With ``placeholders`` (a synopsis), a value written as a metavariable (``N``, ``S``)
@@ -107,11 +124,7 @@ def _parse(args: list[str], placeholders: bool = False) -> None:
                 cli.parse_args(ctx, list(args[:at]))
             if at == len(args):
                 return
-            command = cli.get_command(ctx, args[at])
-            assert command is not None, f"no command {args[at]!r}"
-            command.make_context(
-                args[at], list(args[at + 1 :]), parent=ctx, resilient_parsing=False
-            )
+            _parse_command(args[at], list(args[at + 1 :]), ctx)
     except click.exceptions.Exit as done:
         assert done.exit_code == 0
     except click.BadParameter as bad:
@@ -122,9 +135,15 @@ def _parse(args: list[str], placeholders: bool = False) -> None:
             raise
 
 
-def _options_of(name: str) -> set[str]:
-    command = cli.get_command(click.Context(cli), name)
-    assert command is not None, f"no command {name!r}"
+def _options_of(args: list[str]) -> set[str]:
+    """The options of the command that ``args`` name (a group's subcommand if named)."""
+    command: click.Command = cli
+    for word in args:
+        if isinstance(command, click.Group) and word in command.commands:
+            command = command.commands[word]
+        elif not word.startswith("-"):
+            break
+    assert command is not cli, f"no command in {args!r}"
     return {o for p in command.params for o in (*p.opts, *p.secondary_opts)} | {"-h", "--help"}
 
 
@@ -142,7 +161,7 @@ def check(line: str) -> None:
         return
     if SYNOPSIS_MARKS.search(line):
         if names:
-            unknown = set(re.findall(r"(?<![\w-])--?[a-zA-Z][\w-]*", line)) - _options_of(names[0])
+            unknown = set(re.findall(r"(?<![\w-])--?[a-zA-Z][\w-]*", line)) - _options_of(args)
             assert not unknown - {"-v", "-q", "-qq", "--verbose", "--quiet"}, unknown
         _parse(shlex.split(required_form(line))[1:], placeholders=True)
         return
@@ -210,9 +229,16 @@ def test_help_shows_every_command_summary_whole() -> None:
     rows = [row for row in rows if row.split()[0] in names]
     assert len(rows) == len(names)
     assert [row for row in rows if row.rstrip().endswith("...")] == []
-    for name in names:  # whole at any width, not only at 80 columns
-        summary = cli.get_command(click.Context(cli), name).get_short_help_str(limit=30)
-        assert summary and not summary.endswith("..."), name
+    groups = [cli]
+    while groups:  # every command and subcommand: whole at any width, not only at 80 columns
+        group = groups.pop()
+        for name, command in group.commands.items():
+            summary = command.get_short_help_str(limit=30)
+            assert summary and not summary.endswith("..."), name
+            if isinstance(command, click.Group):
+                groups.append(command)
+                sub = CliRunner().invoke(cli, [name, "--help"], terminal_width=80).output
+                assert "..." not in sub.split("Commands:")[-1], name
 
 
 def test_no_help_text_names_a_latex_label() -> None:

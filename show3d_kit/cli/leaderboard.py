@@ -62,13 +62,13 @@ def record_scored(db_target: str, entry: Any) -> str:
     )
 
 
-@click.group("leaderboard")
+@click.group("leaderboard", short_help="Keep every score; rank them with paired intervals.")
 def leaderboard_group() -> None:
     """The local leaderboard: every scored prediction file kept in a database (SQLite, or
     PostgreSQL), ranked by mean ADE with paired intervals, local against server."""
 
 
-@leaderboard_group.command("add")
+@leaderboard_group.command("add", short_help="Score PRED on the labels and record it.")
 @click.argument("pred", type=click.Path(path_type=Path))
 @click.option(
     "--labels",
@@ -91,7 +91,7 @@ def add_cmd(pred: Path, labels: Path, name: str, db: str | None) -> None:
     click.echo(line)
 
 
-@leaderboard_group.command("show")
+@leaderboard_group.command("show", short_help="Rank the entries on the labels by mean ADE.")
 @click.option(
     "--labels",
     required=True,
@@ -157,7 +157,7 @@ def show_cmd(
         click.echo(f"wrote {html_out}")
 
 
-@leaderboard_group.command("server")
+@leaderboard_group.command("server", short_help="Store the challenge server's numbers for ZIP.")
 @click.argument("zip_path", metavar="ZIP", type=click.Path(path_type=Path))
 @click.option(
     "--mean-ade", "mean_ade", required=True, type=float, help="The server's mean ADE for ZIP, mm."
