@@ -6,11 +6,13 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pandas as pd
 
 from show3d_kit.constants import HANDS
+from show3d_kit.provenance import machine_line, results_stamp
 from show3d_kit.report.ablation_table import CAPTION as ABLATION_CAPTION
 from show3d_kit.report.ablation_table import display_table
 from show3d_kit.report.curves import CURVES_DIR, CURVES_PAGE
@@ -20,6 +22,15 @@ from show3d_kit.report.plots import label_of
 
 #: The leaderboard page (``report --leaderboard DB``), linked when it is there.
 LEADERBOARD_PAGE = "leaderboard.html"
+
+
+def _table_machine(results: Path) -> str:
+    """The machine train-all recorded in ``ablation.json`` (older tables recorded none)."""
+    try:
+        recorded = json.loads((results / "ablation.json").read_text(encoding="utf-8"))["machine"]
+        return machine_line(recorded)
+    except (OSError, ValueError, KeyError, TypeError):
+        return "not recorded (ablation.json from a kit before machines were recorded)"
 
 
 def write_page(
@@ -48,6 +59,8 @@ def write_page(
             + ")",
             "frame store": str(inputs["store"]),
             "prediction sets": ", ".join(f"{ps.name} = {ps.path}" for ps in sets),
+            "ablation table's machine": _table_machine(Path(inputs["results"])),
+            "this page": results_stamp(),
         },
         tables=[
             (
@@ -58,7 +71,7 @@ def write_page(
             (
                 "Recomputed on the evaluation manifest",
                 "The same columns computed here from each prediction file against the manifest's labels "
-                "(the official metrics of docs/format.md); recall = predicted targets / targets.",
+                '(official metrics, docs/format.md "The metrics"); recall = predicted targets / targets.',
                 recomputed,
             ),
         ],
