@@ -14,8 +14,9 @@ from click.testing import CliRunner
 from show3d_kit.cli.main import cli
 from show3d_kit.constants import make_sample_id
 from show3d_kit.data.schema import write_manifest
+from show3d_kit.errors import KitError
 from show3d_kit.evaluation.evaluate import evaluate
-from show3d_kit.evaluation.reference_labels import read_labels, write_labels
+from show3d_kit.evaluation.reference_labels import read_labels, split_sample_ids, write_labels
 from show3d_kit.submission.jsonl import write_rows
 from show3d_kit.submission.predfile import write_predictions
 from tests.official_reference import official_like
@@ -345,3 +346,21 @@ def test_labels_edited_in_place_are_read_anew(data: dict) -> None:
     for k, metrics in ref.items():
         for name, value in metrics.items():
             assert after[k][name] == pytest.approx(value, abs=1e-9), (k, name)
+
+
+def test_sample_ids_split_as_python_slices_them() -> None:
+    """``split_sample_ids`` cuts each id as Python's ``str.partition`` would, non-ASCII
+    subjects and scenes of different lengths included (its slicing needs no numpy 2.3)."""
+    ids = [
+        "SUB000/ball0_play_0000:000174",
+        "X/y:000001",
+        "Zoë/tasse€_𝄞:1234567",
+        "a_much_longer_subject_name/s:000042",
+    ]
+    subject, scene, frame = split_sample_ids(np.asarray(ids), "ids")
+    for i, sid in enumerate(ids):
+        head, _, digits = sid.rpartition(":")
+        subj, _, scn = head.partition("/")
+        assert (subject[i], scene[i], frame[i]) == (subj, scn, int(digits))
+    with pytest.raises(KitError, match="'A/b:12'"):
+        split_sample_ids(np.asarray(["X/y:000001", "A/b:12"]), "ids")

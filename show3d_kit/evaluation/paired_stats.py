@@ -7,8 +7,10 @@ from prediction files and assembles the result.
 
 from __future__ import annotations
 
+import inspect
 import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -86,6 +88,14 @@ def _delta_of_groups(sums: PairedSums, hands: tuple[str, ...], idx: np.ndarray) 
     return nanmean_rows(per_hand)
 
 
+def _generator_keyword(func: Any, generator: np.random.Generator) -> dict[str, Any]:
+    """``{"rng": generator}`` for a scipy function that takes ``rng`` (scipy 1.15 on), else
+    ``{"random_state": generator}`` (its name before; the kit's floor is scipy 1.13). Both use
+    the Generator as given, so the draws are the same."""
+    name = "rng" if "rng" in inspect.signature(func).parameters else "random_state"
+    return {name: generator}
+
+
 def bca_interval(
     sums: PairedSums, hands: tuple[str, ...], n_boot: int, seed: int
 ) -> list[float] | None:
@@ -111,7 +121,7 @@ def bca_interval(
             confidence_level=CI_LEVEL,
             method="BCa",
             vectorized=True,
-            rng=np.random.default_rng(seed),
+            **_generator_keyword(stats.bootstrap, np.random.default_rng(seed)),
         )
     lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
     dist = res.bootstrap_distribution[np.isfinite(res.bootstrap_distribution)]

@@ -40,21 +40,34 @@ class LabelSet:
         return int(self.sample_ids.shape[0])
 
 
+def _slice(strings: np.ndarray, start: np.ndarray, stop: np.ndarray) -> np.ndarray:
+    """``strings[i][start[i]:stop[i]]`` for a 1-D unicode array, vectorised (``np.strings.slice``
+    does this from numpy 2.3 on; the kit's floor is 2.0): the characters as a matrix of code
+    points, each row shifted by its start and cut at its stop (numpy drops trailing NULs)."""
+    n = strings.shape[0]
+    width = max(strings.dtype.itemsize // 4, 1)
+    codes = np.ascontiguousarray(strings, dtype=f"<U{width}").view("<u4").reshape(n, width)
+    cols = start[:, None] + np.arange(width)[None, :]
+    out = np.take_along_axis(codes, np.clip(cols, 0, width - 1), axis=1)
+    out[cols >= np.minimum(stop, width)[:, None]] = 0
+    return np.ascontiguousarray(out).view(f"<U{width}").reshape(n)
+
+
 def split_sample_ids(
     ids: np.ndarray, path: str | Path
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(subject, scene, frame_index)`` of official sample ids (vectorised); a malformed one raises."""
-    ids = np.asarray(ids).astype(str)
+    ids = np.asarray(ids).astype(str).reshape(-1)
     slash = np.strings.find(ids, "/")
     colon = np.strings.rfind(ids, ":")
     length = np.strings.str_len(ids)
-    digits = np.strings.slice(ids, colon + 1, length)
+    digits = _slice(ids, colon + 1, length)
     ok = (slash > 0) & (colon > slash + 1) & (length - colon - 1 >= 6) & np.strings.isdigit(digits)
     if not ok.all():
         bad = str(ids[~ok][0])
         raise KitError(f"sample_id {bad!r} is not '<subject>/<scene>:<frame, 6 digits>'", path=path)
-    subject = np.strings.slice(ids, 0, slash)
-    scene = np.strings.slice(ids, slash + 1, colon)
+    subject = _slice(ids, np.zeros_like(slash), slash)
+    scene = _slice(ids, slash + 1, colon)
     if (np.strings.find(subject, "/") >= 0).any() or (np.strings.find(scene, ":") >= 0).any():
         raise KitError("a sample_id has more than one '/' before its scene", path=path)
     return subject, scene, digits.astype(np.int64)
