@@ -663,10 +663,11 @@ def test_cli_clean_and_score(tmp_path: Path, base_df: pd.DataFrame) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.train
 def test_end_to_end_on_a_small_synthetic_mirror(tmp_path: Path) -> None:
     """synth -> ingest -> clean -> clean-score: precision and recall >= 0.95."""
-    synth = pytest.importorskip("show3d_kit.data.synth.mirror")
     from show3d_kit.data.ingest import ingest
+    from show3d_kit.data.synth import mirror as synth
     from show3d_kit.data.synth.config import SynthConfig
 
     config = SynthConfig(

@@ -9,6 +9,7 @@ The table of extras is checked against pyproject.toml.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import re
@@ -120,8 +121,11 @@ def _core_run(folder: Path, blocked: list[str] | tuple[()]) -> dict[str, object]
 
 
 def test_core_commands_give_the_same_numbers_without_the_extras(inputs: Path) -> None:
-    full = _core_run(inputs / "full", ())
     core = _core_run(inputs / "core", EXTRA_MODULES)
+    assert "valid" in core["printed"][-1]
+    if not any(importlib.util.find_spec(m) for m in EXTRA_MODULES):
+        return  # the core install itself (.ci/core-floors): a second run would be the same one
+    full = _core_run(inputs / "full", ())
     assert core["printed"] == full["printed"]
     assert core["labels"] == full["labels"] and core["rows"] == full["rows"]
     assert core["arrays"].keys() == full["arrays"].keys() and core["arrays"]
@@ -149,10 +153,70 @@ def test_a_command_of_the_train_extra_names_it(inputs: Path, tmp_path: Path) -> 
     assert len(lines) == 1, lines
     assert re.fullmatch(
         r"error: `show3d-kit train` needs the \[train\] extra \((\S+) is not installed\): "
-        r"pip install 'show3d-kit\[train\]'",
+        r"pip install '\.\[train\]' in the kit's checkout "
+        r"\(pip install 'show3d-kit\[train\]' once it is on PyPI\)",
         lines[0],
     ), lines[0]
     assert lines[0].split("(")[1].split()[0] in {d for _e, d in MODULE_EXTRAS.values()}
     assert not (tmp_path / "run").exists()
     # its help needs nothing of the extra
     assert _kit(["train", "--help"], tmp_path, EXTRA_MODULES).returncode == 0
+
+
+#: What a torch whose CUDA runtime is missing raises while loading.
+_BROKEN_LOAD = "libcudart.so.12: cannot open shared object file: No such file or directory"
+
+
+def test_an_extra_that_is_installed_but_fails_to_load_is_the_environment(
+    inputs: Path, tmp_path: Path
+) -> None:
+    """Every module of the extras present but raising ImportError as it loads (as torch does
+    without its CUDA libraries): one line naming the module and its error, exit 2, not a bug."""
+    fake = tmp_path / "site"
+    for module in EXTRA_MODULES:
+        (fake / module).mkdir(parents=True)
+        (fake / module / "__init__.py").write_text(f"raise ImportError({_BROKEN_LOAD!r})\n")
+    res = subprocess.run(
+        [sys.executable, "-m", "show3d_kit.cli.main", "train", "--variant", "dino_direct"]
+        + ["--config", "pipelines/train/smoke.toml", "--train", str(inputs / "clean.parquet")]
+        + ["--store", str(tmp_path / "store"), "--out", str(tmp_path / "run")],
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join([str(fake), str(ROOT)])},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == BAD_INPUT, res.stderr
+    lines = res.stderr.splitlines()
+    assert len(lines) == 1, lines
+    m = re.fullmatch(
+        r"error: `show3d-kit train` cannot import (\w+): it is installed but fails to load "
+        rf"\(ImportError: {re.escape(_BROKEN_LOAD)}\); a problem of this environment, not of "
+        r"the kit: repair or reinstall (\S+) \(pip install --force-reinstall \2\)",
+        lines[0],
+    )
+    assert m, lines[0]
+    assert MODULE_EXTRAS[m[1]][1] == m[2]
+    assert not (tmp_path / "run").exists()
+
+
+def _caught_in_the_kit(raiser_module: str) -> ImportError:
+    """An ImportError raised by code of ``raiser_module`` and caught by code of the kit (the
+    traceback starts in the kit, as the CLI's does)."""
+    raiser: dict = {"__name__": raiser_module}
+    exec("def load():\n    raise ImportError('boom')\n", raiser)
+    kit: dict = {"__name__": "show3d_kit.somewhere", "load": raiser["load"]}
+    exec(
+        "def run():\n    try:\n        load()\n    except ImportError as e:\n        return e\n",
+        kit,
+    )
+    return kit["run"]()
+
+
+def test_an_import_of_the_kits_own_that_fails_is_still_a_bug() -> None:
+    """No third-party code in the traceback: no environment line (the CLI reports a bug)."""
+    from show3d_kit.extras import broken_module_line
+
+    assert broken_module_line(_caught_in_the_kit("show3d_kit.models"), "train") is None
+    line = broken_module_line(_caught_in_the_kit("torch._C"))
+    assert line is not None and line.startswith("this command cannot import torch: ")

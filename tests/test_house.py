@@ -119,6 +119,7 @@ def test_no_new_size_offenders():
     assert new == []
 
 
+@pytest.mark.train
 def test_the_report_leaves_matplotlib_global_state_alone(tmp_path):
     """Plots draw on Figure objects: importing and drawing neither loads pyplot nor picks a backend."""
     code = f"""

@@ -304,6 +304,7 @@ def test_cli_split(clean_path: Path, tmp_path: Path) -> None:
     assert res.exit_code == 2 and "error:" in res.output
 
 
+@pytest.mark.train
 def test_each_side_knows_it_is_a_side_and_train_refuses_the_eval_one(clip_split) -> None:
     """The side is in the file (its kind), not in its name: a renamed eval.parquet is still
     the eval side, and ``train`` refuses it (unless --allow-eval-side)."""

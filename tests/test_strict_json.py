@@ -74,6 +74,7 @@ def test_every_json_writer_of_the_kit_is_strict() -> None:
         assert "json.dumps(" in (root / rel).read_text(encoding="utf-8"), rel
 
 
+@pytest.mark.train
 def test_a_log_line_with_a_diverging_loss_is_strict_json() -> None:
     """log.jsonl: a NaN loss is null and named in ``non_finite``; the line parses strictly."""
     from show3d_kit.training.tracking import log_json_line

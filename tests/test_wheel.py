@@ -93,6 +93,7 @@ def test_the_wheel_carries_every_default_config_once() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.train
 def test_the_installed_wheel_runs_outside_the_checkout(
     wheel_venv: tuple[Path, dict[str, str]], tmp_path: Path
 ) -> None:
