@@ -7,7 +7,9 @@
 - ``BAD_INPUT`` (2): bad input or usage: a :class:`~show3d_kit.errors.KitError` (one line
   on stderr, nothing half-written), an OS error on an input or output (permission, a
   read-only or full disk: :class:`~show3d_kit.errors.DiskError`, one line naming the path
-  and the cause), and click's own usage errors (unknown option, missing argument), which
+  and the cause), a module of an extra that is not installed or a third-party module that
+  is installed but fails to load (the environment's, not a bug: :mod:`show3d_kit.extras`),
+  and click's own usage errors (unknown option, missing argument), which
   are 2 as well.
 
 - ``BUG`` (70, ``EX_SOFTWARE`` of sysexits.h): an uncaught exception, a bug of the kit:

@@ -5,7 +5,8 @@ this module gathers them, lists them by stage in ``--help``, and configures logg
 (``-v`` / ``-q``, before or after the command's name). A
 :class:`~show3d_kit.errors.KitError` becomes one line on stderr and exit status 2,
 never a traceback; so does a module of an optional extra that is not installed (the
-line names the extra). Any other exception is a bug: one line saying so and where its
+line names the extra), and a third-party module that is installed but fails to load (the
+line names it and its error: the environment's problem). Any other exception is a bug: one line saying so and where its
 traceback went, and its own exit status (all of them: :mod:`show3d_kit.exit_codes`).
 
 One rule for every command's arguments: the one file a command acts on (cleans, splits,
@@ -38,7 +39,7 @@ import click
 import show3d_kit
 from show3d_kit.errors import DiskError, KitError
 from show3d_kit.exit_codes import BAD_INPUT, BUG
-from show3d_kit.extras import missing_extra_line
+from show3d_kit.extras import broken_module_line, missing_extra_line
 from show3d_kit.paths import guard_paths
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -203,8 +204,15 @@ class KitGroup(click.Group):
                 _report_bug(ctx, err)
             line = missing_extra_line(err, ctx.invoked_subcommand) or (
                 f"{top} is not installed, though show3d-kit needs it (a broken install: "
-                "pip install --force-reinstall show3d-kit)"
+                "reinstall the kit with its dependencies, pip install --force-reinstall . "
+                "in its checkout)"
             )
+            click.echo(f"error: {line}", err=True)
+            sys.exit(BAD_INPUT)
+        except ImportError as err:
+            line = broken_module_line(err, ctx.invoked_subcommand)
+            if line is None:  # the kit's own import failed: a bug
+                _report_bug(ctx, err)
             click.echo(f"error: {line}", err=True)
             sys.exit(BAD_INPUT)
         except (click.exceptions.ClickException, click.exceptions.Exit, click.exceptions.Abort):

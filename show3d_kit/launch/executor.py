@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from show3d_kit.errors import KitError
+from show3d_kit.extras import install_hint
 from show3d_kit.launch.jobs import Job
 from show3d_kit.launch.options import LaunchOptions
 
@@ -36,7 +37,7 @@ def _submitit() -> Any:
         import submitit
     except ImportError:
         raise KitError(
-            "--launcher needs submitit: pip install 'show3d-kit[cluster]' (or run without --launcher)"
+            f"--launcher needs submitit: {install_hint('cluster')} (or run without --launcher)"
         ) from None
     return submitit
 

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 
 from show3d_kit.errors import KitError
+from show3d_kit.extras import install_hint
 from show3d_kit.models.weight_layouts import convert, detect_layout
 
 if TYPE_CHECKING:
@@ -123,7 +124,7 @@ def resolve_weights_path(spec: str | Path) -> Path:
     except ModuleNotFoundError:
         raise KitError(
             f"weights {text!r}: Python package {module!r} is not installed "
-            "(pip install -e '.[science]' installs the optional weights package)"
+            f"(the optional weights package of the [science] extra: {install_hint('science')})"
         ) from None
     return Path(str(root.joinpath(*parts)))
 

@@ -6,7 +6,7 @@ second and the data-wait share. :func:`peak_memory_bytes` is CUDA's peak allocat
 memory on a GPU, the process's peak resident set on the CPU. None of it syncs the
 device: the step's one sync stays in the loop.
 
-:class:`TensorBoardWriter` (the ``track`` extra: ``pip install 'show3d-kit[track]'``)
+:class:`TensorBoardWriter` (the ``track`` extra: ``pip install '.[track]'``)
 writes every logged number of a run as a scalar into the run's own log folder; a
 ``train-all`` gives each run a folder under one root, so ``tensorboard --logdir ROOT``
 shows them side by side. Without a log folder nothing is imported or written.
@@ -25,6 +25,7 @@ import torch
 
 from show3d_kit import strict_json
 from show3d_kit.errors import KitError
+from show3d_kit.extras import install_hint
 
 
 def log_json_line(line: dict[str, Any]) -> str:
@@ -86,7 +87,7 @@ def require_tensorboard() -> None:
     try:
         import tensorboard  # noqa: F401
     except ImportError:
-        raise KitError("--tensorboard needs TensorBoard: pip install 'show3d-kit[track]'") from None
+        raise KitError(f"--tensorboard needs TensorBoard: {install_hint('track')}") from None
 
 
 class TensorBoardWriter:
