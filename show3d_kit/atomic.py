@@ -1,7 +1,10 @@
 """Atomic outputs: write to a temporary sibling, then rename.
 
 A failed or interrupted stage never leaves a half-written file behind: either
-the complete new file is in place, or nothing (the old file, if any) is.
+the complete new file is in place, or nothing (the old file, if any) is. A power
+cut neither: the temporary's data reach the disk before the rename, and the
+rename reaches it before the writer returns (:func:`show3d_kit.durable.replace_durably`,
+the last step of every writer here).
 
 Outputs never replace what the kit did not make (:mod:`show3d_kit.ownership`):
 an existing file is overwritten only when it carries the kit's mark, a folder
@@ -32,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from show3d_kit import strict_json
+from show3d_kit.durable import fsync_folder, replace_durably
 from show3d_kit.errors import KitError, disk_error, os_error_cause
 from show3d_kit.ownership import (
     check_replaceable_folder,
@@ -88,6 +92,7 @@ def remove_stale_temporaries(target: str | Path) -> list[str]:
             if entry.is_dir() and not entry.is_symlink():
                 if entry.name.endswith(OLD_SUFFIX) and not os.path.lexists(target):
                     os.replace(entry, target)
+                    fsync_folder(target.parent)
                     notes.append(
                         f"restored {target} from {entry} (an interrupted run set it aside)"
                     )
@@ -158,7 +163,7 @@ def atomic_path(target: str | Path, *, suffix: str | None = None) -> Iterator[Pa
         refuse_foreign_file(target)  # a file that appeared meanwhile
         os.chmod(tmp, mode)  # a writer that made the file anew gave it its own mode
         mark_file(tmp)
-        os.replace(tmp, target)
+        replace_durably(tmp, target)
     except BaseException as err:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
@@ -202,7 +207,7 @@ def atomic_dir(
             old = temp_name(target, OLD_SUFFIX)
             os.replace(target, old)
         try:
-            os.replace(tmp, target)
+            replace_durably(tmp, target)  # every file of tmp on the disk first
         except BaseException:
             if old is not None:
                 os.replace(old, target)

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from show3d_kit import __version__, strict_json
+from show3d_kit.durable import replace_durably
 from show3d_kit.errors import KitError, os_error_cause
 
 MARKER = ".show3d-kit-output.json"
@@ -62,15 +63,16 @@ def write_marker(folder: str | Path, command: str, files: Collection[str] | None
     if files is not None:
         doc["files"] = sorted(files)
     path = Path(folder) / MARKER
-    # Whole or not at all (a second writer of the same new folder may be reading it): a
-    # temporary beside it, renamed into place. Mode 0666 less the umask, as any file.
+    # Whole or not at all (a second writer of the same new folder may be reading it), a power
+    # cut included: a temporary beside it, renamed into place durably. Mode 0666 less the
+    # umask, as any file.
     tmp = path.with_name(f"{MARKER}.{os.getpid()}.tmp")
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(strict_json.dumps(doc, indent=1) + "\n")
         mark_file(tmp, command)
-        os.replace(tmp, path)
+        replace_durably(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
             tmp.unlink()

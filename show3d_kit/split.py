@@ -30,8 +30,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from show3d_kit import strict_json
-from show3d_kit.atomic import write_text_atomic
+from show3d_kit.atomic import write_json
 from show3d_kit.config import from_dict, load_config, to_dict
 from show3d_kit.constants import (
     HANDS,
@@ -248,7 +247,7 @@ def split_manifest(in_path: str | Path, out_dir: str | Path, config: SplitConfig
         mirror_root=mirror_root,
         provenance=prov,
     )
-    write_text_atomic(out_dir / "split_report.json", strict_json.dumps(report, indent=2) + "\n")
+    write_json(out_dir / "split_report.json", report)
     return report
 
 

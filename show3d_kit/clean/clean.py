@@ -25,8 +25,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from show3d_kit import strict_json
-from show3d_kit.atomic import write_text_atomic
+from show3d_kit.atomic import write_json
 from show3d_kit.clean.arrays import FRAME, Finding, FrameArrays, frame_arrays
 from show3d_kit.clean.checks import STATIC_CHECKS, TEMPORAL_CHECKS, without_flagged
 from show3d_kit.clean.checks_label import make_vertex_check
@@ -182,9 +181,7 @@ def clean_manifest(
         }
     )
     if summary_path is not None:
-        write_text_atomic(
-            summary_path, strict_json.dumps(summary, indent=2, sort_keys=False) + "\n"
-        )
+        write_json(summary_path, summary, sort_keys=False)
     return summary
 
 

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import click
 
-from show3d_kit import strict_json
 from show3d_kit.cli.params import CONFIG_PATH, POSITIVE_INT
 from show3d_kit.exit_codes import CHECK_FAILED
 
@@ -121,13 +120,13 @@ def clean_score_cmd(
     match a planted entry) and recall (planted entries found), per kind and per
     reason. Exits 1 when a score is below --min-precision / --min-recall, else 0.
     """
-    from show3d_kit.atomic import write_text_atomic
+    from show3d_kit.atomic import write_json
     from show3d_kit.clean import format_score, score_rejected
 
     score = score_rejected(rejected_path, truth_path, raw_path)
     click.echo(format_score(score))
     if json_path is not None:
-        write_text_atomic(json_path, strict_json.dumps(score.as_dict(), indent=2) + "\n")
+        write_json(json_path, score.as_dict())
     below = [
         f"{name} {value:.4f} < {floor:g}"
         for name, value, floor in (

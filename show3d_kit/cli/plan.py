@@ -6,7 +6,6 @@ from pathlib import Path
 
 import click
 
-from show3d_kit import strict_json
 from show3d_kit.cli.params import CONFIG_PATH
 from show3d_kit.constants import ABLATION_VARIANTS
 from show3d_kit.errors import KitError
@@ -95,7 +94,7 @@ def plan_cmd(
     fake tensors in seconds; --measure-memory measures it),
     the store's size for MANIFEST and the hours of the config's epochs on one H100 at a
     stated model-FLOPs utilisation. Prints a table; --json writes every number."""
-    from show3d_kit.atomic import write_text_atomic
+    from show3d_kit.atomic import write_json
     from show3d_kit.training.config import parse_overrides
     from show3d_kit.training.plan import (
         DEFAULT_MFU,
@@ -137,7 +136,7 @@ def plan_cmd(
     plan = make_plan(request)
     if json_out is not None:
         json_out.parent.mkdir(parents=True, exist_ok=True)
-        write_text_atomic(json_out, strict_json.dumps(plan, indent=1) + "\n")
+        write_json(json_out, plan, indent=1)
     click.echo("\n".join(plan_table(plan)))
 
 

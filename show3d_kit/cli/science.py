@@ -7,7 +7,6 @@ from pathlib import Path
 
 import click
 
-from show3d_kit import strict_json
 from show3d_kit.cli.launching import launch_options, launcher_options
 from show3d_kit.cli.models import backbone_weights_option
 from show3d_kit.cli.params import CONFIG_PATH, NON_NEGATIVE_INT
@@ -52,13 +51,13 @@ def compare_cmd(
     """Paired difference ΔADE = ADE(B) - ADE(A) (mm) of PRED_A and PRED_B on the targets both
     score, per field and for the mean over hands, with its 95 % BCa CI by bootstrap over groups
     and the two-sided sign-flip permutation p-value over the same groups."""
-    from show3d_kit.atomic import write_text_atomic
+    from show3d_kit.atomic import write_json
     from show3d_kit.evaluation.compare import compare, format_comparison
 
     result = compare(pred_a, pred_b, labels, manifest=manifest, by=by, n_boot=n_boot, seed=seed)
     click.echo(format_comparison(result), nl=False)
     if json_out is not None:
-        write_text_atomic(json_out, strict_json.dumps(result, indent=2) + "\n")
+        write_json(json_out, result)
         click.echo(f"wrote {json_out}")
 
 
@@ -194,7 +193,7 @@ def diagnose_cmd(
 ) -> None:
     """The JSSR-stage diagnostics of full_jssr CHECKPOINTS on --manifest (into --out), or,
     with --selector-only, the selection trained alone on its target (one checkpoint)."""
-    from show3d_kit.atomic import write_text_atomic
+    from show3d_kit.atomic import write_json
     from show3d_kit.errors import KitError
 
     if not selector_only:
@@ -215,7 +214,7 @@ def diagnose_cmd(
     )
     click.echo(format_selector_only(result), nl=False)
     if json_out is not None:
-        write_text_atomic(json_out, strict_json.dumps(result, indent=2) + "\n")
+        write_json(json_out, result)
         click.echo(f"wrote {json_out}")
 
 

@@ -41,7 +41,7 @@ import numpy as np
 import pandas as pd
 
 from show3d_kit import strict_json
-from show3d_kit.atomic import write_text_atomic
+from show3d_kit.atomic import write_json
 from show3d_kit.constants import TEMPORAL_WINDOW, VIEWS, WINDOW_STRIDE_FRAMES
 from show3d_kit.data.frame_codec import STORE_FORMATS, encode_frame, write_view
 from show3d_kit.data.frame_store import (
@@ -54,6 +54,7 @@ from show3d_kit.data.frame_store import (
 from show3d_kit.data.mirror import RecordingPaths, read_calibration
 from show3d_kit.data.schema import read_manifest
 from show3d_kit.data.store_lock import SETTINGS_SLOT, locked, recording_slot
+from show3d_kit.durable import replace_durably
 from show3d_kit.errors import KitError
 from show3d_kit.ownership import claim_folder
 from show3d_kit.progress import progress_bar
@@ -161,14 +162,15 @@ def _new_folder(parent: Path, name: str, suffix: str) -> Path:
 
 
 def _swap_in(new: Path, target: Path) -> None:
-    """Put the complete folder ``new`` at ``target``: the old version aside, the new in, the old gone."""
+    """Put the complete folder ``new`` at ``target``: the old version aside, the new in (durably:
+    :func:`~show3d_kit.durable.replace_durably`), the old gone."""
     if target.exists():
         old = target.parent / f".{target.name}.{secrets.token_hex(4)}{OLD_SUFFIX}"
         os.replace(target, old)
-        os.replace(new, target)
+        replace_durably(new, target)  # its files on the disk, then both renames
         shutil.rmtree(old, ignore_errors=True)
     else:
-        os.replace(new, target)
+        replace_durably(new, target)
 
 
 def _extract_recording(job: _Job) -> int:
@@ -331,7 +333,7 @@ def _open_store(store: Path, meta: StoreMeta, announce: Callable[[str], None]) -
     with locked(store, SETTINGS_SLOT, waiting):
         _check_meta(store, meta)
         if not (store / STORE_META).is_file():
-            write_text_atomic(store / STORE_META, strict_json.dumps(asdict(meta), indent=1))
+            write_json(store / STORE_META, asdict(meta), indent=1)
 
 
 def extract(

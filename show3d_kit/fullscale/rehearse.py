@@ -33,7 +33,6 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import show3d_kit
-from show3d_kit import strict_json
 from show3d_kit.constants import ABLATION_VARIANTS
 from show3d_kit.fullscale.settings import load_store_settings
 from show3d_kit.resources import pipelines_dir, source_checkout
@@ -249,7 +248,7 @@ def rehearse(
     mirror: Path | None = None,
 ) -> int:
     """Run every stage; 0 when all succeed, 1 at the first failure."""
-    from show3d_kit.atomic import write_text_atomic
+    from show3d_kit.atomic import write_json, write_text_atomic
 
     record = run / "rehearse.json"
     done: dict[str, dict] = {}
@@ -283,12 +282,7 @@ def rehearse(
             f"[rehearse] {name}: {result.seconds:,.1f} s, peak RSS {result.max_rss_bytes / 2**30:.2f} GiB, exit {result.returncode}",
             flush=True,
         )
-        write_text_atomic(
-            record,
-            strict_json.dumps(
-                {"settings": settings, "stages": [asdict(r) for r in results]}, indent=1
-            ),
-        )
+        write_json(record, {"settings": settings, "stages": [asdict(r) for r in results]}, indent=1)
         if result.returncode != 0:
             print(f"[rehearse] FAILED at {name}: see {result.log}", file=sys.stderr)
             status = 1

@@ -26,8 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from show3d_kit import strict_json
-from show3d_kit.atomic import write_text_atomic
+from show3d_kit.atomic import write_json, write_text_atomic
 from show3d_kit.constants import JOINT_NAMES, MM_PER_M, SOFT_TARGET_SIGMA_MM
 from show3d_kit.models.losses import soft_target
 
@@ -211,6 +210,6 @@ def write_diagnostics(
     """``out/diagnostics.json`` and ``.md`` for the checkpoints of one full_jssr row."""
     results = [diagnose_checkpoint(c, eval_manifest, store) for c in checkpoints]
     doc = {"seeds": results, "mean": _mean_of(results), "eval": str(eval_manifest)}
-    write_text_atomic(out / "diagnostics.json", strict_json.dumps(doc, indent=2) + "\n")
+    write_json(out / "diagnostics.json", doc)
     write_text_atomic(out / "diagnostics.md", format_markdown(doc, title))
     return out / "diagnostics.md"

@@ -25,8 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from show3d_kit import strict_json
-from show3d_kit.atomic import write_text_atomic
+from show3d_kit.atomic import write_json
 from show3d_kit.constants import HANDS
 from show3d_kit.errors import KitError
 from show3d_kit.resources import resolve_config_path
@@ -193,7 +192,7 @@ def write_resolvability(
         ),
         "smoke_regime": resolvability(eval_manifest, (128, 160), 16, r),
     }
-    write_text_atomic(out / "resolvability.json", strict_json.dumps(doc, indent=2) + "\n")
+    write_json(out / "resolvability.json", doc)
     return doc
 
 
@@ -222,11 +221,9 @@ def _write_steps(
     row_doc["comparisons"] = results
     for other, result in zip(others, results):
         path = out / "steps" / f"{key}_vs_{other}.json"
-        write_text_atomic(path, strict_json.dumps(result, indent=2) + "\n")
+        write_json(path, result)
     if results:
-        write_text_atomic(
-            out / "steps" / f"{key}.json", strict_json.dumps(results[0], indent=2) + "\n"
-        )
+        write_json(out / "steps" / f"{key}.json", results[0])
         row_doc["step"] = results[0]
 
 
@@ -279,10 +276,7 @@ def run_science(
                 row, seed, train_manifest, eval_manifest, store, features, out, workers
             )
             result = evaluate(pred, eval_manifest, by=())
-            write_text_atomic(
-                out / "metrics" / f"{row.key}_seed{seed}.json",
-                strict_json.dumps(result, indent=2, default=str) + "\n",
-            )
+            write_json(out / "metrics" / f"{row.key}_seed{seed}.json", result, default=str)
             preds.append(pred)
             metrics.append(result)
             secs.append(sec)

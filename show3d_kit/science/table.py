@@ -16,8 +16,7 @@ import io
 from pathlib import Path
 from typing import Any
 
-from show3d_kit import strict_json
-from show3d_kit.atomic import write_text_atomic
+from show3d_kit.atomic import write_json, write_text_atomic
 from show3d_kit.evaluation.steps import STEP_CSV_COLUMNS, step_cells, step_csv
 
 #: Columns of ``ablation.csv``.
@@ -110,5 +109,5 @@ def write_tables(
     write_text_atomic(out / "ablation.md", text)
     write_text_atomic(out / "ablation.csv", format_csv(rows))
     doc = {"rows": rows, "seeds": list(config.seeds), "n_boot": config.n_boot, **provenance}
-    write_text_atomic(out / "ablation.json", strict_json.dumps(doc, indent=2, default=str) + "\n")
+    write_json(out / "ablation.json", doc, default=str)
     return out / "ablation.md"

@@ -4,7 +4,9 @@
 named ``.NAME.show3d-tmp.<pid>.<random>`` (the kit's one naming of temporaries,
 :func:`show3d_kit.atomic.temp_name`: recognisable, with the writer's pid), then commits: a marker ``.FIRST.show3d-pending`` records the pid and
 the sha256 of every payload, the temporaries are renamed onto their targets
-(the last one, the report, seals the unit), and the marker goes. SIGINT and
+(the last one, the report, seals the unit), and the marker goes. The marker and every
+temporary reach the disk before the first rename, and each rename before the next
+(:func:`show3d_kit.durable.replace_durably`): a power cut leaves what a SIGKILL leaves. SIGINT and
 SIGTERM are held back during the commit, so an interrupt there lands after
 it (all files new); before it, an interrupt, SIGTERM included, or any error
 removes the temporaries and leaves the targets as they were. Temporaries are
@@ -31,6 +33,7 @@ from pathlib import Path
 
 from show3d_kit import strict_json
 from show3d_kit.atomic import TMP_TAG, pid_alive, remove_stale_temporaries, temp_name
+from show3d_kit.durable import replace_durably, write_new_file
 from show3d_kit.errors import disk_error
 from show3d_kit.ownership import mark_file
 
@@ -97,14 +100,6 @@ def _sigterm_raises() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
-def _write_new(path: Path, data: bytes) -> None:
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    with os.fdopen(fd, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-
-
 def _after_temps_written() -> None:
     """Called once the temporaries exist (a seam for the signal tests; does nothing)."""
 
@@ -122,10 +117,10 @@ def _commit(files: dict[Path, bytes], tmps: dict[Path, Path]) -> None:
     }
     old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
     try:
-        _write_new(marker, strict_json.dumps(record, indent=None).encode())
+        write_new_file(marker, strict_json.dumps(record, indent=None).encode())
         try:
             for target in targets:
-                os.replace(tmps[target], target)
+                replace_durably(tmps[target], target)
                 _during_commit(target)
         except BaseException:
             for target in targets:  # a failed commit: neither, never a mix
@@ -146,7 +141,7 @@ def write_unit(files: dict[Path, bytes]) -> None:
             for target, data in files.items():
                 target.parent.mkdir(parents=True, exist_ok=True)
                 tmps[target] = temp_path(target)
-                _write_new(tmps[target], data)
+                write_new_file(tmps[target], data)
                 mark_file(tmps[target], "package")  # the kit's own: a later --force may replace it
             target = next(iter(files))
             _after_temps_written()

@@ -17,12 +17,12 @@ with ``force``; an interrupted one is resumed at its step.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
 from show3d_kit.constants import HANDS
 from show3d_kit.data.schema import label_column, read_manifest, write_manifest
+from show3d_kit.durable import replace_durably
 from show3d_kit.errors import KitError
 from show3d_kit.models.registry import TRAIN_SCALES as SCALES
 from show3d_kit.ownership import claim_folder
@@ -132,7 +132,7 @@ def _object_manifest(
                     " pass --force to redo it",
                     path=out,
                 )
-            os.replace(request, manifest)
+            replace_durably(request, manifest)
     finally:
         request.unlink(missing_ok=True)
     return manifest

@@ -11,8 +11,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from show3d_kit import strict_json
-from show3d_kit.atomic import write_text_atomic
+from show3d_kit.atomic import write_json, write_text_atomic
 from show3d_kit.training.checkpoint import CHECKPOINT_NAME
 
 RUN_JSON = "run.json"
@@ -30,7 +29,7 @@ def read_run(run_dir: str | Path) -> dict[str, Any] | None:
 
 
 def write_run(run_dir: Path, info: dict[str, Any]) -> None:
-    write_text_atomic(run_dir / RUN_JSON, strict_json.dumps(info, indent=2, default=str) + "\n")
+    write_json(run_dir / RUN_JSON, info, default=str)
 
 
 def run_complete(run_dir: str | Path) -> bool:
