@@ -2,7 +2,7 @@
 
 Usage: python benchmarks/bench_loader.py --manifest raw.parquet --stores DIR [--root MIRROR]
            [--plan plan.json --variant temporal7 | --h100-samples-per-s X]
-           [--workers 1] [--samples 24] [--rounds 5] [--formats jpeg]
+           [--workers 1] [--samples 24] [--rounds 5] [--formats jpeg] [--stride 6]
 
 Extracts the manifest (a mirror at the official 1024x1280; ``show3d-kit synth``
 renders one) into ``DIR/<format>`` at the full-scale store settings (``--max-side
@@ -17,6 +17,17 @@ process, so that both see the same load of a shared machine:
   each worker count (batch 1, a fresh loader per round, its start-up and a warm-up of
   ``2 * workers + 1`` samples not timed), in frames (samples x 14) per second.
 
+Printed first: the recordings' length (stored rows, and the video frames they span)
+against the official test manifest's average recording (its frames at 5 fps and the
+60 fps frames they span, read from ``shared/show3d-official/``), and how many of a
+sample's 14 frames are decoded on average (a window clamped at a recording's end
+repeats a row, which is copied, not decoded again: on short recordings the loader's
+frames/s counts frames it never decoded). ``--stride``: the store's window stride
+(extract's ``--stride``); a manifest of every frame (``ingest --fps 60``) with
+``--stride 1`` stores a recording of N frames as N rows, as a 6N-frame recording at
+the default stride 6 is: the same rows, windows and decoding per sample at a
+sixth of the video to render.
+
 Printed per format: both rates over all rounds, their ratio (per worker), and the
 median of the rounds' ratios. The H100 figure is ``variants.<variant>.h100_samples_per_s``
 of a ``show3d-kit plan --json`` file, or ``--h100-samples-per-s``; the workers that feed
@@ -30,9 +41,11 @@ import json
 import math
 import statistics
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
+import orjson
 from torch.utils.data import BatchSampler, RandomSampler
 
 from show3d_kit.constants import PAPER_INPUT_SIZE_PX, TEMPORAL_WINDOW, VIEWS
@@ -42,6 +55,9 @@ from show3d_kit.data.frame_store import FRAMES_FILE, FrameStore, read_frame_list
 from show3d_kit.training.dataset import FieldDataset, load_manifest, make_loader
 
 FULL_MAX_SIDE = 640
+REPO = Path(__file__).resolve().parents[1]
+TEST_MANIFEST = "show3d-official/test_manifest_5fps_202607.jsonl"
+TEST_MANIFESTS = (REPO.parent / "shared" / TEST_MANIFEST, Path("/work/shared") / TEST_MANIFEST)
 #: Frames of one full-scale sample: the window's stereo pairs.
 FRAMES_PER_SAMPLE = TEMPORAL_WINDOW * len(VIEWS)
 
@@ -60,6 +76,42 @@ def h100_samples_per_s(args: argparse.Namespace) -> tuple[float | None, str]:
     if args.h100_samples_per_s:
         return float(args.h100_samples_per_s), "--h100-samples-per-s"
     return None, "not given (pass --plan or --h100-samples-per-s)"
+
+
+def official_length() -> str:
+    """The official test manifest's average recording: its frames and the video frames spanned."""
+    path = next((p for p in TEST_MANIFESTS if p.is_file()), None)
+    if path is None:
+        return "official test manifest not found (shared/show3d-official/)"
+    frames: dict[tuple[str, str], list[int]] = {}
+    for line in path.read_bytes().splitlines():
+        if line.strip():
+            row = orjson.loads(line)
+            frames.setdefault((row["subject_id"], row["scene_id"]), []).append(row["frame_index"])
+    n = statistics.fmean(len(f) for f in frames.values())
+    span = statistics.fmean(max(f) - min(f) + 1 for f in frames.values())
+    return (
+        f"official test manifest: {len(frames)} recordings of {n:.1f} frames at 5 fps on"
+        f" average, spanning {span:.0f} video frames: {span / 6:.0f} rows at stride 6"
+    )
+
+
+def recording_length(ds: FieldDataset) -> str:
+    """The store's recordings (rows, frames spanned) and the frames one sample decodes."""
+    store = ds.store
+    rows = {key: store._recording(*key).frames for key in set(ds.recordings)}
+    decoded = [
+        len(set(store.window_rows(*ds.recordings[i], int(ds.frame_index[i]), ds.window)))
+        for i in range(len(ds))
+    ]
+    n_rows = statistics.fmean(len(f) for f in rows.values())
+    span = statistics.fmean(max(f) - min(f) + 1 for f in rows.values())
+    return (
+        f"recordings here: {len(rows)} of {n_rows:.0f} stored rows on average (stride"
+        f" {store.meta.stride}: {span:.0f} video frames spanned, as {span * 6 / store.meta.stride:.0f}"
+        f" at stride 6); decoded per sample: {2 * statistics.fmean(decoded):.2f} of"
+        f" {FRAMES_PER_SAMPLE} frames (windows by distinct rows: {dict(sorted(Counter(decoded).items()))})"
+    )
 
 
 def stored_rows(store: Path) -> list[np.ndarray]:
@@ -154,6 +206,7 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=24, help="timed samples per round")
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--formats", default="jpeg")
+    ap.add_argument("--stride", type=int, default=6, help="the store's window stride")
     args = ap.parse_args()
     h100, source = h100_samples_per_s(args)
     size = (PAPER_INPUT_SIZE_PX, PAPER_INPUT_SIZE_PX)
@@ -161,14 +214,21 @@ def main() -> None:
     df = load_manifest(args.manifest)
     print(f"full-scale samples: {TEMPORAL_WINDOW} stereo pairs at {size[0]}x{size[1]}, uint8")
     print(f"one H100 consumes: {h100 if h100 else '?'} samples/s, from {source}")
+    print(official_length())
     for fmt in args.formats.split(","):
         store = args.stores / fmt
         request = ExtractRequest(
-            args.manifest, store, root=args.root, max_side=FULL_MAX_SIDE, store_format=fmt
+            args.manifest,
+            store,
+            root=args.root,
+            max_side=FULL_MAX_SIDE,
+            store_format=fmt,
+            stride=args.stride,
         )
         extract(request, progress=False)
         ds = FieldDataset(df, store, window=TEMPORAL_WINDOW, input_size_px=size,
                           targets_only=False)  # fmt: skip
+        print(recording_length(ds))
         rates = bench_format(ds, stored_rows(store), fmt, workers, args)
         one = workers[0]
         per_worker = rates[f"loader_fps_{one}"] / one / FRAMES_PER_SAMPLE
