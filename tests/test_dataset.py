@@ -283,6 +283,46 @@ def test_loader_batches_equal_the_default_collate_of_samples(split, workers: int
     assert seen == len(ds) and got["images"].shape[1:] == (7, 2, 32, STORE_W)
 
 
+@pytest.mark.parametrize("hold", [True, False])
+def test_loader_reuses_a_batch_buffer_only_once_its_batch_is_gone(split, hold: bool) -> None:
+    """A worker writes a batch into one of its shared buffers again only after this process
+    dropped every tensor of the batch it held there: batches kept (all of them, over two
+    epochs of persistent workers) keep their pixels; batches dropped free their buffers,
+    so that no batch needs a new shared-memory file."""
+    from torch.utils.data import BatchSampler, SequentialSampler
+
+    from show3d_kit.training import dataset as dataset_module
+    from show3d_kit.training.dataset import make_loader
+
+    manifest, store, _ = split
+    ds = FieldDataset(load_manifest(manifest), store, window=7, input_size_px=(STORE_W, 32))
+    batches = BatchSampler(SequentialSampler(ds), batch_size=1, drop_last=False)
+    loader = make_loader(ds, batch_sampler=batches, workers=1, seed=0, pin_memory=False)
+    slots: list[int] = []
+    handed_out = dataset_module.BatchSlots.handed_out
+
+    def record(self, worker: int, slot: int, images: torch.Tensor) -> None:
+        slots.append(slot)
+        handed_out(self, worker, slot, images)
+
+    kept = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(dataset_module.BatchSlots, "handed_out", record)
+        for _ in range(2):
+            for got, idx in zip(loader, batches, strict=True):
+                view = got["images"][0, 3]  # a view keeps the buffer's storage alive too
+                if hold:
+                    kept.append((view, idx[0]))
+                del got, view
+    for view, i in kept:
+        assert torch.equal(view, ds[i]["images"][3])
+    assert len(slots) == 2 * len(ds) > loader._slots.free.shape[1]
+    if hold:  # every buffer kept: the later batches went to new files
+        assert slots.count(-1) == len(slots) - loader._slots.free.shape[1]
+    else:
+        assert -1 not in slots and len(set(slots)) < len(slots)
+
+
 WORKER_AFTER_BUSY_OPENCV = """
 import cv2, numpy as np, torch
 from show3d_kit.training.dataset import FieldLoader, _seed_worker

@@ -173,6 +173,9 @@ class FieldDataset(Dataset):
     ) -> None:
         self.store_path = Path(store)
         self._store: FrameStore | None = FrameStore(self.store_path)
+        #: The batch buffers of the FieldLoader iterating this dataset (set by it, in its
+        #: process, before its workers start).
+        self._slots: BatchSlots | None = None
         self.window = int(window)
         self.input_size_px = (int(input_size_px[0]), int(input_size_px[1]))
         if targets_only:
@@ -249,8 +252,13 @@ class FieldDataset(Dataset):
         idx = np.asarray(indices, dtype=np.int64)
         width, height = self.input_size_px
         shape = (len(idx), self.window, 2, height, width)
-        if get_worker_info() is None:
+        worker = get_worker_info()
+        slot = -1
+        if worker is None:
             images = torch.empty(shape, dtype=torch.uint8)
+        elif self._slots is not None:  # a shared buffer of this worker's, reused
+            shared, slot = self._slots.take(worker.id, math.prod(shape))
+            images = torch.empty(0, dtype=torch.uint8).set_(shared).view(shape)
         else:  # allocated in shared memory (share_memory_() would copy it there)
             shared = torch.UntypedStorage._new_shared(math.prod(shape))
             images = torch.empty(0, dtype=torch.uint8).set_(shared).view(shape)
@@ -261,7 +269,66 @@ class FieldDataset(Dataset):
         for key, value in self.arrays.items():
             batch[key] = value[idx]
         batch["row"] = self.rows[idx].astype(np.int64)
-        return _Samples(batch)
+        samples = _Samples(batch)
+        if worker is not None and self._slots is not None:
+            samples.slot = (worker.id, slot)  # collate passes it on, FieldLoader takes it out
+        return samples
+
+
+#: The key of a worker's batch naming its buffer, ``(worker id, slot)``; FieldLoader removes it.
+SLOT_KEY = "_batch_slot"
+
+
+class BatchSlots:
+    """Shared-memory buffers for the images of a FieldLoader's batches, each reused by its
+    worker once the loader's process holds no tensor of it any more.
+
+    A new shared-memory file for each batch costs its worker about 4 ms of page faults
+    (3.7 MB at full scale: every 4 KiB page allocated and zeroed by the kernel, then
+    freed), a third of a window's decoding. Here each worker keeps ``slots`` buffers;
+    ``free[worker, slot]`` (shared memory, made before the workers start) is set by the
+    loader's process when the batch it handed out from that buffer has no tensor left
+    (:meth:`release_expired`: a weak reference to its storage), and cleared by the worker
+    as it takes the buffer. A buffer is never written while a tensor of the loader's
+    process may read it; when none is free (or the batch has another size), the worker
+    allocates a new file as before (slot ``-1``)."""
+
+    def __init__(self, workers: int, slots: int) -> None:
+        self.free = torch.ones((max(1, workers), slots), dtype=torch.uint8).share_memory_()
+        self._buffers: dict[int, torch.UntypedStorage] = {}  # a worker's own (slot -> buffer)
+        self._handed_out: list[tuple[int, int, Any]] = []  # the loader's (worker, slot, weakref)
+
+    def __getstate__(self) -> dict[str, Any]:  # a worker starts with no buffers of its own
+        return {"free": self.free, "_buffers": {}, "_handed_out": []}
+
+    def take(self, worker: int, nbytes: int) -> tuple[torch.UntypedStorage, int]:
+        """In worker ``worker``: a free buffer of ``nbytes`` and its slot (or a new file, ``-1``)."""
+        free = self.free[worker].numpy()
+        for slot in np.flatnonzero(free).tolist():
+            buffer = self._buffers.get(slot)
+            if buffer is None:
+                buffer = self._buffers[slot] = torch.UntypedStorage._new_shared(nbytes)
+            if buffer.nbytes() == nbytes:
+                free[slot] = 0
+                return buffer, slot
+        return torch.UntypedStorage._new_shared(nbytes), -1
+
+    def handed_out(self, worker: int, slot: int, images: torch.Tensor) -> None:
+        """In the loader's process: ``images`` came from ``slot`` of ``worker``."""
+        from torch.multiprocessing.reductions import StorageWeakRef
+
+        if slot >= 0:
+            self._handed_out.append((worker, slot, StorageWeakRef(images.untyped_storage())))
+
+    def release_expired(self) -> None:
+        """In the loader's process: free the slots whose batches are gone."""
+        still = []
+        for worker, slot, ref in self._handed_out:
+            if ref.expired():
+                self.free[worker, slot] = 1
+            else:
+                still.append((worker, slot, ref))
+        self._handed_out = still
 
 
 class _Samples(list):
@@ -273,13 +340,17 @@ class _Samples(list):
         n = len(batch["row"])
         super().__init__({k: v[b] for k, v in batch.items()} for b in range(n))
         self.batch = batch
+        #: ``(worker id, slot)`` of the images' buffer (:class:`BatchSlots`), if pooled.
+        self.slot: tuple[int, int] | None = None
 
 
 def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
     """``default_collate``, but a batch that :meth:`FieldDataset.__getitems__` collated
     already is passed on as it is (its images written once, where they were decoded)."""
     if isinstance(samples, _Samples):
-        return samples.batch
+        if samples.slot is None:
+            return samples.batch
+        return {**samples.batch, SLOT_KEY: samples.slot}
     return default_collate(samples)
 
 
@@ -293,9 +364,26 @@ class FieldLoader(DataLoader):
     become tensors in the process that iterates it: every value a tensor, as
     ``default_collate`` gives them."""
 
+    def __init__(self, dataset: Any, *args: Any, **kwargs: Any) -> None:
+        super().__init__(dataset, *args, **kwargs)
+        self._slots: BatchSlots | None = None
+        if isinstance(dataset, FieldDataset) and self.num_workers > 0:
+            # The batches in flight (prefetch), the one handed out and the one before it
+            # (still held by the caller while it asks for the next), one spare.
+            self._slots = BatchSlots(self.num_workers, (self.prefetch_factor or 2) + 3)
+
     def __iter__(self) -> Iterator[dict[str, Any]]:  # type: ignore[override]
+        slots = self._slots
         for batch in self._batches():
-            yield as_tensors(batch)
+            if slots is None:
+                yield as_tensors(batch)
+                continue
+            slots.release_expired()
+            worker, slot = batch.pop(SLOT_KEY, (0, -1))
+            batch = as_tensors(batch)
+            slots.handed_out(int(worker), int(slot), batch["images"])
+            del worker, slot
+            yield batch
 
     def _batches(self) -> Iterator[dict[str, Any]]:
         """The DataLoader's iterator, its workers forked with OpenCV on one thread (one
@@ -308,10 +396,14 @@ class FieldLoader(DataLoader):
 
         before = cv2.getNumThreads()
         cv2.setNumThreads(1)
+        if self._slots is not None:  # the workers forked now use this loader's buffers
+            self.dataset._slots = self._slots  # type: ignore[attr-defined]
         try:
             return super().__iter__()
         finally:
             cv2.setNumThreads(before)
+            if self._slots is not None:  # and only they: another loader's workers do not
+                self.dataset._slots = None  # type: ignore[attr-defined]
 
 
 def _seed_worker(worker_id: int) -> None:
