@@ -49,6 +49,8 @@ BOM = "\ufeff"
 _KEYSET = frozenset(KEYS)
 _FIELD_NAMES = tuple(FIELD_KEYS[h] for h in HANDS)
 _FIELD_SHAPE = (NUM_JOINTS, 3)
+#: Bytes of the numbers and arrays of a row (none of them in ``"``, ``\\``, null, true, false).
+_NUMBER_BYTES = b"0123456789.,-[] "
 
 
 @dataclasses.dataclass(frozen=True)
@@ -205,19 +207,24 @@ class _Scan:
     def problem(self, lineno: int, msg: str) -> None:
         self.problems.append((lineno, msg))
 
-    def add(self, lineno: int, text: str, obj: dict[str, Any]) -> None:
+    def add(self, lineno: int, text: bytes, obj: dict[str, Any]) -> None:
+        """Line ``lineno``, its UTF-8 ``text`` parsed as ``obj``."""
         extra = [k for k in obj if k not in _KEYSET] if obj.keys() - _KEYSET else []
         # Without a backslash every string is spelled out: a line with the quotes its keys and
         # sample_id need holds no key twice (orjson keeps the last) nor a string as a number;
         # with as many nulls as null hands, no null as a number; numpy would take a boolean as
-        # a number. A line that may hold any of them is checked value by value.
+        # a number. A line that may hold any of them is checked value by value. (These ASCII
+        # bytes never occur inside another character's UTF-8 bytes.) The numbers' bytes are
+        # dropped first: what is left is short, holds every one of those tokens the line
+        # holds, and at most some more (made by the drop), which only make a line suspect.
         nulls = sum(obj.get(k, 0) is None for k in _FIELD_NAMES)
+        rest = text.translate(None, _NUMBER_BYTES)
         suspect = (
-            "\\" in text
-            or text.count('"') != 2 * len(obj) + 2
-            or text.count("null") != nulls
-            or "true" in text
-            or "false" in text
+            b"\\" in rest
+            or rest.count(b'"') != 2 * len(obj) + 2
+            or rest.count(b"null") != nulls
+            or b"true" in rest
+            or b"false" in rest
         )
         if suspect:
             why = _duplicate_key(text)
@@ -271,15 +278,38 @@ class _Scan:
                     keep[row] = False
                     where = f"sample {self.ids[row]!r}: {FIELD_KEYS[hand]} {why}"
                     self.problem(self.lines[row], where)
-            fields[hand] = np.full((n, *_FIELD_SHAPE), np.nan)
-            fields[hand][rows] = arr
             present[hand] = np.zeros(n, dtype=bool)
             present[hand][rows] = True
+            if rows.size == n:  # every row has this field, in row order: no copy
+                fields[hand] = arr
+                continue
+            fields[hand] = np.full((n, *_FIELD_SHAPE), np.nan)
+            fields[hand][rows] = arr
+        if keep.all():
+            return keep, fields, present
         return (
             keep,
             {h: f[keep] for h, f in fields.items()},
             {h: m[keep] for h, m in present.items()},
         )
+
+
+def _slow_line(scan: _Scan, lineno: int, raw: bytes) -> tuple[Any, bytes | None]:
+    """A line orjson refused as it is: decoded and stripped as the official reader does, then
+    parsed again: ``(object, its text)``, or ``(None, None)`` when empty or refused (its
+    problem recorded)."""
+    try:
+        text = raw.decode("utf-8").strip()
+    except UnicodeDecodeError:
+        scan.problem(lineno, "is not UTF-8 (the official reader refuses the file)")
+        return None, None
+    if not text:
+        return None, None
+    try:
+        return orjson.loads(text), text.encode("utf-8")
+    except orjson.JSONDecodeError as err:
+        scan.problem(lineno, _why_not_strict(text, err))
+        return None, None
 
 
 def scan_rows(
@@ -295,22 +325,16 @@ def scan_rows(
         for lineno, raw in enumerate(split_lines(data), 1):
             if max_problems is not None and len(scan.problems) >= max_problems:
                 break
-            try:
-                text = raw.decode("utf-8").strip()
-            except UnicodeDecodeError:
-                scan.problem(lineno, "is not UTF-8 (the official reader refuses the file)")
-                continue
-            if not text:
-                continue
-            try:
-                obj = loads(text)
-            except decode_error as err:
-                scan.problem(lineno, _why_not_strict(text, err))
-                continue
+            try:  # orjson checks the UTF-8 and skips JSON's white space, which str.strip strips
+                obj = loads(raw)
+            except decode_error:  # a line as the official reader sees it, and why it fails
+                obj, raw = _slow_line(scan, lineno, raw)
+                if raw is None:
+                    continue
             if type(obj) is not dict:
                 scan.problem(lineno, f"must be a JSON object, got {type(obj).__name__}")
                 continue
-            scan.add(lineno, text, obj)
+            scan.add(lineno, raw, obj)
     finally:
         if collecting:
             gc.enable()
