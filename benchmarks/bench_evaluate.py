@@ -1,18 +1,29 @@
 """Benchmark: ``evaluate`` of a 20,042-frame predictions.jsonl as a whole process, against the
 official evaluator's script on the same files in the same run (goal: at least 2x faster,
-identical numbers).
+identical numbers), against the official library's call, and against the parse-only floor
+(goal: at most 2x of it).
 
 Writes, in a temporary folder, the frames of the official test manifest with random
 fields (about 4 % of the frames without any target, left out of labels.jsonl as the
 starter kit does; every frame predicted), then times whole processes, interleaved,
-best of ``--repeat``:
+the median of ``--repeat`` rounds:
 
 - the official evaluator's script, ``python -m show3d.interaction_field.baseline.evaluate
   --labels L --predictions P``, from a checkout of the starter kit given by ``--official``
   (never part of the kit nor of its tests; make one from a clone with
   ``git --git-dir=REPO/.git archive HEAD show3d | tar -x -C DIR``);
+- the official library's call, ``evaluate_label_jsonl(L, P)`` from ``--official`` in a
+  process of its own (ADE, acc@ and recall; no temporal ACC, no breakdowns);
+- the parse-only floor: a process that imports numpy and orjson only, parses every line
+  of both files with ``orjson.loads`` (the cyclic garbage collector off, as the kit's
+  reader has it) and makes each hand's fields one float64 array: what any evaluator of
+  these files does at least (no check, no matching, no metric);
 - the kit's CLI, ``python -m show3d_kit.cli.main evaluate P --labels L --json M``, with its
   default breakdowns (by object, subject, joint) and with ``--by none``.
+
+Every process runs once untimed first (their bytecode caches written:
+``PYTHONDONTWRITEBYTECODE`` is left out of the children's environment), then
+``--repeat`` interleaved rounds; the medians are printed.
 
 Numbers: the official script prints ADE to 0.01 mm, recall and acc@ to 0.001; the kit's
 numbers, rounded the same way, must print the same. Then, untimed, the official
@@ -23,6 +34,8 @@ recording at 60 fps frame indices (docs/evaluate.md).
 
 Wall and CPU (user + sys of the child) seconds are printed with the ratios, and the load
 average before and after (the ratio of CPU seconds is the steadier one on a shared machine).
+The kit reads each file with its one reader of the format
+(:mod:`show3d_kit.submission.jsonl`), the floor with orjson alone.
 
     .venv/bin/python benchmarks/bench_evaluate.py --official DIR [--repeat R]
 """
@@ -34,6 +47,7 @@ import json
 import os
 import re
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -52,6 +66,8 @@ if not TEST_MANIFEST.is_file():
 KEYS = ("left_to_object", "right_to_object")
 METRICS = ("ade_mm", "acc@10mm", "acc@50mm", "acc@100mm", "recall")
 GOAL = 2.0
+OFFICIAL_LIB = "official library (evaluate_label_jsonl)"
+FLOOR_NAME = "parse-only floor (numpy + orjson)"
 
 #: Calls the official library (from --official) once, untimed: every number at full precision.
 OFFICIAL_NUMBERS = """
@@ -62,6 +78,19 @@ out = {k: {"ade_mm": m.ade_mm, "recall": m.recall,
            **{f"acc@{t:g}mm": v for t, v in m.accuracy_by_threshold_mm.items()}}
        for k, m in res.fields.items()}
 json.dump(out, open(sys.argv[3], "w"))
+"""
+
+#: The parse-only floor (module docstring): argv: the files.
+FLOOR = """
+import gc, sys
+import numpy as np
+import orjson
+gc.disable()
+for path in sys.argv[1:]:
+    with open(path, "rb") as f:
+        rows = [orjson.loads(line) for line in f.read().splitlines() if line.strip()]
+    for key in ("left_to_object", "right_to_object"):
+        field = np.array([r[key] for r in rows if r.get(key) is not None], dtype=np.float64)
 """
 
 _PRINTED = re.compile(
@@ -144,8 +173,11 @@ def main() -> None:
             f"{n} predictions, {n_labels} labels, "
             f"{pred.stat().st_size / 1e6:.1f} MB + {labels.stat().st_size / 1e6:.1f} MB"
         )
-        kit_env = {**os.environ, "PYTHONPATH": str(REPO)}
-        off_env = {**os.environ, "PYTHONPATH": str(args.official)}
+        base_env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        kit_env = {**base_env, "PYTHONPATH": str(REPO)}
+        off_env = {**base_env, "PYTHONPATH": str(args.official)}
+        (tmp / "official_numbers.py").write_text(OFFICIAL_NUMBERS)
+        (tmp / "floor.py").write_text(FLOOR)
         kit = [py, "-m", "show3d_kit.cli.main", "evaluate", str(pred), "--labels", str(labels)]
         official_name = "official script (baseline/evaluate.py)"
         cmds: dict[str, tuple[list[str], dict[str, str]]] = {
@@ -154,6 +186,17 @@ def main() -> None:
                 + ["--labels", str(labels), "--predictions", str(pred)],
                 off_env,
             ),
+            OFFICIAL_LIB: (
+                [
+                    py,
+                    str(tmp / "official_numbers.py"),
+                    str(labels),
+                    str(pred),
+                    str(tmp / "off.json"),
+                ],
+                off_env,
+            ),
+            FLOOR_NAME: ([py, str(tmp / "floor.py"), str(pred), str(labels)], base_env),
             "kit evaluate (default breakdowns)": (
                 [*kit, "--json", str(tmp / "kit.json")],
                 kit_env,
@@ -163,25 +206,24 @@ def main() -> None:
                 kit_env,
             ),
         }
+        for cmd, env in cmds.values():  # untimed: bytecode caches, files in the page cache
+            run(cmd, env)
         load_before = os.getloadavg()
-        best: dict[str, tuple[float, float]] = {}
+        times: dict[str, list[tuple[float, float]]] = {name: [] for name in cmds}
         official_stdout = ""
         for _ in range(args.repeat):
             for name, (cmd, env) in cmds.items():
                 wall, cpu, stdout = run(cmd, env)
                 if name == official_name:
                     official_stdout = stdout
-                w0, c0 = best.get(name, (wall, cpu))
-                best[name] = (min(w0, wall), min(c0, cpu))
+                times[name].append((wall, cpu))
         load_after = os.getloadavg()
+        best = {
+            name: (statistics.median(w for w, _ in t), statistics.median(c for _, c in t))
+            for name, t in times.items()
+        }
 
         printed = printed_official(official_stdout)
-        (tmp / "official_numbers.py").write_text(OFFICIAL_NUMBERS)
-        subprocess.run(
-            [py, str(tmp / "official_numbers.py"), str(labels), str(pred), str(tmp / "off.json")],
-            env=off_env,
-            check=True,
-        )
         full = json.loads((tmp / "off.json").read_text())
         worst = 0.0
         for out in ("kit.json", "kit_none.json"):
@@ -201,14 +243,24 @@ def main() -> None:
         for name, (wall, cpu) in best.items():
             print(
                 f"{name:40s} wall {wall:6.2f} s ({off_wall / wall:4.1f}x)  "
-                f"CPU {cpu:6.2f} s ({off_cpu / cpu:4.1f}x)"
+                f"CPU {cpu:6.2f} s ({off_cpu / cpu:4.1f}x of the official script's)"
             )
         headline = best["kit evaluate (default breakdowns)"]
         wall_x, cpu_x = off_wall / headline[0], off_cpu / headline[1]
+        (lib_wall, lib_cpu), (floor_wall, floor_cpu) = best[OFFICIAL_LIB], best[FLOOR_NAME]
         print(
-            f"ratio official / kit evaluate: wall {wall_x:.1f}x, CPU {cpu_x:.1f}x "
-            f"(goal >= {GOAL:g}x); best of {args.repeat}; load average "
-            f"{load_before[0]:.1f} before, {load_after[0]:.1f} after, on {os.cpu_count()} CPUs"
+            f"ratio official script / kit evaluate: wall {wall_x:.1f}x, CPU {cpu_x:.1f}x "
+            f"(goal >= {GOAL:g}x); official library's call / kit: wall "
+            f"{lib_wall / headline[0]:.2f}x, CPU {lib_cpu / headline[1]:.2f}x (goal >= {GOAL:g}x)"
+        )
+        print(
+            f"kit evaluate / parse-only floor: wall {headline[0] / floor_wall:.2f}x, CPU "
+            f"{headline[1] / floor_cpu:.2f}x (goal <= {GOAL:g}x); --by none: CPU "
+            f"{best['kit evaluate --by none'][1] / floor_cpu:.2f}x"
+        )
+        print(
+            f"medians of {args.repeat} interleaved rounds; load average {load_before[0]:.1f}"
+            f" before, {load_after[0]:.1f} after, on {os.cpu_count()} CPUs"
         )
         if min(wall_x, cpu_x) < GOAL:
             raise SystemExit(1)
