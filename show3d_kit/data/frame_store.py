@@ -196,10 +196,12 @@ class FrameStore:
             raise self._broken(*key, err) from None
 
     def has(self, subject_id: str, scene_id: str, frame_index: int) -> bool:
-        folder = self.path / subject_id / scene_id
-        if not (folder / FRAMES_FILE).is_file():
-            return False
-        return frame_index in self._recording(subject_id, scene_id).row_of
+        rec = self._recordings.get((subject_id, scene_id))
+        if rec is None:  # a recording read once is not looked for on disk again
+            if not (self.path / subject_id / scene_id / FRAMES_FILE).is_file():
+                return False
+            rec = self._recording(subject_id, scene_id)
+        return frame_index in rec.row_of
 
     def get(self, subject_id: str, scene_id: str, view: str, frame_index: int) -> np.ndarray:
         """One frame, ``(H, W)`` uint8; a frame that was never extracted is an error."""
