@@ -49,6 +49,8 @@ BOM = "\ufeff"
 _KEYSET = frozenset(KEYS)
 _FIELD_NAMES = tuple(FIELD_KEYS[h] for h in HANDS)
 _FIELD_SHAPE = (NUM_JOINTS, 3)
+_LEFT, _RIGHT = _FIELD_NAMES
+_ABSENT = object()  # a key not in the row
 #: Bytes of the numbers and arrays of a row (none of them in ``"``, ``\\``, null, true, false).
 _NUMBER_BYTES = b"0123456789.,-[] "
 
@@ -203,13 +205,19 @@ class _Scan:
         self.rows_of: dict[str, list[int]] = {h: [] for h in HANDS}
         self.seen: dict[str, int] = {}
         self.ignored: dict[str, list[int]] = {}
+        self._left, self._right = (self.values[h] for h in HANDS)
+        self._left_rows, self._right_rows = (self.rows_of[h] for h in HANDS)
 
     def problem(self, lineno: int, msg: str) -> None:
         self.problems.append((lineno, msg))
 
     def add(self, lineno: int, text: bytes, obj: dict[str, Any]) -> None:
         """Line ``lineno``, its UTF-8 ``text`` parsed as ``obj``."""
-        extra = [k for k in obj if k not in _KEYSET] if obj.keys() - _KEYSET else []
+        get = obj.get
+        left, right = get(_LEFT, _ABSENT), get(_RIGHT, _ABSENT)
+        n = len(obj)
+        plain = n == 3 and left is not _ABSENT and right is not _ABSENT  # the three keys
+        extra = [] if plain else [k for k in obj if k not in _KEYSET]
         # Without a backslash every string is spelled out: a line with the quotes its keys and
         # sample_id need holds no key twice (orjson keeps the last) nor a string as a number;
         # with as many nulls as null hands, no null as a number; numpy would take a boolean as
@@ -217,12 +225,11 @@ class _Scan:
         # bytes never occur inside another character's UTF-8 bytes.) The numbers' bytes are
         # dropped first: what is left is short, holds every one of those tokens the line
         # holds, and at most some more (made by the drop), which only make a line suspect.
-        nulls = sum(obj.get(k, 0) is None for k in _FIELD_NAMES)
         rest = text.translate(None, _NUMBER_BYTES)
         suspect = (
             b"\\" in rest
-            or rest.count(b'"') != 2 * len(obj) + 2
-            or rest.count(b"null") != nulls
+            or rest.count(b'"') != 2 * n + 2
+            or rest.count(b"null") != (left is None) + (right is None)
             or b"true" in rest
             or b"false" in rest
         )
@@ -231,32 +238,34 @@ class _Scan:
             if why:
                 self.problem(lineno, why)
                 return
-        sid = obj.get("sample_id")
+        sid = get("sample_id")
         if type(sid) is not str or not sid:
             self.problem(lineno, "has no sample_id string")
             return
-        if sid in self.seen:
-            self.problem(lineno, f"duplicate sample_id {sid!r} (first on line {self.seen[sid]})")
+        seen = self.seen
+        if sid in seen:
+            self.problem(lineno, f"duplicate sample_id {sid!r} (first on line {seen[sid]})")
             return
-        row = len(self.ids)
-        got: list[tuple[str, Any]] = []
-        for hand in HANDS:
-            value = obj.get(FIELD_KEYS[hand])
-            if value is None:
-                continue
-            why = field_problem(value) if suspect else None
-            if why:
-                self.problem(lineno, f"sample {sid!r}: {FIELD_KEYS[hand]} {why}")
-                return
-            got.append((hand, value))
+        left = None if left is _ABSENT else left
+        right = None if right is _ABSENT else right
+        if suspect:
+            for key, value in ((_LEFT, left), (_RIGHT, right)):
+                why = None if value is None else field_problem(value)
+                if why:
+                    self.problem(lineno, f"sample {sid!r}: {key} {why}")
+                    return
         for k in extra:
             self.ignored.setdefault(k, [0, lineno])[0] += 1
-        self.seen[sid] = lineno
+        row = len(self.ids)
+        seen[sid] = lineno
         self.ids.append(sid)
         self.lines.append(lineno)
-        for hand, value in got:
-            self.values[hand].append(value)
-            self.rows_of[hand].append(row)
+        if left is not None:
+            self._left.append(left)
+            self._left_rows.append(row)
+        if right is not None:
+            self._right.append(right)
+            self._right_rows.append(row)
 
     def fields(self) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]:
         """``(keep, fields, present)``: the good rows' arrays; a row with a bad field is dropped
