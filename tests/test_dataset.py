@@ -291,7 +291,7 @@ def test_loader_reuses_a_batch_buffer_only_once_its_batch_is_gone(split, hold: b
     so that no batch needs a new shared-memory file."""
     from torch.utils.data import BatchSampler, SequentialSampler
 
-    from show3d_kit.training import dataset as dataset_module
+    from show3d_kit.training import batch_slots as slots_module
     from show3d_kit.training.dataset import make_loader
 
     manifest, store, _ = split
@@ -299,7 +299,7 @@ def test_loader_reuses_a_batch_buffer_only_once_its_batch_is_gone(split, hold: b
     batches = BatchSampler(SequentialSampler(ds), batch_size=1, drop_last=False)
     loader = make_loader(ds, batch_sampler=batches, workers=1, seed=0, pin_memory=False)
     slots: list[int] = []
-    handed_out = dataset_module.BatchSlots.handed_out
+    handed_out = slots_module.BatchSlots.handed_out
 
     def record(self, worker: int, slot: int, images: torch.Tensor) -> None:
         slots.append(slot)
@@ -307,7 +307,7 @@ def test_loader_reuses_a_batch_buffer_only_once_its_batch_is_gone(split, hold: b
 
     kept = []
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(dataset_module.BatchSlots, "handed_out", record)
+        mp.setattr(slots_module.BatchSlots, "handed_out", record)
         for _ in range(2):
             for got, idx in zip(loader, batches, strict=True):
                 view = got["images"][0, 3]  # a view keeps the buffer's storage alive too

@@ -37,7 +37,7 @@ def test_dumps_refuses_non_finite_numbers_and_names_where(tmp_path: Path) -> Non
 #: Calls of ``json.dumps`` that write no file the kit hands on: the text of an error message
 #: (a value quoted as it was read) and a one-line console summary.
 NOT_OUTPUT = {
-    "show3d_kit/submission/jsonl.py",
+    "show3d_kit/submission/jsonl_checks.py",
     "show3d_kit/summary.py",
 }
 

@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import dataclasses
 import gc
-import json
 from pathlib import Path
 from typing import Any
 
@@ -43,9 +42,9 @@ import orjson
 from show3d_kit.atomic import atomic_path
 from show3d_kit.constants import FIELD_KEYS, HANDS, NUM_JOINTS
 from show3d_kit.errors import KitError
+from show3d_kit.submission.jsonl_checks import field_problem, why_duplicate_key, why_not_strict
 
 KEYS: tuple[str, ...] = ("sample_id", *(FIELD_KEYS[h] for h in HANDS))
-BOM = "\ufeff"
 _KEYSET = frozenset(KEYS)
 _FIELD_NAMES = tuple(FIELD_KEYS[h] for h in HANDS)
 _FIELD_SHAPE = (NUM_JOINTS, 3)
@@ -68,104 +67,6 @@ class Rows:
 
     def __len__(self) -> int:
         return int(self.sample_ids.shape[0])
-
-
-class _Refused(ValueError):
-    """A key twice or a non-finite constant: json.loads would take them, the kit does not."""
-
-
-def _pairs_no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in pairs:
-        if k in out:
-            raise _Refused(
-                f"key {k!r} appears twice (the official reader would keep the last one; refused)"
-            )
-        out[k] = v
-    return out
-
-
-def _reject_constant(name: str) -> float:
-    raise _Refused(
-        f"non-finite number {name}: not JSON (the official reader would accept it; refused)"
-    )
-
-
-def _why_not_strict(text: str, err: Exception) -> str:
-    """Why orjson refused ``text``, told by the official reader's ``json.loads`` where it can."""
-    if text.startswith(BOM):
-        return (
-            "starts with a UTF-8 byte-order mark (the official reader refuses it; save without BOM)"
-        )
-    try:
-        json.loads(text, object_pairs_hook=_pairs_no_duplicates, parse_constant=_reject_constant)
-    except _Refused as why:
-        return str(why)
-    except RecursionError:
-        return "is nested too deeply to be a row"
-    except json.JSONDecodeError as why:
-        if why.msg == "Extra data":
-            return "holds more than one JSON value: one object per line (the official reader refuses it)"
-        if why.pos >= len(text):
-            return (
-                f"ends before its JSON value does ({why.msg}); a row spread over several lines "
-                "is refused by the official reader, which reads one object per line"
-            )
-        return (
-            f"is not valid JSON ({why.msg} at column {why.colno}; the official reader refuses it)"
-        )
-    return (
-        f"is not strict JSON ({err}): the official reader's json.loads would take it (a number "
-        "too large for float64 as infinity, an unpaired surrogate as it is); refused"
-    )
-
-
-def _duplicate_key(text: str) -> str | None:
-    """Why ``text`` (already parsed by orjson, which keeps a key's last value) holds a key twice."""
-    try:
-        json.loads(text, object_pairs_hook=_pairs_no_duplicates)
-    except _Refused as why:
-        return str(why)
-    except (ValueError, RecursionError):
-        pass
-    return None
-
-
-def _number_problem(x: Any) -> str | None:
-    if isinstance(x, bool):
-        return (
-            f"holds {json.dumps(x)} where a number belongs "
-            f"(the official reader would read it as {float(x)}; refused)"
-        )
-    if isinstance(x, str):
-        return (
-            f"holds the string {json.dumps(x)[:40]} where a number belongs "
-            "(the official reader would convert it; refused)"
-        )
-    if x is None:
-        return "holds null where a number belongs (the official reader would read NaN; refused)"
-    if isinstance(x, (int, float)):
-        return None  # finite: orjson refuses NaN, Infinity and what overflows to them
-    return f"holds {json.dumps(x)[:40]}, expected numbers"
-
-
-def field_problem(value: Any) -> str | None:
-    """Why ``value`` (a parsed field, not ``null``) is not a (21, 3) array of finite numbers, or None."""
-    if not isinstance(value, list):
-        return f"must be a (21, 3) array or null, got {type(value).__name__}"
-    rows_ok = all(isinstance(r, list) for r in value)
-    if rows_ok and value and all(len(r) == len(value[0]) for r in value):
-        shape: tuple[int, ...] = (len(value), len(value[0]))
-    else:
-        shape = (len(value),)
-    if shape != _FIELD_SHAPE:
-        return f"has shape {shape}, expected ({NUM_JOINTS}, 3)"
-    for r in value:
-        for x in r:
-            why = _number_problem(x)
-            if why:
-                return why
-    return None
 
 
 def split_lines(data: bytes) -> list[bytes]:
@@ -234,7 +135,7 @@ class _Scan:
             or b"false" in rest
         )
         if suspect:
-            why = _duplicate_key(text)
+            why = why_duplicate_key(text)
             if why:
                 self.problem(lineno, why)
                 return
@@ -317,7 +218,7 @@ def _slow_line(scan: _Scan, lineno: int, raw: bytes) -> tuple[Any, bytes | None]
     try:
         return orjson.loads(text), text.encode("utf-8")
     except orjson.JSONDecodeError as err:
-        scan.problem(lineno, _why_not_strict(text, err))
+        scan.problem(lineno, why_not_strict(text, err))
         return None, None
 
 
