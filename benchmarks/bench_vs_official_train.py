@@ -170,7 +170,17 @@ def make_default(cache: Path) -> Path:
             ],
         ),  # fmt: skip
         ("store/store.json", ["extract", "--manifest", "raw.parquet", "--out", "store"]),
-        ("clean.parquet", ["clean", "raw.parquet", "--out", "clean.parquet"]),
+        (
+            "clean.parquet",
+            [
+                "clean",
+                "raw.parquet",
+                "--out",
+                "clean.parquet",
+                "--out-rejected",
+                "rejected.parquet",
+            ],
+        ),
         ("split/train.parquet", ["split", "clean.parquet", "--out", "split"]),
     ]
     cache.mkdir(parents=True, exist_ok=True)
