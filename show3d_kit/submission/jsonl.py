@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import dataclasses
 import gc
-import json
 from pathlib import Path
 from typing import Any
 
@@ -43,12 +42,16 @@ import orjson
 from show3d_kit.atomic import atomic_path
 from show3d_kit.constants import FIELD_KEYS, HANDS, NUM_JOINTS
 from show3d_kit.errors import KitError
+from show3d_kit.submission.jsonl_checks import field_problem, why_duplicate_key, why_not_strict
 
 KEYS: tuple[str, ...] = ("sample_id", *(FIELD_KEYS[h] for h in HANDS))
-BOM = "\ufeff"
 _KEYSET = frozenset(KEYS)
 _FIELD_NAMES = tuple(FIELD_KEYS[h] for h in HANDS)
 _FIELD_SHAPE = (NUM_JOINTS, 3)
+_LEFT, _RIGHT = _FIELD_NAMES
+_ABSENT = object()  # a key not in the row
+#: Bytes of the numbers and arrays of a row (none of them in ``"``, ``\\``, null, true, false).
+_NUMBER_BYTES = b"0123456789.,-[] "
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,104 +67,6 @@ class Rows:
 
     def __len__(self) -> int:
         return int(self.sample_ids.shape[0])
-
-
-class _Refused(ValueError):
-    """A key twice or a non-finite constant: json.loads would take them, the kit does not."""
-
-
-def _pairs_no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in pairs:
-        if k in out:
-            raise _Refused(
-                f"key {k!r} appears twice (the official reader would keep the last one; refused)"
-            )
-        out[k] = v
-    return out
-
-
-def _reject_constant(name: str) -> float:
-    raise _Refused(
-        f"non-finite number {name}: not JSON (the official reader would accept it; refused)"
-    )
-
-
-def _why_not_strict(text: str, err: Exception) -> str:
-    """Why orjson refused ``text``, told by the official reader's ``json.loads`` where it can."""
-    if text.startswith(BOM):
-        return (
-            "starts with a UTF-8 byte-order mark (the official reader refuses it; save without BOM)"
-        )
-    try:
-        json.loads(text, object_pairs_hook=_pairs_no_duplicates, parse_constant=_reject_constant)
-    except _Refused as why:
-        return str(why)
-    except RecursionError:
-        return "is nested too deeply to be a row"
-    except json.JSONDecodeError as why:
-        if why.msg == "Extra data":
-            return "holds more than one JSON value: one object per line (the official reader refuses it)"
-        if why.pos >= len(text):
-            return (
-                f"ends before its JSON value does ({why.msg}); a row spread over several lines "
-                "is refused by the official reader, which reads one object per line"
-            )
-        return (
-            f"is not valid JSON ({why.msg} at column {why.colno}; the official reader refuses it)"
-        )
-    return (
-        f"is not strict JSON ({err}): the official reader's json.loads would take it (a number "
-        "too large for float64 as infinity, an unpaired surrogate as it is); refused"
-    )
-
-
-def _duplicate_key(text: str) -> str | None:
-    """Why ``text`` (already parsed by orjson, which keeps a key's last value) holds a key twice."""
-    try:
-        json.loads(text, object_pairs_hook=_pairs_no_duplicates)
-    except _Refused as why:
-        return str(why)
-    except (ValueError, RecursionError):
-        pass
-    return None
-
-
-def _number_problem(x: Any) -> str | None:
-    if isinstance(x, bool):
-        return (
-            f"holds {json.dumps(x)} where a number belongs "
-            f"(the official reader would read it as {float(x)}; refused)"
-        )
-    if isinstance(x, str):
-        return (
-            f"holds the string {json.dumps(x)[:40]} where a number belongs "
-            "(the official reader would convert it; refused)"
-        )
-    if x is None:
-        return "holds null where a number belongs (the official reader would read NaN; refused)"
-    if isinstance(x, (int, float)):
-        return None  # finite: orjson refuses NaN, Infinity and what overflows to them
-    return f"holds {json.dumps(x)[:40]}, expected numbers"
-
-
-def field_problem(value: Any) -> str | None:
-    """Why ``value`` (a parsed field, not ``null``) is not a (21, 3) array of finite numbers, or None."""
-    if not isinstance(value, list):
-        return f"must be a (21, 3) array or null, got {type(value).__name__}"
-    rows_ok = all(isinstance(r, list) for r in value)
-    if rows_ok and value and all(len(r) == len(value[0]) for r in value):
-        shape: tuple[int, ...] = (len(value), len(value[0]))
-    else:
-        shape = (len(value),)
-    if shape != _FIELD_SHAPE:
-        return f"has shape {shape}, expected ({NUM_JOINTS}, 3)"
-    for r in value:
-        for x in r:
-            why = _number_problem(x)
-            if why:
-                return why
-    return None
 
 
 def split_lines(data: bytes) -> list[bytes]:
@@ -201,55 +106,67 @@ class _Scan:
         self.rows_of: dict[str, list[int]] = {h: [] for h in HANDS}
         self.seen: dict[str, int] = {}
         self.ignored: dict[str, list[int]] = {}
+        self._left, self._right = (self.values[h] for h in HANDS)
+        self._left_rows, self._right_rows = (self.rows_of[h] for h in HANDS)
 
     def problem(self, lineno: int, msg: str) -> None:
         self.problems.append((lineno, msg))
 
-    def add(self, lineno: int, text: str, obj: dict[str, Any]) -> None:
-        extra = [k for k in obj if k not in _KEYSET] if obj.keys() - _KEYSET else []
+    def add(self, lineno: int, text: bytes, obj: dict[str, Any]) -> None:
+        """Line ``lineno``, its UTF-8 ``text`` parsed as ``obj``."""
+        get = obj.get
+        left, right = get(_LEFT, _ABSENT), get(_RIGHT, _ABSENT)
+        n = len(obj)
+        plain = n == 3 and left is not _ABSENT and right is not _ABSENT  # the three keys
+        extra = [] if plain else [k for k in obj if k not in _KEYSET]
         # Without a backslash every string is spelled out: a line with the quotes its keys and
         # sample_id need holds no key twice (orjson keeps the last) nor a string as a number;
         # with as many nulls as null hands, no null as a number; numpy would take a boolean as
-        # a number. A line that may hold any of them is checked value by value.
-        nulls = sum(obj.get(k, 0) is None for k in _FIELD_NAMES)
+        # a number. A line that may hold any of them is checked value by value. (These ASCII
+        # bytes never occur inside another character's UTF-8 bytes.) The numbers' bytes are
+        # dropped first: what is left is short, holds every one of those tokens the line
+        # holds, and at most some more (made by the drop), which only make a line suspect.
+        rest = text.translate(None, _NUMBER_BYTES)
         suspect = (
-            "\\" in text
-            or text.count('"') != 2 * len(obj) + 2
-            or text.count("null") != nulls
-            or "true" in text
-            or "false" in text
+            b"\\" in rest
+            or rest.count(b'"') != 2 * n + 2
+            or rest.count(b"null") != (left is None) + (right is None)
+            or b"true" in rest
+            or b"false" in rest
         )
         if suspect:
-            why = _duplicate_key(text)
+            why = why_duplicate_key(text)
             if why:
                 self.problem(lineno, why)
                 return
-        sid = obj.get("sample_id")
+        sid = get("sample_id")
         if type(sid) is not str or not sid:
             self.problem(lineno, "has no sample_id string")
             return
-        if sid in self.seen:
-            self.problem(lineno, f"duplicate sample_id {sid!r} (first on line {self.seen[sid]})")
+        seen = self.seen
+        if sid in seen:
+            self.problem(lineno, f"duplicate sample_id {sid!r} (first on line {seen[sid]})")
             return
-        row = len(self.ids)
-        got: list[tuple[str, Any]] = []
-        for hand in HANDS:
-            value = obj.get(FIELD_KEYS[hand])
-            if value is None:
-                continue
-            why = field_problem(value) if suspect else None
-            if why:
-                self.problem(lineno, f"sample {sid!r}: {FIELD_KEYS[hand]} {why}")
-                return
-            got.append((hand, value))
+        left = None if left is _ABSENT else left
+        right = None if right is _ABSENT else right
+        if suspect:
+            for key, value in ((_LEFT, left), (_RIGHT, right)):
+                why = None if value is None else field_problem(value)
+                if why:
+                    self.problem(lineno, f"sample {sid!r}: {key} {why}")
+                    return
         for k in extra:
             self.ignored.setdefault(k, [0, lineno])[0] += 1
-        self.seen[sid] = lineno
+        row = len(self.ids)
+        seen[sid] = lineno
         self.ids.append(sid)
         self.lines.append(lineno)
-        for hand, value in got:
-            self.values[hand].append(value)
-            self.rows_of[hand].append(row)
+        if left is not None:
+            self._left.append(left)
+            self._left_rows.append(row)
+        if right is not None:
+            self._right.append(right)
+            self._right_rows.append(row)
 
     def fields(self) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]:
         """``(keep, fields, present)``: the good rows' arrays; a row with a bad field is dropped
@@ -271,15 +188,38 @@ class _Scan:
                     keep[row] = False
                     where = f"sample {self.ids[row]!r}: {FIELD_KEYS[hand]} {why}"
                     self.problem(self.lines[row], where)
-            fields[hand] = np.full((n, *_FIELD_SHAPE), np.nan)
-            fields[hand][rows] = arr
             present[hand] = np.zeros(n, dtype=bool)
             present[hand][rows] = True
+            if rows.size == n:  # every row has this field, in row order: no copy
+                fields[hand] = arr
+                continue
+            fields[hand] = np.full((n, *_FIELD_SHAPE), np.nan)
+            fields[hand][rows] = arr
+        if keep.all():
+            return keep, fields, present
         return (
             keep,
             {h: f[keep] for h, f in fields.items()},
             {h: m[keep] for h, m in present.items()},
         )
+
+
+def _slow_line(scan: _Scan, lineno: int, raw: bytes) -> tuple[Any, bytes | None]:
+    """A line orjson refused as it is: decoded and stripped as the official reader does, then
+    parsed again: ``(object, its text)``, or ``(None, None)`` when empty or refused (its
+    problem recorded)."""
+    try:
+        text = raw.decode("utf-8").strip()
+    except UnicodeDecodeError:
+        scan.problem(lineno, "is not UTF-8 (the official reader refuses the file)")
+        return None, None
+    if not text:
+        return None, None
+    try:
+        return orjson.loads(text), text.encode("utf-8")
+    except orjson.JSONDecodeError as err:
+        scan.problem(lineno, why_not_strict(text, err))
+        return None, None
 
 
 def scan_rows(
@@ -295,22 +235,16 @@ def scan_rows(
         for lineno, raw in enumerate(split_lines(data), 1):
             if max_problems is not None and len(scan.problems) >= max_problems:
                 break
-            try:
-                text = raw.decode("utf-8").strip()
-            except UnicodeDecodeError:
-                scan.problem(lineno, "is not UTF-8 (the official reader refuses the file)")
-                continue
-            if not text:
-                continue
-            try:
-                obj = loads(text)
-            except decode_error as err:
-                scan.problem(lineno, _why_not_strict(text, err))
-                continue
+            try:  # orjson checks the UTF-8 and skips JSON's white space, which str.strip strips
+                obj = loads(raw)
+            except decode_error:  # a line as the official reader sees it, and why it fails
+                obj, raw = _slow_line(scan, lineno, raw)
+                if raw is None:
+                    continue
             if type(obj) is not dict:
                 scan.problem(lineno, f"must be a JSON object, got {type(obj).__name__}")
                 continue
-            scan.add(lineno, text, obj)
+            scan.add(lineno, raw, obj)
     finally:
         if collecting:
             gc.enable()

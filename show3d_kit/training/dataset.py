@@ -45,6 +45,7 @@ from show3d_kit.data.schema import (
 )
 from show3d_kit.errors import KitError
 from show3d_kit.geometry.camera import inverse_transform, rotation, world_to_camera
+from show3d_kit.training.batch_slots import SLOT_KEY, BatchSlots
 
 #: Manifest kinds the training and prediction stages read.
 MANIFEST_KINDS = ("train", "eval", "clean", "raw")
@@ -173,6 +174,9 @@ class FieldDataset(Dataset):
     ) -> None:
         self.store_path = Path(store)
         self._store: FrameStore | None = FrameStore(self.store_path)
+        #: The batch buffers of the FieldLoader iterating this dataset (set by it, in its
+        #: process, before its workers start).
+        self._slots: BatchSlots | None = None
         self.window = int(window)
         self.input_size_px = (int(input_size_px[0]), int(input_size_px[1]))
         if targets_only:
@@ -249,8 +253,13 @@ class FieldDataset(Dataset):
         idx = np.asarray(indices, dtype=np.int64)
         width, height = self.input_size_px
         shape = (len(idx), self.window, 2, height, width)
-        if get_worker_info() is None:
+        worker = get_worker_info()
+        slot = -1
+        if worker is None:
             images = torch.empty(shape, dtype=torch.uint8)
+        elif self._slots is not None:  # a shared buffer of this worker's, reused
+            shared, slot = self._slots.take(worker.id, math.prod(shape))
+            images = torch.empty(0, dtype=torch.uint8).set_(shared).view(shape)
         else:  # allocated in shared memory (share_memory_() would copy it there)
             shared = torch.UntypedStorage._new_shared(math.prod(shape))
             images = torch.empty(0, dtype=torch.uint8).set_(shared).view(shape)
@@ -261,7 +270,10 @@ class FieldDataset(Dataset):
         for key, value in self.arrays.items():
             batch[key] = value[idx]
         batch["row"] = self.rows[idx].astype(np.int64)
-        return _Samples(batch)
+        samples = _Samples(batch)
+        if worker is not None and self._slots is not None:
+            samples.slot = (worker.id, slot)  # collate passes it on, FieldLoader takes it out
+        return samples
 
 
 class _Samples(list):
@@ -273,13 +285,17 @@ class _Samples(list):
         n = len(batch["row"])
         super().__init__({k: v[b] for k, v in batch.items()} for b in range(n))
         self.batch = batch
+        #: ``(worker id, slot)`` of the images' buffer (:class:`BatchSlots`), if pooled.
+        self.slot: tuple[int, int] | None = None
 
 
 def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
     """``default_collate``, but a batch that :meth:`FieldDataset.__getitems__` collated
     already is passed on as it is (its images written once, where they were decoded)."""
     if isinstance(samples, _Samples):
-        return samples.batch
+        if samples.slot is None:
+            return samples.batch
+        return {**samples.batch, SLOT_KEY: samples.slot}
     return default_collate(samples)
 
 
@@ -293,9 +309,26 @@ class FieldLoader(DataLoader):
     become tensors in the process that iterates it: every value a tensor, as
     ``default_collate`` gives them."""
 
+    def __init__(self, dataset: Any, *args: Any, **kwargs: Any) -> None:
+        super().__init__(dataset, *args, **kwargs)
+        self._slots: BatchSlots | None = None
+        if isinstance(dataset, FieldDataset) and self.num_workers > 0:
+            # The batches in flight (prefetch), the one handed out and the one before it
+            # (still held by the caller while it asks for the next), one spare.
+            self._slots = BatchSlots(self.num_workers, (self.prefetch_factor or 2) + 3)
+
     def __iter__(self) -> Iterator[dict[str, Any]]:  # type: ignore[override]
+        slots = self._slots
         for batch in self._batches():
-            yield as_tensors(batch)
+            if slots is None:
+                yield as_tensors(batch)
+                continue
+            slots.release_expired()
+            worker, slot = batch.pop(SLOT_KEY, (0, -1))
+            batch = as_tensors(batch)
+            slots.handed_out(int(worker), int(slot), batch["images"])
+            del worker, slot
+            yield batch
 
     def _batches(self) -> Iterator[dict[str, Any]]:
         """The DataLoader's iterator, its workers forked with OpenCV on one thread (one
@@ -308,10 +341,14 @@ class FieldLoader(DataLoader):
 
         before = cv2.getNumThreads()
         cv2.setNumThreads(1)
+        if self._slots is not None:  # the workers forked now use this loader's buffers
+            self.dataset._slots = self._slots  # type: ignore[attr-defined]
         try:
             return super().__iter__()
         finally:
             cv2.setNumThreads(before)
+            if self._slots is not None:  # and only they: another loader's workers do not
+                self.dataset._slots = None  # type: ignore[attr-defined]
 
 
 def _seed_worker(worker_id: int) -> None:
