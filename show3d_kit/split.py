@@ -183,7 +183,9 @@ def split_manifest(in_path: str | Path, out_dir: str | Path, config: SplitConfig
     """Split a clean manifest into ``out_dir/train.parquet``, ``eval.parquet`` and
     ``split_report.json``; return the report."""
     in_path, out_dir = Path(in_path), Path(out_dir)
-    df = read_manifest(in_path, "clean").reset_index(drop=True)
+    df = read_manifest(in_path, ("clean", "train")).reset_index(
+        drop=True
+    )  # a train side: validation
     t = _targets(df)
     n_targets = sum(v.astype(int) for v in t.values())
     cids, is_eval, kept = assign_sides(df, config)

@@ -1,4 +1,4 @@
-"""The selection's knobs as model-config keys (issue 18): σ of π, the KL weight and the
+"""The selection's knobs as model-config keys (issues 18, 23): σ of π, the KL weight and the
 selector warm-up; `train --set model.surface_sigma_mm=10` trains and run.json records it."""
 
 from __future__ import annotations
@@ -44,11 +44,9 @@ def test_sigma_kl_weight_and_warm_up_reach_the_loss() -> None:
     assert sharp["surf_kl"] > parts["surf_kl"]  # a sharper π is further from a broad P
     _, heavy = _parts(0, surface_kl_weight=0.2)
     assert heavy["surf"] - parts["surf"] == pytest.approx(0.18 * parts["surf_kl"], rel=1e-4)
-    # warm-up: only L_surf trains before step 3, everything from step 3 on
+    # the warm-up freezes parameters (tests/test_selector_warmup.py); the loss stays whole
     warm, wparts = _parts(2, selector_warmup_steps=3)
-    assert warm == pytest.approx(wparts["surf"]) and wparts["main"] > 0
-    after, aparts = _parts(3, selector_warmup_steps=3)
-    assert after == pytest.approx(aparts["main"] + aparts["surf"])
+    assert warm == pytest.approx(wparts["main"] + wparts["surf"]) and wparts["main"] > 0
 
 
 def test_train_with_a_sharper_sigma_records_it(tmp_path: Path) -> None:

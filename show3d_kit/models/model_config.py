@@ -31,6 +31,13 @@ EPIPOLAR_RAYS: tuple[str, ...] = ("view0_endpoint", "coarse_endpoint")
 #: before issue 18): :func:`with_legacy_defaults` gives it back, so the model predicts as trained.
 LEGACY_EPIPOLAR_RAY = "coarse_endpoint"
 
+#: What a selector warm-up may train (``selector_warmup_trains``): the modules of each.
+WARMUP_TRAINS: dict[str, tuple[str, ...]] = {
+    "selector": ("surface",),
+    "selector_gate": ("surface", "gate"),
+    "jssr_stage": ("epipolar", "surface", "gate"),
+}
+
 #: Strides a CNN encoder's feature map may be taken at (``feature_stride``).
 FEATURE_STRIDES: tuple[int, ...] = (4, 8, 16, 32)
 
@@ -97,9 +104,17 @@ class ModelConfig:
     surface_sigma_mm: float = field(default=SOFT_TARGET_SIGMA_MM, metadata=in_range(gt=0.0))
     #: Weight of KL(π || P) in L_surf (eq:surface-loss); the paper's 0.02.
     surface_kl_weight: float = field(default=SURF_LOSS_KL_WEIGHT, metadata=in_range(ge=0.0))
-    #: Optimizer steps at the start during which only the weighted L_surf trains (the main
-    #: terms are reported, not trained); the paper's 0 (full_jssr only).
+    #: Optimizer steps at the start during which only the modules ``selector_warmup_trains``
+    #: names train (everything else frozen: no update, no weight decay); the loss is the
+    #: whole loss. The paper's 0 (full_jssr only; issue 23).
     selector_warmup_steps: int = field(default=SELECTOR_WARMUP_STEPS, metadata=in_range(ge=0))
+    #: What trains during the warm-up (WARMUP_TRAINS): "selector" (the surface selection's
+    #: φ, q and r), "selector_gate" (and the gate), "jssr_stage" (epipolar search, selection
+    #: and gate: the staged schedule's second stage, the parent frozen).
+    selector_warmup_trains: str = "selector"
+    #: False: the ADE(f̂surf) term of L_surf sends no gradient to P (P learns from the KL
+    #: alone; the term still trains the joints and the parent). The paper's True.
+    surface_ade_grad_to_selection: bool = True
     #: The official baseline's MLP and dropout (FORMAT.md "Reference numbers").
     official_mlp: tuple[int, ...] = OFFICIAL_BASELINE_MLP
     official_dropout: float = field(
@@ -129,6 +144,11 @@ class ModelConfig:
             )
         if not self.main_loss_scale_mm > 0:  # also refuses NaN
             raise ValueError(f"main_loss_scale_mm must be positive, got {self.main_loss_scale_mm}")
+        if self.selector_warmup_trains not in WARMUP_TRAINS:
+            raise ValueError(
+                f"selector_warmup_trains must be one of {', '.join(WARMUP_TRAINS)}, "
+                f"got {self.selector_warmup_trains!r}"
+            )
         if self.epipolar_ray not in EPIPOLAR_RAYS:
             raise ValueError(
                 f"epipolar_ray must be one of {', '.join(EPIPOLAR_RAYS)}, got {self.epipolar_ray!r}"

@@ -38,7 +38,7 @@ from show3d_kit.models.jssr.gate import ResidualGate, gated_field
 from show3d_kit.models.jssr.support import build_support
 from show3d_kit.models.jssr.surface import SurfaceSelector, normalised_coords
 from show3d_kit.models.losses import SelectionTarget, masked_mean_l2, surface_loss
-from show3d_kit.models.model_config import ModelConfig
+from show3d_kit.models.model_config import WARMUP_TRAINS, ModelConfig
 from show3d_kit.models.precision import float32_region
 from show3d_kit.models.temporal import HandTemporalAggregator
 from show3d_kit.models.tokens import TokenLayout
@@ -66,7 +66,7 @@ class StereoJointNet(nn.Module):
         self.config = config
         self.window, use_twoview, use_geometry = VARIANT_STAGES[variant]
         #: The optimizer step being trained (set by the training loop); the selector
-        #: warm-up (``selector_warmup_steps``) compares it with the config.
+        #: warm-up (``selector_warmup_steps``, :meth:`frozen_at`) compares it with the config.
         self.training_step = 0
         self.input_size_px = tuple(config.input_size_px)
         D, hidden = config.embed_dim, config.mlp_hidden
@@ -109,6 +109,16 @@ class StereoJointNet(nn.Module):
     def head_parameters(self) -> list[nn.Parameter]:
         ids = {id(p) for p in self.backbone.parameters()}
         return [p for p in self.parameters() if id(p) not in ids]
+
+    def frozen_at(self, step: int) -> list[nn.Parameter]:
+        """The parameters that do not train at optimizer step ``step``: during the selector
+        warm-up (``selector_warmup_steps``) all but those of the modules that
+        ``selector_warmup_trains`` names (WARMUP_TRAINS); none after it, nor in other variants."""
+        if self.surface is None or step >= self.config.selector_warmup_steps:
+            return []
+        modules = WARMUP_TRAINS[self.config.selector_warmup_trains]
+        keep = {id(p) for name in modules for p in getattr(self, name).parameters()}
+        return [p for p in self.parameters() if id(p) not in keep]
 
     # -- forward --------------------------------------------------------------
     def encode(self, images: torch.Tensor) -> torch.Tensor:
@@ -251,17 +261,17 @@ class StereoJointNet(nn.Module):
                 field_surf_mm=outputs["field_surf_cam0_mm"],
                 gamma=outputs["gamma"],
                 has_target=has_t,
-                target=SelectionTarget(cfg.surface_sigma_mm, cfg.surface_kl_weight),
+                target=SelectionTarget(
+                    cfg.surface_sigma_mm, cfg.surface_kl_weight, cfg.surface_ade_grad_to_selection
+                ),
+                prob=outputs["surface_prob"],
             )
             parts.update(surf)
             total = total + cfg.aux_field_loss_weight * (
                 parts["field_par_mm"] + parts["field_coarse_mm"]
             )
             parts["main"] = total / cfg.main_loss_scale_mm
-            if self.training_step < cfg.selector_warmup_steps:  # only L_surf trains
-                total = cfg.surface_loss_weight * surf["surf"]
-            else:
-                total = parts["main"] + cfg.surface_loss_weight * surf["surf"]
+            total = parts["main"] + cfg.surface_loss_weight * surf["surf"]
         else:
             parts["main"] = total = total / cfg.main_loss_scale_mm
         parts["total"] = total

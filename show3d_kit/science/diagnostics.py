@@ -157,7 +157,7 @@ def diagnose_checkpoint(
     return {"checkpoint": str(checkpoint), "sigma_mm": sums.sigma_mm, **sums.result()}
 
 
-def _mean_of(results: list[dict[str, Any]]) -> dict[str, Any]:
+def mean_of(results: list[dict[str, Any]]) -> dict[str, Any]:
     keys = [k for k, v in results[0].items() if isinstance(v, float)]
     out: dict[str, Any] = {k: float(np.mean([r[k] for r in results])) for k in keys}
     out["ade_mm"] = {
@@ -210,7 +210,7 @@ def write_diagnostics(
 ) -> Path:
     """``out/diagnostics.json`` and ``.md`` for the checkpoints of one full_jssr row."""
     results = [diagnose_checkpoint(c, eval_manifest, store) for c in checkpoints]
-    doc = {"seeds": results, "mean": _mean_of(results), "eval": str(eval_manifest)}
+    doc = {"seeds": results, "mean": mean_of(results), "eval": str(eval_manifest)}
     write_text_atomic(out / "diagnostics.json", strict_json.dumps(doc, indent=2) + "\n")
     write_text_atomic(out / "diagnostics.md", format_markdown(doc, title))
     return out / "diagnostics.md"

@@ -17,6 +17,7 @@ is not made again, so an interrupted run resumes.
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from dataclasses import dataclass
@@ -43,7 +44,7 @@ def _check_budgets(config: ScienceConfig) -> None:
     from show3d_kit.training.config import load_train_config
 
     for row in config.rows:
-        if load_train_config(_repo_path(row.train_config)).max_steps:
+        if load_train_config(_repo_path(row.train_config), dict(row.train_overrides)).max_steps:
             raise KitError(
                 f"row {row.key!r}: its train config sets max_steps; the science table trains "
                 "whole epochs (set epochs, or subsample the train side)",
@@ -73,6 +74,11 @@ def _run_row_seed(
         if features is None:
             raise KitError(f"row {row.key!r} is frozen: pass the feature store (--features)")
         model_overrides |= {"encoder": "frozen", "feature_store": str(features)}
+    init = None
+    if row.init_from:
+        init = out / "runs" / row.init_from / f"seed{seed}" / CHECKPOINT_NAME
+        if not run_complete(init.parent):
+            raise KitError(f"row {row.key!r} starts from an unfinished run", path=init.parent)
     if not run_complete(run_dir):  # complete runs are not trained again
         train(
             TrainRequest(
@@ -82,9 +88,10 @@ def _run_row_seed(
                 store=store,
                 out=run_dir,
                 model_config_path=_repo_path(row.model_config),
+                init_checkpoint=init,
                 resume=True,
                 workers=workers,
-                overrides={"seed": int(seed)},
+                overrides={**row.train_overrides, "seed": int(seed)},
                 model_overrides=model_overrides,
             )
         )
@@ -173,6 +180,31 @@ def _row_summary(row: ScienceRow, metrics: list[dict[str, Any]], secs: list[Any]
         "per_seed_acc10_percent": acc.tolist(),
         "train_seconds": [s for s in secs],
     }
+
+
+def _diagnose_row(
+    row: ScienceRow, config: ScienceConfig, eval_manifest: Path, store: Path, out: Path
+) -> dict[str, Any]:
+    """The JSSR diagnostics of one row (``diagnostics/<table>_<key>.json``, config
+    ``diagnose_rows``): its ``diagnose_seeds`` (empty: its first seed); the table's summary."""
+    from show3d_kit.science.diagnostics import diagnose_checkpoint, mean_of
+    from show3d_kit.science.table import diagnostic_summary
+
+    seeds = list(config.diagnose_seeds or (row.seeds or config.seeds)[:1])
+    path = out / "diagnostics" / f"{config.table}_{row.key}.json"
+    checkpoints = [out / "runs" / row.key / f"seed{s}" / "checkpoint.pt" for s in seeds]
+    doc = json.loads(path.read_text()) if path.is_file() else None
+    fresh = (
+        doc is not None
+        and all(path.stat().st_mtime >= c.stat().st_mtime for c in checkpoints)
+        and doc.get("eval") == str(eval_manifest)
+    )
+    if not fresh:
+        results = [diagnose_checkpoint(c, eval_manifest, store) for c in checkpoints]
+        doc = {"seeds": results, "mean": mean_of(results), "eval": str(eval_manifest)}
+        write_text_atomic(path, strict_json.dumps(doc, indent=2) + "\n")
+    assert doc is not None
+    return {"seeds": seeds, **diagnostic_summary(doc)}
 
 
 def write_resolvability(
@@ -293,6 +325,8 @@ def run_science(
         summary["seed_mean_ade_mm"] = evaluate(means[-1], eval_manifest, by=())["paper"][
             "mean_ade_mm"
         ]
+        if config.diagnose_rows and row.variant == "full_jssr":
+            summary["diagnostics"] = _diagnose_row(row, config, eval_manifest, store, out)
         rows.append(summary)
         _write_steps(rows, means, eval_manifest, out, config)
         partial = {"partial": f"{len(rows)} of {len(config.rows)} rows"}

@@ -1,4 +1,4 @@
-"""The science table: ``ablation.md``, ``ablation.csv`` and ``ablation.json``.
+"""The science table: ``<table>.md``, ``.csv`` and ``.json`` (config ``table``, ``ablation`` by default).
 
 Each row: mean ADE and Acc@10 as mean ± std over seeds (the paper's columns,
 :func:`show3d_kit.evaluation.metrics.paper_columns`), the ADE of the
@@ -74,6 +74,50 @@ def format_markdown(rows: list[dict[str, Any]], caption: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: The per-row JSSR diagnostics of the table (config ``diagnose_rows``): (heading, key).
+DIAGNOSTIC_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("H(P)/H(uniform)", "surface_entropy_normalised"),
+    ("H(π)/H(uniform)", "target_entropy_normalised"),
+    ("f̂par", "par"),
+    ("f̂surf", "surf"),
+    ("P = π", "target_surf"),
+    ("oracle", "oracle_surf"),
+    ("mean γ", "gamma_mean"),
+    ("f̂final", "final"),
+)
+
+
+def diagnostic_summary(diag: dict[str, Any]) -> dict[str, float]:
+    """The numbers of :data:`DIAGNOSTIC_COLUMNS` from a diagnostics document's ``mean``."""
+    m = diag["mean"]
+    return {k: float(m[k]) if k in m else float(m["ade_mm"][k]) for _, k in DIAGNOSTIC_COLUMNS}
+
+
+def format_diagnostics(rows: list[dict[str, Any]]) -> str:
+    """The markdown table of the rows' diagnostics (rows without any are left out)."""
+    rows = [r for r in rows if r.get("diagnostics")]
+    if not rows:
+        return ""
+    head = " | ".join(h for h, _ in DIAGNOSTIC_COLUMNS)
+    lines = [
+        "",
+        "JSSR stage per row (eval side of this table, seed(s) "
+        + ", ".join(str(s) for s in rows[0]["diagnostics"]["seeds"])
+        + "; entropies as a fraction of the uniform's over the valid candidates; fields: ADE in mm):",
+        "",
+        f"| Method | {head} |",
+        "|---|" + "---|" * len(DIAGNOSTIC_COLUMNS),
+    ]
+    for r in rows:
+        d = r["diagnostics"]
+        cells = [
+            f"{d[k]:.3f}" if k.endswith(("normalised", "mean")) else f"{d[k]:.2f}"
+            for _, k in DIAGNOSTIC_COLUMNS
+        ]
+        lines.append(f"| {r['method']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def _is_row_above(rows: list[dict[str, Any]], row: dict[str, Any], step: dict[str, Any]) -> bool:
     i = rows.index(row)
     return i > 0 and step["a"] == rows[i - 1]["key"]
@@ -82,7 +126,7 @@ def _is_row_above(rows: list[dict[str, Any]], row: dict[str, Any], step: dict[st
 def write_tables(
     rows: list[dict[str, Any]], out: Path, config: Any, provenance: dict[str, Any]
 ) -> Path:
-    """Write the three files into ``out``; returns ``out/ablation.md``."""
+    """Write the three files into ``out``; returns ``out/<table>.md``."""
     first = next((r["step"] for r in rows if r.get("step")), None)
     partial = f" PARTIAL: {provenance['partial']} so far." if provenance.get("partial") else ""
     seeds = ", ".join(str(s) for s in config.seeds)
@@ -94,7 +138,7 @@ def write_tables(
         f"{first['groups'] if first else '-'} {first['by'] if first else ''}s ({config.n_boot} draws); "
         f"p: two-sided sign-flip permutation test over the same groups.{partial}"
     )
-    text = format_markdown(rows, caption)
+    text = format_markdown(rows, caption) + format_diagnostics(rows)
     if provenance.get("references"):
         refs = "; ".join(
             f"{r['method']} {r['mean_ade_mm']:.2f} mm (Acc@10 {r['acc10_percent']:.2f} %)"
@@ -107,8 +151,9 @@ def write_tables(
         for key in ("science", "smoke_regime"):
             text += "\n" + "\n".join(format_lines(provenance["resolvability"][key])) + "\n"
     text += f"\nRun time of the table (train, predict, score, compare): {provenance['seconds']:.0f} s.\n"
-    write_text_atomic(out / "ablation.md", text)
-    write_text_atomic(out / "ablation.csv", format_csv(rows))
+    stem = getattr(config, "table", "ablation")
+    write_text_atomic(out / f"{stem}.md", text)
+    write_text_atomic(out / f"{stem}.csv", format_csv(rows))
     doc = {"rows": rows, "seeds": list(config.seeds), "n_boot": config.n_boot, **provenance}
-    write_text_atomic(out / "ablation.json", strict_json.dumps(doc, indent=2, default=str) + "\n")
-    return out / "ablation.md"
+    write_text_atomic(out / f"{stem}.json", strict_json.dumps(doc, indent=2, default=str) + "\n")
+    return out / f"{stem}.md"

@@ -40,6 +40,9 @@ class TrainConfig:
     schedule: str = "cosine"
     warmup_steps: int = field(default=0, metadata=in_range(ge=0))
     min_lr_fraction: float = field(default=0.0, metadata=in_range(ge=0.0, le=1.0))
+    #: The surface selection's learning rate (φ, q, r of full_jssr) as a multiple of
+    #: ``lr_head`` (issue 23); 1: the paper's single head rate.
+    selector_lr_multiplier: float = field(default=1.0, metadata=in_range(gt=0.0))
     #: Clip the gradient norm to this (0: no clipping).
     grad_clip_norm: float = field(default=1.0, metadata=in_range(ge=0.0))
     #: Probability of the paired horizontal flip of a training sample (flip.py).

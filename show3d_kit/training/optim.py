@@ -24,15 +24,25 @@ def lr_factor(step: int, total_steps: int, config: TrainConfig) -> float:
 
 
 def make_optimizer(model: torch.nn.Module, config: TrainConfig) -> torch.optim.AdamW:
-    """AdamW with the backbone at ``lr_backbone`` and everything else at ``lr_head``."""
+    """AdamW with the backbone at ``lr_backbone``, the surface selection (φ, q, r of a
+    full_jssr model) at ``lr_head x selector_lr_multiplier`` and everything else at ``lr_head``."""
     backbone = [p for p in model.backbone_parameters() if p.requires_grad]
     seen = {id(p) for p in backbone}
+    surface = getattr(model, "surface", None)
+    selector = [] if surface is None else [p for p in surface.parameters() if p.requires_grad]
+    selector = [p for p in selector if id(p) not in seen]
+    seen |= {id(p) for p in selector}
     head = [p for p in model.head_parameters() if p.requires_grad and id(p) not in seen]
     seen |= {id(p) for p in head}
     head += [p for p in model.parameters() if p.requires_grad and id(p) not in seen]
     groups = [
         {"params": backbone, "lr": config.lr_backbone, "name": "backbone"},
         {"params": head, "lr": config.lr_head, "name": "head"},
+        {
+            "params": selector,
+            "lr": config.lr_head * config.selector_lr_multiplier,
+            "name": "selector",
+        },
     ]
     groups = [g for g in groups if g["params"]]
     if not groups:

@@ -27,7 +27,8 @@ class TrainRequest:
     model_config_path: Path | None = None
     resume: bool = False
     force: bool = False
-    #: Initialise from this checkpoint of the same variant (fine-tuning).
+    #: Initialise from this checkpoint of the same variant (fine-tuning), or of its parent
+    #: stage (loop.STAGED_INIT: Two-view Endpoints for full_jssr, the staged schedule).
     init_checkpoint: Path | None = None
     workers: int | None = None
     scale: str | None = None
