@@ -70,7 +70,7 @@ EXPERTS   := $(OUT)/experts/.complete
 REQUEST   := $(OUT)/.train_request
 ENS       := $(OUT)/ensemble
 
-.PHONY: help venv lint demo test data clean-data split train-all finetune ensemble package report all distclean rehearse-full .FORCE science
+.PHONY: help venv lint demo test data clean-data split train-all finetune ensemble package report all distclean rehearse-full .FORCE science science-selection science-selection-screen
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-12s %s\n", $$1, $$2}'
@@ -217,6 +217,30 @@ $(SCI)/ablation.md: $(SCI)/split/train_10fps.parquet $(SCI)/features/features.js
 
 science: ## the ablation in the science regime: frozen pretrained encoder, 3 seeds, step-wise CIs (science/ablation.md)
 	@start=$$(date +%s); $(MAKE) --no-print-directory $(SCI)/ablation.md && echo "make science: $$(( $$(date +%s) - start )) s"
+
+# --- make science-selection: the surface selection's settings (issue 23, docs/science.md) ----
+# Screening: every setting, one seed, trained on the validation carve-out's train side and
+# scored on its validation clips (pipelines/science/validation.toml); then the settings it
+# picks, three seeds on the eval split, sharing make science's runs (same OUT, own table).
+SCI_VAL := $(SCI)/split/validation
+
+$(SCI_VAL)/train.parquet: $(SCI)/split/train_10fps.parquet pipelines/science/validation.toml
+	$(KIT) split $< --out $(SCI_VAL) --config pipelines/science/validation.toml
+	$(KIT) split-check $(SCI_VAL)/train.parquet $(SCI_VAL)/eval.parquet
+
+$(SCI)/selection_screen/selection_screen.md: $(SCI_VAL)/train.parquet $(SCI)/features/features.json pipelines/science/selection_screen.toml
+	$(KIT) science --config pipelines/science/selection_screen.toml --train $(SCI_VAL)/train.parquet --eval $(SCI_VAL)/eval.parquet \
+	  --store $(SCI)/store --features $(SCI)/features --out $(SCI)/selection_screen --workers 1 $(LAUNCH_FLAGS)
+
+$(SCI)/selection.md: $(SCI)/selection_screen/selection_screen.md pipelines/science/selection.toml
+	$(KIT) science --config pipelines/science/selection.toml --train $(SCI)/split/train_10fps.parquet --eval $(SCI)/split/eval.parquet \
+	  --store $(SCI)/store --features $(SCI)/features --out $(SCI) --workers 1 $(LAUNCH_FLAGS)
+
+science-selection-screen: ## the selection's settings, one seed each, on the validation carve-out (science/selection_screen/)
+	@start=$$(date +%s); $(MAKE) --no-print-directory $(SCI)/selection_screen/selection_screen.md && echo "make science-selection-screen: $$(( $$(date +%s) - start )) s"
+
+science-selection: ## the screened settings, 3 seeds on the eval split, with per-row JSSR diagnostics (science/selection.md)
+	@start=$$(date +%s); $(MAKE) --no-print-directory $(SCI)/selection.md && echo "make science-selection: $$(( $$(date +%s) - start )) s"
 
 distclean: ## remove the default work folder
 	rm -rf $(OUT)

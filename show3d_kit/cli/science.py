@@ -171,15 +171,27 @@ def science_cmd(
     help="Freeze the trunk and train only the selection (phi, q, r) on KL(pi || P) alone.",
 )
 @click.option("--samples", type=int, default=64, show_default=True, help="Selector-only: samples.")
-@click.option("--steps", type=int, default=400, show_default=True, help="Selector-only: steps.")
-@click.option("--lr", type=float, default=3e-3, show_default=True, help="Selector-only: Adam lr.")
+@click.option(
+    "--steps", type=int, default=400, show_default=True, help="Selector-only / probe: steps."
+)
+@click.option(
+    "--lr", type=float, default=3e-3, show_default=True, help="Selector-only / probe: Adam lr."
+)
 @click.option(
     "--sigma-mm",
     type=float,
     default=None,
     help="Selector-only: width of the target pi [default: the checkpoint's surface_sigma_mm].",
 )
-@click.option("--json", "json_out", type=_PATH, default=None, help="Selector-only: result JSON.")
+@click.option(
+    "--probe",
+    "probe_heldout",
+    type=_PATH,
+    default=None,
+    help="Probe the selection's evidence: fresh selections trained on KL(pi || P) over all of "
+    "--manifest, the trunk frozen, scored on this held-out manifest (one checkpoint).",
+)
+@click.option("--json", "json_out", type=_PATH, default=None, help="Selector-only / probe: JSON.")
 def diagnose_cmd(
     checkpoints: tuple[Path, ...],
     manifest: Path,
@@ -190,12 +202,28 @@ def diagnose_cmd(
     steps: int,
     lr: float,
     sigma_mm: float | None,
+    probe_heldout: Path | None,
     json_out: Path | None,
 ) -> None:
     """The JSSR-stage diagnostics of full_jssr CHECKPOINTS on --manifest (into --out), or,
-    with --selector-only, the selection trained alone on its target (one checkpoint)."""
+    with --selector-only, the selection trained alone on its target (one checkpoint), or, with
+    --probe, fresh selections trained on --manifest and scored on held-out samples."""
     from show3d_kit.atomic import write_text_atomic
     from show3d_kit.errors import KitError
+
+    if probe_heldout is not None:
+        from show3d_kit.science.probe import format_probe, selection_probe
+
+        if len(checkpoints) != 1 or selector_only:
+            raise KitError("diagnose --probe: pass one checkpoint, without --selector-only")
+        result = selection_probe(checkpoints[0], manifest, probe_heldout, store, steps=steps, lr=lr)
+        text = format_probe(result)
+        click.echo(text, nl=False)
+        if json_out is not None:
+            write_text_atomic(json_out, strict_json.dumps(result, indent=2) + "\n")
+            write_text_atomic(json_out.with_suffix(".md"), text)
+            click.echo(f"wrote {json_out}")
+        return
 
     if not selector_only:
         from show3d_kit.science.diagnostics import write_diagnostics

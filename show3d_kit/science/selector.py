@@ -34,7 +34,7 @@ from show3d_kit.models.losses import kl_to_selection, soft_target
 
 
 @dataclass
-class _Cached:
+class SelectorInputs:
     args: tuple[Any, ...]  # the selector's positional inputs
     joints_mm: torch.Tensor  # (B, 2, 21, 3) predicted joints
     field_par_mm: torch.Tensor  # (B, 2, 21, 3)
@@ -43,7 +43,7 @@ class _Cached:
     pi: torch.Tensor | None = None
 
 
-def _cache_inputs(model: torch.nn.Module, loader: Any) -> list[_Cached]:
+def cache_selector_inputs(model: torch.nn.Module, loader: Any) -> list[SelectorInputs]:
     """Run the frozen trunk once per batch and keep what the selector reads."""
     captured: list[tuple[Any, ...]] = []
     hook = model.surface.register_forward_pre_hook(  # type: ignore[union-attr]
@@ -55,7 +55,7 @@ def _cache_inputs(model: torch.nn.Module, loader: Any) -> list[_Cached]:
             for batch in loader:
                 out = model(batch)
                 cached.append(
-                    _Cached(
+                    SelectorInputs(
                         captured.pop(),
                         out["joints_cam0_mm"].float(),
                         out["field_par_cam0_mm"].float(),
@@ -68,7 +68,7 @@ def _cache_inputs(model: torch.nn.Module, loader: Any) -> list[_Cached]:
     return cached
 
 
-def _measure(selector: torch.nn.Module, cached: list[_Cached]) -> dict[str, float]:
+def measure_selection(selector: torch.nn.Module, cached: list[SelectorInputs]) -> dict[str, float]:
     """The check's numbers (module docstring) over every target joint of ``cached``."""
     sums = {k: 0.0 for k in ("kl", "entropy_ratio", "par", "surf", "target_surf", "oracle_surf")}
     joints_seen = 0
@@ -123,13 +123,13 @@ def train_selector_only(
     model.eval()
     for p in model.parameters():
         p.requires_grad_(False)
-    cached = _cache_inputs(model, loader)
+    cached = cache_selector_inputs(model, loader)
     for c in cached:
         support = c.args[1]
         with torch.no_grad():
             valid = selector(*c.args).valid
         c.pi = soft_target(support.candidates_cam0_m, c.joints_mm, c.field_gt_mm, valid, sigma_mm)
-    before = _measure(selector, cached)
+    before = measure_selection(selector, cached)
     params = list(selector.parameters())
     for p in params:
         p.requires_grad_(True)
@@ -153,7 +153,7 @@ def train_selector_only(
         trace.append(float(loss.detach()))
     for p in params:
         p.requires_grad_(False)
-    after = _measure(selector, cached)
+    after = measure_selection(selector, cached)
     return {
         "sigma_mm": float(sigma_mm),
         "steps": int(steps),
