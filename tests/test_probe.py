@@ -3,6 +3,7 @@ KL(π‖P) over fit samples, scored on held-out ones, the model untouched."""
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from show3d_kit.models.batch import synthetic_batch
@@ -36,3 +37,23 @@ def test_probes_learn_on_fit_samples_and_leave_the_model_alone() -> None:
          "sigma_mm": 35.0, "steps": 60, "lr": 3e-2, "rows": rows}
     )  # fmt: skip
     assert text.count("| probe: features |") == 2 and "geometry only" in text
+
+
+def test_gradient_shares_follow_the_configs_weights() -> None:
+    from dataclasses import replace
+
+    from show3d_kit.science.probe import GRADIENT_TERMS, gradient_shares
+
+    def shares(**changes: object) -> dict:
+        torch.manual_seed(0)
+        cfg = replace(load_variant_config("full_jssr", "smoke"), **changes)
+        model = build_model("full_jssr", cfg)
+        return gradient_shares(model, [synthetic_batch(2, 7, model.input_size_px, seed=3)])
+
+    paper, heavy = shares(), shares(surface_kl_weight=1.0)
+    assert set(paper["norm"]) == set(GRADIENT_TERMS)
+    assert paper["cos_with_kl"]["kl"] == pytest.approx(1.0)
+    assert heavy["norm"]["kl"] == pytest.approx(50 * paper["norm"]["kl"], rel=1e-4)
+    assert heavy["kl_share_of_total_norm"] > paper["kl_share_of_total_norm"]
+    # the zero-initialised gate: the main loss reaches P only through γ, which is 0 at init
+    assert paper["norm"]["main"] == 0.0

@@ -165,6 +165,7 @@ def selection_probe(
         "steps": int(steps),
         "lr": float(lr),
         "rows": run_probes(model, loaders, steps=steps, lr=lr, seed=seed),
+        "gradient_shares": gradient_shares(model, loaders["fit"]),
     }
 
 
@@ -188,4 +189,85 @@ def format_probe(result: dict[str, Any]) -> str:
                 f"| {name} | {side} | {r['kl_pi_p']:.3f} | {r['entropy_p_over_uniform']:.3f} "
                 f"| {a['par']:.1f} | {a['surf']:.1f} | {a['target_surf']:.1f} | {a['oracle_surf']:.1f} |"
             )
+    g = result.get("gradient_shares")
+    if g:
+        lines += [
+            "",
+            "Gradient at the selection's parameters (φ, q, r) per term of the training loss, "
+            "summed over the fit samples (norm; cosine with the KL term's):",
+            "",
+            "| term | norm | cos with KL |",
+            "|---|---|---|",
+        ]
+        lines += [
+            f"| {k} | {g['norm'][k]:.3g} | {g['cos_with_kl'][k]:+.3f} |" for k in GRADIENT_TERMS
+        ]
+        lines.append(
+            f"| all four | | {g['cos_total_with_kl']:+.3f} (KL's norm / total's: "
+            f"{g['kl_share_of_total_norm']:.3f}) |"
+        )
     return "\n".join(lines) + "\n"
+
+
+#: The terms of the training loss whose gradients reach the selection's parameters (φ, q, r):
+#: name -> the loss part and its weight as ``gradient_shares`` reads them from the model.
+GRADIENT_TERMS: tuple[str, ...] = ("kl", "ade_surf", "gate", "main")
+
+
+def gradient_shares(model: torch.nn.Module, batches: Any) -> dict[str, Any]:
+    """Per term of the weighted training loss (:data:`GRADIENT_TERMS`: the weighted KL, the
+    weighted ADE(f̂surf), the weighted gate loss and the main loss / its scale, as the model's
+    own config weighs them), the norm of its gradient at the selection's parameters and its
+    cosine with the KL's, summed over ``batches`` (the model in training mode, nothing
+    updated). With Adam a term's weight matters only against the other terms on the same
+    parameters: these numbers say which term steers P."""
+    from show3d_kit.constants import (
+        SURF_LOSS_ADE_SCALE_MM,
+        SURF_LOSS_ADE_WEIGHT,
+        SURF_LOSS_GATE_WEIGHT,
+    )
+
+    surface = model.surface  # type: ignore[union-attr]
+    if surface is None:
+        raise ValueError("gradient shares need a full_jssr model")
+    cfg = model.config  # type: ignore[union-attr]
+    params = list(surface.parameters())
+    for p in model.parameters():
+        p.requires_grad_(False)
+    for p in params:
+        p.requires_grad_(True)
+    model.train()
+    sums: dict[str, torch.Tensor] = {}
+    for batch in batches:
+        _, parts = model.loss(batch, model(batch))
+        w = cfg.surface_loss_weight
+        losses = {
+            "kl": w * cfg.surface_kl_weight * parts["surf_kl"],
+            "ade_surf": w * SURF_LOSS_ADE_WEIGHT * parts["surf_ade_mm"] / SURF_LOSS_ADE_SCALE_MM,
+            "gate": w * SURF_LOSS_GATE_WEIGHT * parts["surf_gate"],
+            "main": parts["main"],
+        }
+        for name in GRADIENT_TERMS:
+            grads = torch.autograd.grad(losses[name], params, retain_graph=True, allow_unused=True)
+            flat = torch.cat(
+                [
+                    torch.zeros_like(p).flatten() if g is None else g.flatten()
+                    for g, p in zip(grads, params)
+                ]
+            )
+            sums[name] = sums[name] + flat if name in sums else flat
+    for p in params:
+        p.requires_grad_(False)
+    model.eval()
+    total = sum(sums.values())
+    kl = sums["kl"]
+
+    def cos(a: torch.Tensor, b: torch.Tensor) -> float:
+        return float(a @ b / (a.norm() * b.norm()).clamp(min=1e-30))
+
+    return {
+        "norm": {k: float(v.norm()) for k, v in sums.items()},
+        "cos_with_kl": {k: cos(v, kl) for k, v in sums.items()},
+        "cos_total_with_kl": cos(total, kl),
+        "kl_share_of_total_norm": float(kl.norm() / total.norm().clamp(min=1e-30)),
+    }
