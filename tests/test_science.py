@@ -191,3 +191,50 @@ def test_diagnostics_target_of_a_support_holding_every_endpoint() -> None:
     assert abs(r["ade_mm"]["final"] - 7.0 * 3**0.5) < 1e-4
     assert r["target_entropy_normalised"] < 1e-6
     assert abs(r["surface_entropy_normalised"] - 1.0) < 1e-5
+
+
+def test_selection_table_rows_start_from_another_row_with_their_own_train_keys(
+    tmp_path: Path,
+) -> None:
+    """Issue 23: a named table (``table``) with per-row JSSR diagnostics (``diagnose_rows``) next
+    to each full_jssr row's ADE; a row that starts from another row's checkpoint (``init_from``,
+    the staged schedule) with its own train keys (``train_overrides``)."""
+    manifest, store, _ = make_split(tmp_path)
+    model = tmp_path / "vit.toml"
+    model.write_text(VIT)
+    train = tmp_path / "train.toml"
+    train.write_text(TRAIN)
+    features = tmp_path / "features"
+    write_features(store, model, features, progress=False)
+    common = f'model_config = "{model}"\ntrain_config = "{train}"\nfrozen = true\n'
+    config = tmp_path / "selection.toml"
+    config.write_text(
+        'seeds = [0]\nn_boot = 200\ndiagnose_rows = true\ntable = "sel"\n\n'
+        f'[[rows]]\nkey = "tv"\nname = "tv"\nvariant = "twoview_endpoints"\n{common}\n'
+        f'[[rows]]\nkey = "staged"\nname = "staged"\nvariant = "full_jssr"\n{common}'
+        'init_from = "tv"\ntrain_overrides = { epochs = 2, selector_lr_multiplier = 5.0 }\n'
+        'model_overrides = { selector_warmup_steps = 1, selector_warmup_trains = "jssr_stage" }\n'
+    )
+    out = tmp_path / "sci"
+    md = run_science(config, manifest, manifest, store, out, features=features)
+    assert md.name == "sel.md" and not (out / "ablation.md").exists()
+    doc = json.loads((out / "sel.json").read_text())
+    tv, staged = doc["rows"]
+    assert "diagnostics" not in tv
+    d = staged["diagnostics"]
+    assert d["seeds"] == [0] and 0.0 <= d["surface_entropy_normalised"] <= 1.0
+    assert {"par", "surf", "target_surf", "oracle_surf", "final", "gamma_mean"} <= set(d)
+    assert "JSSR stage per row" in md.read_text() and "| staged |" in md.read_text()
+    run = json.loads((out / "runs" / "staged" / "seed0" / "run.json").read_text())
+    assert run["train_config"]["epochs"] == 2 and run["train_config"]["selector_lr_multiplier"] == 5
+    assert run["inputs"]["base_checkpoint"] == str(out / "runs" / "tv" / "seed0" / "checkpoint.pt")
+    bad = tmp_path / "bad.toml"
+    for extra, match in (
+        ('init_from = "later"\n', "starts from 'later', not a row above it"),
+        ("train_overrides = { colour = 1 }\n", "train_overrides: unknown key 'colour'"),
+    ):
+        bad.write_text(
+            f'seeds = [0]\n[[rows]]\nkey = "a"\nname = "a"\nvariant = "full_jssr"\n{common}{extra}'
+        )
+        with pytest.raises(KitError, match=match):
+            load_science_config(bad)
