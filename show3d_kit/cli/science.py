@@ -181,7 +181,7 @@ def science_cmd(
     "--sigma-mm",
     type=float,
     default=None,
-    help="Selector-only: width of the target pi [default: the checkpoint's surface_sigma_mm].",
+    help="Selector-only / probe: width of the target pi [default: the checkpoint's surface_sigma_mm].",
 )
 @click.option(
     "--probe",
@@ -216,7 +216,9 @@ def diagnose_cmd(
 
         if len(checkpoints) != 1 or selector_only:
             raise KitError("diagnose --probe: pass one checkpoint, without --selector-only")
-        result = selection_probe(checkpoints[0], manifest, probe_heldout, store, steps=steps, lr=lr)
+        result = selection_probe(
+            checkpoints[0], manifest, probe_heldout, store, steps=steps, lr=lr, sigma_mm=sigma_mm
+        )
         text = format_probe(result)
         click.echo(text, nl=False)
         if json_out is not None:

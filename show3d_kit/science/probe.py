@@ -96,17 +96,24 @@ def _fit(
 
 
 def run_probes(
-    model: torch.nn.Module, loaders: dict[str, Any], *, steps: int, lr: float, seed: int = 0
+    model: torch.nn.Module,
+    loaders: dict[str, Any],
+    *,
+    steps: int,
+    lr: float,
+    seed: int = 0,
+    sigma_mm: float | None = None,
 ) -> dict[str, Any]:
     """Steps 1 to 3 of the module docstring on a built ``full_jssr`` model and the loaders
-    ``{"fit": ..., "heldout": ...}``; ``{selection: {side: numbers}}``. Nothing of the model moves."""
+    ``{"fit": ..., "heldout": ...}``; ``{selection: {side: numbers}}``. Nothing of the model
+    moves. ``sigma_mm``: π's width (None: the model's ``surface_sigma_mm``)."""
     own = model.surface  # type: ignore[union-attr]
     if own is None:
         raise ValueError("the probe needs a full_jssr model")
     model.eval()
     for p in model.parameters():
         p.requires_grad_(False)
-    sigma = float(model.config.surface_sigma_mm)  # type: ignore[union-attr]
+    sigma = float(model.config.surface_sigma_mm if sigma_mm is None else sigma_mm)  # type: ignore[union-attr]
     sides: dict[str, list[SelectorInputs]] = {}
     for side in ("fit", "heldout"):
         sides[side] = cache_selector_inputs(model, loaders[side])
@@ -134,8 +141,10 @@ def selection_probe(
     lr: float = 3e-3,
     batch_size: int = 16,
     seed: int = 0,
+    sigma_mm: float | None = None,
 ) -> dict[str, Any]:
-    """:func:`run_probes` of a ``full_jssr`` checkpoint on two manifests; the result dict."""
+    """:func:`run_probes` of a ``full_jssr`` checkpoint on two manifests; the result dict
+    (``sigma_mm``: π's width, None: the checkpoint's ``surface_sigma_mm``)."""
     from show3d_kit.errors import KitError
     from show3d_kit.training import checkpoint as ckpt
     from show3d_kit.training.dataset import load_manifest, make_loader
@@ -143,8 +152,8 @@ def selection_probe(
     from show3d_kit.training.feature_dataset import dataset_for
     from show3d_kit.training.predict import predictor
 
-    if steps < 0 or batch_size < 1 or not lr > 0:
-        raise KitError("probe: need steps >= 0, batch size >= 1 and lr > 0")
+    if steps < 0 or batch_size < 1 or not lr > 0 or (sigma_mm is not None and not sigma_mm > 0):
+        raise KitError("probe: need steps >= 0, batch size >= 1, lr > 0 and sigma > 0")
     payload = ckpt.load_checkpoint(checkpoint)
     if payload["variant"] != "full_jssr":
         raise KitError("the probe needs a full_jssr checkpoint", path=checkpoint)
@@ -161,10 +170,10 @@ def selection_probe(
         "fit": str(fit_manifest),
         "heldout": str(heldout_manifest),
         "samples": samples,
-        "sigma_mm": float(model.config.surface_sigma_mm),  # type: ignore[union-attr]
+        "sigma_mm": float(model.config.surface_sigma_mm if sigma_mm is None else sigma_mm),  # type: ignore[union-attr]
         "steps": int(steps),
         "lr": float(lr),
-        "rows": run_probes(model, loaders, steps=steps, lr=lr, seed=seed),
+        "rows": run_probes(model, loaders, steps=steps, lr=lr, seed=seed, sigma_mm=sigma_mm),
         "gradient_shares": gradient_shares(model, loaders["fit"]),
     }
 
