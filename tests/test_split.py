@@ -257,8 +257,8 @@ def test_subject_and_object_splits_hold_out_exactly(
 
 def test_bad_input_is_one_kit_error(clean_path: Path, clip_split, tmp_path: Path) -> None:
     out, _ = clip_split
-    with pytest.raises(KitError, match="expected one of clean"):
-        split_manifest(out / "train.parquet", tmp_path, SplitConfig())
+    with pytest.raises(KitError, match="expected one of clean, train"):
+        split_manifest(out / "eval.parquet", tmp_path, SplitConfig())
     with pytest.raises(KitError, match="not in the manifest: NOPE"):
         split_manifest(clean_path, tmp_path, SplitConfig(by="subject", holdout=("NOPE",)))
     cfg = tmp_path / "s.toml"
@@ -270,6 +270,21 @@ def test_bad_input_is_one_kit_error(clean_path: Path, clip_split, tmp_path: Path
         load_split_config(cfg)
     with pytest.raises(KitError, match="expected one of eval"):
         check_split(out / "train.parquet", out / "train.parquet")
+
+
+def test_a_train_side_splits_again_into_a_validation_carve_out(clip_split, tmp_path: Path) -> None:
+    """Issue 23: the science table's settings are chosen on clips carved from the train side."""
+    out, _ = clip_split
+    train = read_manifest(out / "train.parquet", "train")
+    split_manifest(out / "train.parquet", tmp_path, SplitConfig(holdout_fraction=0.5, seed=1))
+    fit = read_manifest(tmp_path / "train.parquet", "train")
+    val = read_manifest(tmp_path / "eval.parquet", "eval")
+    # rows whose window crosses into the other side's clips are dropped, as in any clip split
+    assert len(fit) and len(val) and len(fit) + len(val) <= len(train)
+    assert not set(fit["clip_id"]) & set(val["clip_id"])
+    assert set(fit["clip_id"]) | set(val["clip_id"]) <= set(train["clip_id"])
+    assert set(fit["sample_id"]) | set(val["sample_id"]) <= set(train["sample_id"])
+    assert check_split(tmp_path / "train.parquet", tmp_path / "eval.parquet") == []
 
 
 def test_cli_split(clean_path: Path, tmp_path: Path) -> None:
