@@ -85,6 +85,23 @@ def kl_to_selection(pi: torch.Tensor, logits: torch.Tensor, valid: torch.Tensor)
     return torch.where(pos, pi * (logpi - logp), torch.zeros_like(pi)).sum(-1)
 
 
+def ade_surface_field(
+    field_surf_mm: torch.Tensor,
+    prob: torch.Tensor,
+    candidates_cam0_m: torch.Tensor,
+    valid: torch.Tensor,
+    joints_pred_cam0_mm: torch.Tensor,
+    grad_to_selection: bool = True,
+) -> torch.Tensor:
+    """The f̂surf that L_surf's ADE term reads: ``field_surf_mm`` itself (the paper's), or, with
+    ``grad_to_selection`` False (model config ``surface_ade_grad_to_selection``), the same value
+    ``1000 (sg(P) c) - p̂`` with P's gradient stopped, so P learns from the KL alone."""
+    if grad_to_selection:
+        return field_surf_mm
+    safe = torch.where(valid[..., None], candidates_cam0_m, torch.zeros_like(candidates_cam0_m))
+    return MM_PER_M * (prob.detach() @ safe) - joints_pred_cam0_mm
+
+
 def gate_target(
     field_gt_mm: torch.Tensor,
     field_par_mm: torch.Tensor,
@@ -102,13 +119,10 @@ def gate_target(
 class SelectionTarget:
     """The selection's training target of ``eq:soft-target`` and its weights: π's width
     ``sigma_mm`` and ``kl_weight`` (model config ``surface_sigma_mm``, ``surface_kl_weight``;
-    the paper's 35 mm and 0.02 by default), and whether the ADE term reaches P."""
+    the paper's 35 mm and 0.02 by default)."""
 
     sigma_mm: float = SOFT_TARGET_SIGMA_MM
     kl_weight: float = SURF_LOSS_KL_WEIGHT
-    #: False: the ADE(f̂surf) term's gradient is stopped at P (model config
-    #: ``surface_ade_grad_to_selection``), so P learns from the KL alone; the paper's True.
-    ade_grad_to_selection: bool = True
 
 
 def surface_loss(
@@ -123,22 +137,13 @@ def surface_loss(
     gamma: torch.Tensor,
     has_target: torch.Tensor,
     target: SelectionTarget = SelectionTarget(),
-    prob: torch.Tensor | None = None,
 ) -> dict[str, torch.Tensor]:
     """``eq:surface-loss``: ``0.02 KL(π||P) + 0.05 ADE(f̂surf, f^gt)/100 + 0.05 SmoothL1(γ, α)``.
 
     ``target`` holds π's width and the KL's weight (:class:`SelectionTarget`). Averaged over hands with a
     target and at least one valid candidate. Returns the weighted total ``surf`` and its
-    raw parts. With ``target.ade_grad_to_selection`` False the ADE term reads
-    ``f̂surf = 1000 (sg(P) c) - p̂`` (``prob``: P, needed then): the same value, no gradient to P."""
+    raw parts. ``field_surf_mm`` is the field the ADE term reads (:func:`ade_surface_field`)."""
     mask = has_target & candidate_valid.any(-1)
-    if not target.ade_grad_to_selection:
-        if prob is None:
-            raise ValueError("surface_loss: stopping the ADE term's gradient at P needs prob")
-        safe = torch.where(
-            candidate_valid[..., None], candidates_cam0_m, torch.zeros_like(candidates_cam0_m)
-        )
-        field_surf_mm = MM_PER_M * (prob.detach() @ safe) - joints_pred_cam0_mm
     pi = soft_target(
         candidates_cam0_m, joints_pred_cam0_mm, field_gt_cam0_mm, candidate_valid, target.sigma_mm
     )

@@ -37,7 +37,12 @@ from show3d_kit.models.jssr.epipolar import EpipolarStage
 from show3d_kit.models.jssr.gate import ResidualGate, gated_field
 from show3d_kit.models.jssr.support import build_support
 from show3d_kit.models.jssr.surface import SurfaceSelector, normalised_coords
-from show3d_kit.models.losses import SelectionTarget, masked_mean_l2, surface_loss
+from show3d_kit.models.losses import (
+    SelectionTarget,
+    ade_surface_field,
+    masked_mean_l2,
+    surface_loss,
+)
 from show3d_kit.models.model_config import WARMUP_TRAINS, ModelConfig
 from show3d_kit.models.precision import float32_region
 from show3d_kit.models.temporal import HandTemporalAggregator
@@ -258,13 +263,17 @@ class StereoJointNet(nn.Module):
                 joints_pred_cam0_mm=outputs["joints_cam0_mm"],
                 field_gt_cam0_mm=f_gt,
                 field_par_mm=outputs["field_par_cam0_mm"],
-                field_surf_mm=outputs["field_surf_cam0_mm"],
+                field_surf_mm=ade_surface_field(
+                    outputs["field_surf_cam0_mm"],
+                    outputs["surface_prob"],
+                    outputs["support_cam0_m"],
+                    outputs["support_valid"],
+                    outputs["joints_cam0_mm"],
+                    cfg.surface_ade_grad_to_selection,
+                ),
                 gamma=outputs["gamma"],
                 has_target=has_t,
-                target=SelectionTarget(
-                    cfg.surface_sigma_mm, cfg.surface_kl_weight, cfg.surface_ade_grad_to_selection
-                ),
-                prob=outputs["surface_prob"],
+                target=SelectionTarget(cfg.surface_sigma_mm, cfg.surface_kl_weight),
             )
             parts.update(surf)
             total = total + cfg.aux_field_loss_weight * (

@@ -37,6 +37,7 @@ from show3d_kit.training.distributed import World, barrier, setup, teardown
 from show3d_kit.training.factory import ModelFactory, default_model_config_path, registry_factory
 from show3d_kit.training.feature_dataset import dataset_for
 from show3d_kit.training.flip import flip_batch, flip_decisions
+from show3d_kit.training.init_weights import load_init
 from show3d_kit.training.optim import lr_factor, make_optimizer
 from show3d_kit.training.requests import TrainRequest
 from show3d_kit.training.resume import Request, checkpoint_to_resume, reusable
@@ -141,33 +142,8 @@ def _build_model(
     if getattr(model, "variant", req.variant) != req.variant:
         raise KitError(f"the model factory built variant {model.variant!r} for {req.variant!r}")
     if req.weights is not None and not resuming:
-        _load_init(model, ckpt.load_checkpoint(req.weights), req.variant, req.weights)
+        load_init(model, ckpt.load_checkpoint(req.weights), req.variant, req.weights)
     return model.to(world.device)
-
-
-#: A checkpoint of the first variant may start a run of the second (the staged schedule of
-#: issue 23: Two-view Endpoints, then the JSSR stage on top): the second's own modules
-#: (those named) start at their initialisation, the first's that the second lacks are dropped.
-STAGED_INIT: dict[tuple[str, str], tuple[tuple[str, ...], tuple[str, ...]]] = {
-    ("twoview_endpoints", "full_jssr"): (("epipolar.", "surface.", "gate."), ("coarse_weight.",)),
-}
-
-
-def _load_init(model: torch.nn.Module, init: dict[str, Any], variant: str, path: Path) -> None:
-    """The init checkpoint's weights: of the same variant (every tensor), or of the parent
-    stage of :data:`STAGED_INIT` (every tensor but the new stage's)."""
-    staged = STAGED_INIT.get((str(init.get("variant")), variant))
-    if staged is None:
-        ckpt.check_variant(init, variant, path)
-        ckpt.load_model_state(model, init["model"], path)
-        return
-    new, dropped = staged
-    state = {k: v for k, v in init["model"].items() if not k.startswith(dropped)}
-    own = model.state_dict()
-    for key in own:
-        if key.startswith(new) and key not in state:
-            state[key] = own[key]
-    ckpt.load_model_state(model, state, path)
 
 
 def _wrap(model: torch.nn.Module, world: World, config: TrainConfig) -> torch.nn.Module:
@@ -318,10 +294,8 @@ def _step(run: Run, batches: Iterator[dict[str, Any]], step: int) -> dict[str, t
         for key, value in {"loss": loss, **parts}.items():
             value = torch.as_tensor(value, device=device).detach().float() / run.accumulation
             totals[key] = totals[key] + value if key in totals else value
-    # The selector warm-up (model config selector_warmup_steps): what does not train at this
-    # step has no gradient, so AdamW neither moves nor decays it, and the clip ignores it.
-    for p in getattr(run.model, "frozen_at", lambda _step: [])(step):
-        p.grad = None
+    for p in getattr(run.model, "frozen_at", lambda _step: [])(step):  # the selector warm-up:
+        p.grad = None  # no gradient, so AdamW neither moves nor decays it, and the clip ignores it
     # The gradient norm of every step (clipped to grad_clip_norm when set; measured only when 0).
     max_norm = config.grad_clip_norm if config.grad_clip_norm > 0 else math.inf
     totals["grad_norm"] = torch.nn.utils.clip_grad_norm_(run.model.parameters(), max_norm).detach()
