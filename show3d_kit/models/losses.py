@@ -85,6 +85,23 @@ def kl_to_selection(pi: torch.Tensor, logits: torch.Tensor, valid: torch.Tensor)
     return torch.where(pos, pi * (logpi - logp), torch.zeros_like(pi)).sum(-1)
 
 
+def ade_surface_field(
+    field_surf_mm: torch.Tensor,
+    prob: torch.Tensor,
+    candidates_cam0_m: torch.Tensor,
+    valid: torch.Tensor,
+    joints_pred_cam0_mm: torch.Tensor,
+    grad_to_selection: bool = True,
+) -> torch.Tensor:
+    """The f̂surf that L_surf's ADE term reads: ``field_surf_mm`` itself (the paper's), or, with
+    ``grad_to_selection`` False (model config ``surface_ade_grad_to_selection``), the same value
+    ``1000 (sg(P) c) - p̂`` with P's gradient stopped, so P learns from the KL alone."""
+    if grad_to_selection:
+        return field_surf_mm
+    safe = torch.where(valid[..., None], candidates_cam0_m, torch.zeros_like(candidates_cam0_m))
+    return MM_PER_M * (prob.detach() @ safe) - joints_pred_cam0_mm
+
+
 def gate_target(
     field_gt_mm: torch.Tensor,
     field_par_mm: torch.Tensor,
@@ -100,7 +117,7 @@ def gate_target(
 
 @dataclass(frozen=True)
 class SelectionTarget:
-    """The selection's training target of ``eq:soft-target`` and its KL weight: π's width
+    """The selection's training target of ``eq:soft-target`` and its weights: π's width
     ``sigma_mm`` and ``kl_weight`` (model config ``surface_sigma_mm``, ``surface_kl_weight``;
     the paper's 35 mm and 0.02 by default)."""
 
@@ -125,7 +142,7 @@ def surface_loss(
 
     ``target`` holds π's width and the KL's weight (:class:`SelectionTarget`). Averaged over hands with a
     target and at least one valid candidate. Returns the weighted total ``surf`` and its
-    raw parts."""
+    raw parts. ``field_surf_mm`` is the field the ADE term reads (:func:`ade_surface_field`)."""
     mask = has_target & candidate_valid.any(-1)
     pi = soft_target(
         candidates_cam0_m, joints_pred_cam0_mm, field_gt_cam0_mm, candidate_valid, target.sigma_mm

@@ -37,8 +37,13 @@ from show3d_kit.models.jssr.epipolar import EpipolarStage
 from show3d_kit.models.jssr.gate import ResidualGate, gated_field
 from show3d_kit.models.jssr.support import build_support
 from show3d_kit.models.jssr.surface import SurfaceSelector, normalised_coords
-from show3d_kit.models.losses import SelectionTarget, masked_mean_l2, surface_loss
-from show3d_kit.models.model_config import ModelConfig
+from show3d_kit.models.losses import (
+    SelectionTarget,
+    ade_surface_field,
+    masked_mean_l2,
+    surface_loss,
+)
+from show3d_kit.models.model_config import WARMUP_TRAINS, ModelConfig
 from show3d_kit.models.precision import float32_region
 from show3d_kit.models.temporal import HandTemporalAggregator
 from show3d_kit.models.tokens import TokenLayout
@@ -66,7 +71,7 @@ class StereoJointNet(nn.Module):
         self.config = config
         self.window, use_twoview, use_geometry = VARIANT_STAGES[variant]
         #: The optimizer step being trained (set by the training loop); the selector
-        #: warm-up (``selector_warmup_steps``) compares it with the config.
+        #: warm-up (``selector_warmup_steps``, :meth:`frozen_at`) compares it with the config.
         self.training_step = 0
         self.input_size_px = tuple(config.input_size_px)
         D, hidden = config.embed_dim, config.mlp_hidden
@@ -109,6 +114,16 @@ class StereoJointNet(nn.Module):
     def head_parameters(self) -> list[nn.Parameter]:
         ids = {id(p) for p in self.backbone.parameters()}
         return [p for p in self.parameters() if id(p) not in ids]
+
+    def frozen_at(self, step: int) -> list[nn.Parameter]:
+        """The parameters that do not train at optimizer step ``step``: during the selector
+        warm-up (``selector_warmup_steps``) all but those of the modules that
+        ``selector_warmup_trains`` names (WARMUP_TRAINS); none after it, nor in other variants."""
+        if self.surface is None or step >= self.config.selector_warmup_steps:
+            return []
+        modules = WARMUP_TRAINS[self.config.selector_warmup_trains]
+        keep = {id(p) for name in modules for p in getattr(self, name).parameters()}
+        return [p for p in self.parameters() if id(p) not in keep]
 
     # -- forward --------------------------------------------------------------
     def encode(self, images: torch.Tensor) -> torch.Tensor:
@@ -248,7 +263,14 @@ class StereoJointNet(nn.Module):
                 joints_pred_cam0_mm=outputs["joints_cam0_mm"],
                 field_gt_cam0_mm=f_gt,
                 field_par_mm=outputs["field_par_cam0_mm"],
-                field_surf_mm=outputs["field_surf_cam0_mm"],
+                field_surf_mm=ade_surface_field(
+                    outputs["field_surf_cam0_mm"],
+                    outputs["surface_prob"],
+                    outputs["support_cam0_m"],
+                    outputs["support_valid"],
+                    outputs["joints_cam0_mm"],
+                    cfg.surface_ade_grad_to_selection,
+                ),
                 gamma=outputs["gamma"],
                 has_target=has_t,
                 target=SelectionTarget(cfg.surface_sigma_mm, cfg.surface_kl_weight),
@@ -258,10 +280,7 @@ class StereoJointNet(nn.Module):
                 parts["field_par_mm"] + parts["field_coarse_mm"]
             )
             parts["main"] = total / cfg.main_loss_scale_mm
-            if self.training_step < cfg.selector_warmup_steps:  # only L_surf trains
-                total = cfg.surface_loss_weight * surf["surf"]
-            else:
-                total = parts["main"] + cfg.surface_loss_weight * surf["surf"]
+            total = parts["main"] + cfg.surface_loss_weight * surf["surf"]
         else:
             parts["main"] = total = total / cfg.main_loss_scale_mm
         parts["total"] = total

@@ -37,6 +37,7 @@ from show3d_kit.training.distributed import World, barrier, setup, teardown
 from show3d_kit.training.factory import ModelFactory, default_model_config_path, registry_factory
 from show3d_kit.training.feature_dataset import dataset_for
 from show3d_kit.training.flip import flip_batch, flip_decisions
+from show3d_kit.training.init_weights import load_init
 from show3d_kit.training.optim import lr_factor, make_optimizer
 from show3d_kit.training.requests import TrainRequest
 from show3d_kit.training.resume import Request, checkpoint_to_resume, reusable
@@ -141,9 +142,7 @@ def _build_model(
     if getattr(model, "variant", req.variant) != req.variant:
         raise KitError(f"the model factory built variant {model.variant!r} for {req.variant!r}")
     if req.weights is not None and not resuming:
-        init = ckpt.load_checkpoint(req.weights)
-        ckpt.check_variant(init, req.variant, req.weights)
-        ckpt.load_model_state(model, init["model"], req.weights)
+        load_init(model, ckpt.load_checkpoint(req.weights), req.variant, req.weights)
     return model.to(world.device)
 
 
@@ -281,7 +280,7 @@ def _step(run: Run, batches: Iterator[dict[str, Any]], step: int) -> dict[str, t
     flips = flips[world.rank * per_rank : (world.rank + 1) * per_rank]
     use_bf16 = config.bf16 and device.type == "cuda"
     run.optimizer.zero_grad(set_to_none=True)
-    run.model.training_step = step  # the full model's selector warm-up reads it
+    run.model.training_step = step
     totals: dict[str, torch.Tensor] = {}
     for m in range(run.accumulation):
         batch = _to_device(next(batches), device)
@@ -295,6 +294,8 @@ def _step(run: Run, batches: Iterator[dict[str, Any]], step: int) -> dict[str, t
         for key, value in {"loss": loss, **parts}.items():
             value = torch.as_tensor(value, device=device).detach().float() / run.accumulation
             totals[key] = totals[key] + value if key in totals else value
+    for p in getattr(run.model, "frozen_at", lambda _step: [])(step):  # the selector warm-up:
+        p.grad = None  # no gradient, so AdamW neither moves nor decays it, and the clip ignores it
     # The gradient norm of every step (clipped to grad_clip_norm when set; measured only when 0).
     max_norm = config.grad_clip_norm if config.grad_clip_norm > 0 else math.inf
     totals["grad_norm"] = torch.nn.utils.clip_grad_norm_(run.model.parameters(), max_norm).detach()
