@@ -96,7 +96,7 @@ def synthetic_batch(
     window: int,
     input_size_px: tuple[int, int],
     seed: int = 0,
-    with_aux: bool = False,
+    with_depth_prior: bool = False,
 ) -> dict[str, torch.Tensor]:
     """A random batch following the contract (for tests, smoke runs and benchmarks).
 
@@ -136,10 +136,9 @@ def synthetic_batch(
         "joints_cam0_mm": joints,
         "has_joints": has_joints,
     }
-    if with_aux:
-        from show3d_kit.constants import EPIPOLAR_CANDIDATES_K
-
-        batch["candidate_logits_aux"] = torch.randn(
-            B, 2, NUM_JOINTS, EPIPOLAR_CANDIDATES_K, generator=g
-        )
+    if with_depth_prior:  # depth about the hands' (mm), reliability in [0.5, 1], 10 % holes
+        depth = 410.0 + 40.0 * torch.randn(B, 2, H, W, generator=g)
+        rel = 0.5 + 0.5 * torch.rand(B, 2, H, W, generator=g)
+        rel = torch.where(torch.rand(B, 2, H, W, generator=g) < 0.1, 0.0, rel)
+        batch["depth_prior_maps"] = torch.stack([depth, rel], dim=2)
     return batch

@@ -87,12 +87,16 @@ class ModelConfig:
     epipolar_log_depth_half_range: float = field(default=0.5, metadata=in_range(gt=0.0))
     #: The pixel the camera-0 ray goes through (EPIPOLAR_RAYS; docs/models.md "Epipolar search").
     epipolar_ray: str = "view0_endpoint"
-    #: Add batch["candidate_logits_aux"] (D4RT-style descriptor logits, one per ray depth:
-    #: (B, 2, 21, 32)) to the epipolar scores, with a learned scale.
+    #: The D4RT hook: add logits of the 32 ray depths, made from ``depth_prior_path`` at run time
+    #: (show3d_kit/models/jssr/aux_logits.py), to the epipolar scores with a learned scale.
+    #: Needs depth_prior_path.
     use_aux_candidate_logits: bool = False
-    #: Side file of those logits keyed by sample id (show3d_kit/models/jssr/aux_logits.py); the
-    #: datasets attach them. Needs use_aux_candidate_logits.
-    aux_ray_logits: str | None = None
+    #: Depth-prior folder (show3d_kit/data/depth_prior.py; docs/models.md "Depth prior"): per
+    #: frame and view a depth map with a reliability, made by any depth model; the datasets
+    #: attach each sample's maps. Needs use_aux_candidate_logits.
+    depth_prior_path: str | None = None
+    #: Width σ of the agreement between a ray depth and the prior's depth, mm.
+    prior_sigma_mm: float = field(default=10.0, metadata=in_range(gt=0.0))
     #: Width σ of the selection's soft target π (eq:soft-target), mm; the paper's 35.
     surface_sigma_mm: float = field(default=SOFT_TARGET_SIGMA_MM, metadata=in_range(gt=0.0))
     #: Weight of KL(π || P) in L_surf (eq:surface-loss); the paper's 0.02.
@@ -133,8 +137,13 @@ class ModelConfig:
             raise ValueError(
                 f"epipolar_ray must be one of {', '.join(EPIPOLAR_RAYS)}, got {self.epipolar_ray!r}"
             )
-        if self.aux_ray_logits and not self.use_aux_candidate_logits:
-            raise ValueError("aux_ray_logits needs use_aux_candidate_logits = true")
+        if self.use_aux_candidate_logits and not self.depth_prior_path:
+            raise ValueError(
+                "use_aux_candidate_logits = true needs depth_prior_path (a depth-prior folder,"
+                " docs/models.md 'Depth prior'); without one the term would be dropped"
+            )
+        if self.depth_prior_path and not self.use_aux_candidate_logits:
+            raise ValueError("depth_prior_path needs use_aux_candidate_logits = true")
         if self.encoder not in ("finetune", "frozen"):
             raise ValueError(f"encoder must be 'finetune' or 'frozen', got {self.encoder!r}")
         if self.embed_dim % 4 or self.embed_dim % self.decoder_heads:
@@ -157,9 +166,12 @@ class ModelConfig:
 
 def with_legacy_defaults(config: dict[str, Any]) -> dict[str, Any]:
     """A resolved model config (a checkpoint's) with the values of keys it predates: a config
-    without ``epipolar_ray`` was trained with :data:`LEGACY_EPIPOLAR_RAY`."""
+    without ``epipolar_ray`` was trained with :data:`LEGACY_EPIPOLAR_RAY`; an unset
+    ``aux_ray_logits`` (the removed side file) is dropped."""
     out = dict(config)
     out.setdefault("epipolar_ray", LEGACY_EPIPOLAR_RAY)
+    if out.get("aux_ray_logits") is None:  # the side file of fixed logits, before issue 24
+        out.pop("aux_ray_logits", None)
     return out
 
 

@@ -28,6 +28,7 @@ import torch
 from torch import nn
 
 from show3d_kit.constants import MM_PER_M
+from show3d_kit.errors import KitError
 from show3d_kit.geometry.camera import inverse_transform, project, transform_points
 from show3d_kit.models.batch import StereoRig, check_inputs, check_targets
 from show3d_kit.models.decoder import JointQueryDecoder
@@ -96,6 +97,7 @@ class StereoJointNet(nn.Module):
                 hidden,
                 config.epipolar_log_depth_half_range,
                 use_aux_logits=config.use_aux_candidate_logits,
+                prior_sigma_mm=config.prior_sigma_mm,
             )
             self.surface: SurfaceSelector | None = SurfaceSelector(D, hidden)
             self.gate: ResidualGate | None = ResidualGate(D, hidden)
@@ -172,7 +174,7 @@ class StereoJointNet(nn.Module):
             return out
 
         assert self.surface is not None and self.gate is not None
-        aux = batch.get("candidate_logits_aux")
+        prior = self._depth_prior(batch, image_size)
         view0 = self.config.epipolar_ray == "view0_endpoint"
         ray, field_ray, w, field_par = self.epipolar(
             rep,
@@ -182,7 +184,7 @@ class StereoJointNet(nn.Module):
             current,
             StereoRig(K_px, T_cam0, image_size),
             ray_uv0_px=tv.uv_px[..., 0, :] if view0 else None,
-            aux_logits=None if aux is None else aux.float(),
+            depth_prior=prior,
         )
         out["ray_prob"] = ray.prob
         out["ray_valid"] = ray.valid
@@ -202,6 +204,29 @@ class StereoJointNet(nn.Module):
         out["gamma"] = gamma
         out["field_cam0_mm"] = gated_field(field_par, field_surf, gamma)
         return out
+
+    def _depth_prior(
+        self, batch: dict[str, torch.Tensor], image_size: tuple[int, int]
+    ) -> torch.Tensor | None:
+        """``batch["depth_prior_maps"] (B, 2, 2, H, W)`` as float32 when the model uses it (the
+        D4RT hook, :mod:`show3d_kit.models.jssr.aux_logits`); a model built to use it refuses
+        a batch without it (the term is never dropped silently)."""
+        if not self.config.use_aux_candidate_logits:
+            return None
+        prior = batch.get("depth_prior_maps")
+        W, H = image_size
+        if prior is None:
+            raise KitError(
+                "batch has no 'depth_prior_maps' (use_aux_candidate_logits = true: the datasets"
+                " attach the model config's depth_prior_path)",
+                where=f"model {self.variant}",
+            )
+        if prior.ndim != 5 or tuple(prior.shape[1:]) != (2, 2, H, W):
+            raise KitError(
+                f"depth_prior_maps must be (B, 2, 2, {H}, {W}), got {tuple(prior.shape)}",
+                where=f"model {self.variant}",
+            )
+        return prior.float()
 
     # -- loss -----------------------------------------------------------------
     def loss(

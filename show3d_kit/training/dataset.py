@@ -34,6 +34,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Sampler, default_collate, get_worker_info
 
 from show3d_kit.constants import HANDS, MM_PER_M, NUM_JOINTS, OFFICIAL_BASELINE_INPUT_PX
+from show3d_kit.data.depth_prior import DepthPrior
 from show3d_kit.data.frame_store import FrameStore
 from show3d_kit.data.schema import (
     camera_matrices,
@@ -197,6 +198,22 @@ class FieldDataset(Dataset):
             )
         check_extracted(sub, self.store)
         self.arrays = camera_targets(sub, self.input_size_px)
+        #: The D4RT hook's depth prior (:meth:`attach_depth_prior`); None: the batch has none.
+        self.depth_prior: DepthPrior | None = None
+        self._rows_df = sub
+
+    def attach_depth_prior(self, prior: DepthPrior) -> None:
+        """Serve each sample's ``depth_prior_maps (2, 2, H, W)`` (views; depth mm, reliability) at
+        the model's input size; refused (one line) unless ``prior`` covers every row with
+        the rows' own intrinsics (:meth:`DepthPrior.check_rows`)."""
+        prior.check_rows(self._rows_df)
+        self.depth_prior = prior
+
+    def prior_maps(self, i: int) -> np.ndarray:
+        """Sample ``i``'s depth-prior maps ``(2, 2, H, W)`` float32 at the input size."""
+        assert self.depth_prior is not None
+        subject, scene = self.recordings[i]
+        return self.depth_prior.maps(subject, scene, int(self.frame_index[i]), self.input_size_px)
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -229,6 +246,8 @@ class FieldDataset(Dataset):
         sample: dict[str, Any] = {"images": torch.from_numpy(self.images(i))}
         for key, value in self.arrays.items():
             sample[key] = torch.from_numpy(value[i])
+        if self.depth_prior is not None:
+            sample["depth_prior_maps"] = torch.from_numpy(self.prior_maps(i))
         sample["row"] = torch.tensor(int(self.rows[i]), dtype=torch.int64)
         return sample
 
@@ -260,6 +279,8 @@ class FieldDataset(Dataset):
         batch: dict[str, Any] = {"images": images}
         for key, value in self.arrays.items():
             batch[key] = value[idx]
+        if self.depth_prior is not None:
+            batch["depth_prior_maps"] = np.stack([self.prior_maps(int(i)) for i in idx])
         batch["row"] = self.rows[idx].astype(np.int64)
         return _Samples(batch)
 

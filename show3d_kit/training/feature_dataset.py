@@ -4,7 +4,8 @@
 (same rows, cameras and targets) whose samples carry ``features (T, 2, C, h, w)``
 float32 from the feature store (:mod:`show3d_kit.features.store`) in
 place of ``images``; the temporal window follows the frame store's rule.
-:func:`dataset_for` picks the dataset a model needs.
+:func:`dataset_for` picks the dataset a model needs and attaches the model's depth prior
+(the D4RT hook, :mod:`show3d_kit.data.depth_prior`) to either.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from show3d_kit.data.depth_prior import DepthPrior
 from show3d_kit.errors import KitError
 from show3d_kit.features.store import FeatureStore
 from show3d_kit.models.encoder import FrozenEncoder
@@ -65,6 +67,8 @@ class FeatureDataset(FieldDataset):
         sample: dict[str, Any] = {"features": torch.from_numpy(maps.astype(np.float32))}
         for key, value in self.arrays.items():
             sample[key] = torch.from_numpy(value[i])
+        if self.depth_prior is not None:
+            sample["depth_prior_maps"] = torch.from_numpy(self.prior_maps(i))
         sample["row"] = torch.tensor(int(self.rows[i]), dtype=torch.int64)
         return sample
 
@@ -86,9 +90,7 @@ def dataset_for(
         )
     else:
         ds = FieldDataset(df, store, **kwargs)
-    aux = getattr(getattr(model, "config", None), "aux_ray_logits", None)
-    if aux:  # the D4RT hook's side file (show3d_kit/models/jssr/aux_logits.py)
-        from show3d_kit.models.jssr.aux_logits import read_aux_ray_logits
-
-        ds.arrays["candidate_logits_aux"] = read_aux_ray_logits(aux).rows_for(ds.sample_ids)
+    prior = getattr(getattr(model, "config", None), "depth_prior_path", None)
+    if prior:  # the D4RT hook's depth prior (show3d_kit/data/depth_prior.py), checked here
+        ds.attach_depth_prior(DepthPrior(prior))
     return ds

@@ -17,7 +17,10 @@ and ``cam1' = M cam0``:
   and ``T'_v = M T_1^-1 T_(1-v) M`` (``T'_0 = I``; a proper rigid transform again);
 - fields (vectors) ``f' = M R_1^T f`` and joints ``J' = M T_1^-1 J`` (translation in mm);
 - a mirrored left hand looks like a right hand: the hand axis is exchanged
-  (fields, joints and their masks).
+  (fields, joints and their masks);
+- the depth prior (``depth_prior_maps (B, V, 2, H, W)``, the images' pixels) is mirrored and
+  its views exchanged as the images: a depth along a camera's z is unchanged by ``M``,
+  and so is its reliability.
 
 The world of a flipped sample is the old world mirrored by the reflection ``S``
 across the rig's mid-plane: the plane through the rig whose normal (in camera 0)
@@ -83,6 +86,8 @@ def _flip_all(batch: dict[str, Any]) -> dict[str, Any]:
     images = batch["images"]
     width = images.shape[-1]
     out["images"] = images.flip(2).flip(-1)
+    if "depth_prior_maps" in batch:  # (B, V, 2, H, W): mirrored and exchanged as the images
+        out["depth_prior_maps"] = batch["depth_prior_maps"].flip(1).flip(-1)
     K = batch["K_px"].flip(1).clone()
     K[..., 0, 2] = (width - 1) - K[..., 0, 2]
     out["K_px"] = K
@@ -116,10 +121,6 @@ def flip_batch(batch: dict[str, Any], flip: torch.Tensor) -> dict[str, Any]:
     """
     flip = flip.to(torch.bool)
     any_flip = bool(flip.any())
-    if "candidate_logits_aux" in batch and any_flip:
-        raise KitError(
-            "paired flipping of precomputed candidate logits is not supported; set flip_probability = 0"
-        )
     if any_flip and "images" not in batch:
         raise KitError(
             "paired flipping needs images; cached encoder features cannot be mirrored: "

@@ -257,7 +257,7 @@ def step_batch(
         batch_size,
         int(model.window),
         tuple(model.input_size_px),
-        with_aux=bool(getattr(model.config, "use_aux_candidate_logits", False)),
+        with_depth_prior=bool(getattr(model.config, "use_aux_candidate_logits", False)),
     )
     batch["images"] = (batch["images"] * 255.0).round().to(torch.uint8)  # as the loader sends
     return {k: v.to(device) for k, v in batch.items()}

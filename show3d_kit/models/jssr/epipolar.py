@@ -15,8 +15,9 @@ of both views are sampled at each candidate's projection and scored by
 
 plus, with ``use_aux_candidate_logits``, ``s_aux * aux_jk`` (the paper's D4RT descriptor
 logit, which "only reorders these fixed candidates": ``aux (B, H, J, 32)``, one per ray
-depth, learned scale ``s_aux`` initialised to 1), masked (non-finite, behind a camera,
-outside an image) before the softmax;
+depth, computed from the batch's depth prior at the candidates by
+:func:`show3d_kit.models.jssr.aux_logits.prior_ray_logits`, learned scale ``s_aux``
+initialised to 1), masked (non-finite, behind a camera, outside an image) before the softmax;
 ``ê_ray_j = sum_k P_jk c_jk``. The candidate geometry is built from detached
 inputs: gradients reach the ray estimate through ``P`` (the features and
 queries), not through the positions the features are read at.
@@ -29,6 +30,7 @@ and a learned per-joint convex weight ``w = sigmoid(MLP(joint representation))``
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -39,6 +41,7 @@ from show3d_kit.constants import EPIPOLAR_CANDIDATES_K, MM_PER_M
 from show3d_kit.geometry.camera import backproject, project
 from show3d_kit.models.batch import StereoRig
 from show3d_kit.models.heads import mlp
+from show3d_kit.models.jssr.aux_logits import prior_ray_logits
 from show3d_kit.models.sampling import masked_softmax, sample_views
 
 
@@ -85,12 +88,13 @@ def epipolar_search(
     T_cam0_from_cam_m: torch.Tensor,
     image_size_px: tuple[int, int],
     multipliers: torch.Tensor,
-    aux_logits: torch.Tensor | None = None,
+    aux: Callable[[torch.Tensor], torch.Tensor] | None = None,
 ) -> RayResult:
     """``eq:epipolar`` for every joint at once (no loop over joints or candidates).
 
-    ``q (B, H, J, d)`` joint queries; ``current_maps (B, V=2, d, h, w)``; ``aux_logits
-    (B, H, J, K)``, already scaled, added to the scores (None: none)."""
+    ``q (B, H, J, d)`` joint queries; ``current_maps (B, V=2, d, h, w)``; ``aux``: the
+    scaled auxiliary logits ``(B, H, J, K)`` of the candidates ``(B, H, J, K, 3)``, added to
+    the scores (None: none)."""
     B, H, J, d = q.shape
     cands = ray_candidates(uv0_px, depth0_m, K_px[:, 0], multipliers)  # (B, H, J, K, 3)
     Kc = cands.shape[3]
@@ -101,8 +105,8 @@ def epipolar_search(
     feats = feats.reshape(B, V, H, J, Kc, d).permute(0, 2, 3, 1, 4, 5)  # (B, H, J, V, K, d)
     valid = valid_v.all(dim=1).reshape(B, H, J, Kc)
     scores = epipolar_scores(q, feats)
-    if aux_logits is not None:
-        scores = scores + aux_logits
+    if aux is not None:
+        scores = scores + aux(cands)
     prob = masked_softmax(scores, valid)
     safe = torch.where(valid[..., None], cands, torch.zeros_like(cands))
     endpoint = (prob[..., None] * safe).sum(dim=-2)
@@ -119,10 +123,12 @@ class EpipolarStage(nn.Module):
         log_half_range: float,
         k: int = EPIPOLAR_CANDIDATES_K,
         use_aux_logits: bool = False,
+        prior_sigma_mm: float = 10.0,
     ):
         super().__init__()
         self.query = nn.Linear(dim, dim)
         self.aux_scale = nn.Parameter(torch.ones(())) if use_aux_logits else None
+        self.prior_sigma_mm = float(prior_sigma_mm)
         self.parent_weight = mlp(dim, hidden, 1)
         self.register_buffer("multipliers", depth_multipliers(k, log_half_range), persistent=False)
 
@@ -135,21 +141,27 @@ class EpipolarStage(nn.Module):
         current_maps: torch.Tensor,
         rig: StereoRig,
         ray_uv0_px: torch.Tensor | None = None,
-        aux_logits: torch.Tensor | None = None,
+        depth_prior: torch.Tensor | None = None,
     ) -> tuple[RayResult, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Returns the search, ``f̂ray`` (mm), the parent weight ``w`` and ``f̂par`` (mm).
 
         ``ray_uv0_px (B, H, J, 2)``: the camera-0 pixel the ray goes through (detached
-        here); None: the coarse endpoint's projection. ``aux_logits (B, H, J, K)``: the
+        here); None: the coarse endpoint's projection. ``depth_prior_maps (B, V, 2, H, W)``: the
+        batch's depth prior at the rig's image size (:mod:`.aux_logits`), turned into the
         per-depth auxiliary logits (ignored unless the stage was built to use them)."""
         K_px, T_cam0_from_cam_m, image_size_px = rig
         coarse = coarse_cam0_m.detach()
         uv0, z0 = project(K_px[:, 0, None, None], coarse)
         if ray_uv0_px is not None:
             uv0 = ray_uv0_px.detach()
-        aux = None
-        if self.aux_scale is not None and aux_logits is not None:
-            aux = self.aux_scale * aux_logits
+        aux: Callable[[torch.Tensor], torch.Tensor] | None = None
+        if self.aux_scale is not None and depth_prior is not None:
+            scale, prior, sigma = self.aux_scale, depth_prior, self.prior_sigma_mm
+
+            def prior_logits(cands: torch.Tensor) -> torch.Tensor:
+                return scale * prior_ray_logits(cands, prior, K_px, T_cam0_from_cam_m, sigma)
+
+            aux = prior_logits
         ray = epipolar_search(
             self.query(rep),
             uv0,
