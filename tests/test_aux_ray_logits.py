@@ -323,3 +323,70 @@ def test_refusals_in_one_line_before_anything_is_written(tmp_path: Path) -> None
         for v, k in index["recordings"][key]["K_px"].items()
     }
     refused(bad, r"depth_mm must be float \(2, 80, 64\)")  # the files are 32x40
+
+
+def _decode(path: Path, frames: list[int]) -> np.ndarray:
+    import cv2
+
+    cap, out, f = cv2.VideoCapture(str(path)), [], 0
+    while len(out) < len(frames):
+        ok, image = cap.read()
+        assert ok
+        if f in frames:
+            out.append(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY))
+        f += 1
+    cap.release()
+    return np.stack(out)
+
+
+def test_synth_prior_writes_the_true_depth_with_its_noise_and_holes(tmp_path: Path) -> None:
+    """`write_synth_prior` on a tiny mirror and a store decoded from its videos: the noise-free
+    prior is the renderer's depth, the 5 mm one differs from it by 5 mm (std), its holes cover
+    the fraction asked for; a store of other frames is refused before anything is written."""
+    import pandas as pd
+
+    from show3d_kit.data.synth import generate_mirror
+    from show3d_kit.data.synth.prior import PriorSpec, write_synth_prior
+    from tests.test_synth import TINY
+
+    mirror = tmp_path / "mirror"
+    generate_mirror(mirror, TINY, seed=3, progress=False)
+    recordings, _ = plan_mirror(TINY, 3, load_meshes(TINY.objects, None))
+    rec = recordings[0]
+    frames = [0, 12, 24]
+    store = tmp_path / "store"
+    folder = store / rec.subject_id / rec.scene_id
+    folder.mkdir(parents=True)
+    meta = {"width_px": 64, "height_px": 80, "source_width_px": 64, "source_height_px": 80}
+    (store / "store.json").write_text(json.dumps(meta | {"stride": 12, "window": 1}))
+    (folder / "frames.json").write_text(json.dumps(frames))
+    for view in ("headset0", "headset1"):
+        video = mirror / "scenes" / rec.subject_id / rec.scene_id / f"{view}.mp4"
+        np.save(folder / f"{view}.npy", _decode(video, frames))
+    rows = pd.DataFrame(
+        {"subject_id": rec.subject_id, "scene_id": rec.scene_id, "frame_index": frames}
+    )
+    specs = [PriorSpec(tmp_path / "exact", 0.0, 0.0, 1.0), PriorSpec(tmp_path / "p5", 5.0, 0.2)]
+    write_synth_prior(mirror, [rows], store, specs, progress=False)
+    table = TableTexture(np.random.default_rng(np.random.SeedSequence([3, 7])))
+    mesh = load_meshes(TINY.objects, None)[rec.alias]
+    exact, noisy = DepthPrior(tmp_path / "exact"), DepthPrior(tmp_path / "p5")
+    assert noisy.recordings[(rec.subject_id, rec.scene_id)].frames == frozenset(frames)
+    diffs, holes = [], []
+    for f, depth, _ in render_depth(TINY, rec, frames, table, mesh):
+        with np.load(exact.file(rec.subject_id, rec.scene_id, f)) as z:
+            np.testing.assert_allclose(z["depth_mm"], depth, rtol=1e-3)  # float16
+            assert (z["reliability"] == 1.0).all()
+        with np.load(noisy.file(rec.subject_id, rec.scene_id, f)) as z:
+            d, r = z["depth_mm"].astype(np.float64), z["reliability"].astype(np.float64)
+        holes.append(np.mean(r == 0))
+        assert np.isnan(d[r == 0]).all() and np.allclose(r[r > 0], 0.9, atol=1e-3)
+        diffs.append((d - depth)[(r > 0) & (depth < 1500)])
+    assert np.mean(holes) == pytest.approx(0.2, abs=0.02)
+    assert np.std(np.concatenate(diffs)) == pytest.approx(5.0, rel=0.1)
+    # the store's frames are not this mirror's: refused, nothing written
+    for view in ("headset0", "headset1"):
+        np.save(folder / f"{view}.npy", np.full((3, 80, 64), 128, np.uint8))
+    with pytest.raises(KitError, match="differs from the store's by"):
+        write_synth_prior(mirror, [rows], store, [PriorSpec(tmp_path / "bad", 5.0)], progress=False)
+    assert not (tmp_path / "bad").exists()

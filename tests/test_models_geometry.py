@@ -17,7 +17,6 @@ from show3d_kit.constants import (
     SUPPORT_RADIUS_MAX,
     SUPPORT_RADIUS_MIN,
 )
-from show3d_kit.errors import KitError
 from show3d_kit.geometry.camera import backproject, project
 from show3d_kit.models.batch import StereoRig
 from show3d_kit.models.jssr.epipolar import (
@@ -149,13 +148,31 @@ def test_epipolar_ray_goes_through_the_given_camera0_pixel() -> None:
         assert bool((mid.min(-1).values < z_coarse).all() & (z_coarse < mid.max(-1).values).all())
 
 
-def test_auxiliary_ray_logit_favouring_the_true_depth_improves_f_ray(tmp_path) -> None:
-    """The D4RT hook on the 32 ray depths, fed from a file keyed by sample id: a synthetic
-    auxiliary logit that favours the candidate nearest the true endpoint makes f̂ray better;
-    the flag off, the logits are ignored."""
-    from show3d_kit.models.jssr.aux_logits import read_aux_ray_logits
+def plane_prior(depth0_m: float, K: torch.Tensor, T: torch.Tensor, reliability: float = 0.9):
+    """(1, 2, 2, H, W): the depth maps (mm, each camera's z) of the fronto-parallel plane
+    ``z = depth0_m`` of camera 0 in both views (ray-plane intersection), and a reliability."""
+    vv, uu = np.meshgrid(
+        np.arange(H, dtype=np.float64), np.arange(W, dtype=np.float64), indexing="ij"
+    )
+    out = np.zeros((1, 2, 2, H, W), dtype=np.float32)
+    for v in range(2):
+        Kv, Tv = K[0, v].double().numpy(), T[0, v].double().numpy()
+        rays = np.linalg.inv(Kv) @ np.stack([uu.ravel(), vv.ravel(), np.ones(uu.size)])  # z = 1
+        dz = (Tv[:3, :3] @ rays)[2]  # the rays' camera-0 z per unit of camera-v depth
+        out[0, v, 0] = (1000.0 * (depth0_m - Tv[2, 3]) / dz).reshape(H, W)
+    out[0, :, 1] = reliability
+    return torch.from_numpy(out)
 
-    K, T = intrinsics(), rig()
+
+def test_a_depth_prior_moves_f_ray_to_the_prior_depth() -> None:
+    """The D4RT hook made from a depth prior (show3d_kit/models/jssr/aux_logits.py): with the
+    prior the depth maps of a plane through the true endpoint, uninformative features and the
+    search centred 20 % off in depth, f̂ray lands within about one depth step of the truth;
+    one candidate's logit is the formula's (numpy); no value (reliability 0 or NaN depth)
+    gives no term; the flag off, the prior is ignored."""
+    from show3d_kit.models.jssr.aux_logits import prior_ray_logits
+
+    K, T = intrinsics(), rig(yaw_deg=-5.0)
     truth = torch.tensor([0.03, -0.02, 0.55])
     joints_mm = torch.zeros(1, 2, NUM_JOINTS, 3)
     field_gt_mm = 1000.0 * truth.expand(1, 2, NUM_JOINTS, 3)
@@ -164,34 +181,48 @@ def test_auxiliary_ray_logit_favouring_the_true_depth_improves_f_ray(tmp_path) -
     torch.manual_seed(0)
     maps = torch.randn(1, 2, 8, H // 8, W // 8)  # uninformative features
     rep = torch.randn(1, 2, NUM_JOINTS, 8)
-    mult = depth_multipliers(EPIPOLAR_CANDIDATES_K, 0.5)
-    nearest = int(torch.argmin((0.8 * mult - 1.0).abs()))
-    logits = np.zeros((3, 2, NUM_JOINTS, EPIPOLAR_CANDIDATES_K), dtype=np.float32)
-    logits[1, :, :, nearest] = 8.0  # sample "s/b:000001" favours the true depth
-    ids = np.array(["s/a:000000", "s/b:000001", "s/c:000002"])
-    np.savez(tmp_path / "aux.npz", sample_ids=ids, logits=logits)
-    aux = read_aux_ray_logits(tmp_path / "aux.npz")
-    favour = aux.for_samples(["s/b:000001"])
-    neutral = aux.for_samples(["s/a:000000"])
-    assert favour.shape == (1, 2, NUM_JOINTS, EPIPOLAR_CANDIDATES_K)
+    prior = plane_prior(0.55, K, T)
 
-    def ray_error_mm(stage: EpipolarStage, aux_logits: torch.Tensor) -> float:
-        _, field_ray, _, _ = stage(
-            rep, coarse, joints_mm, joints_mm, maps, StereoRig(K, T, (W, H)), uv0, aux_logits
-        )
-        return float((field_ray - field_gt_mm).norm(dim=-1).mean().detach())
+    def ray_error_mm(stage: EpipolarStage, p: torch.Tensor | None) -> float:
+        with torch.no_grad():
+            _, field_ray, _, _ = stage(
+                rep, coarse, joints_mm, joints_mm, maps, StereoRig(K, T, (W, H)), uv0, p
+            )
+        return float((field_ray - field_gt_mm).norm(dim=-1).mean())
 
     torch.manual_seed(1)
     on = EpipolarStage(dim=8, hidden=16, log_half_range=0.5, use_aux_logits=True)
     torch.manual_seed(1)
     off = EpipolarStage(dim=8, hidden=16, log_half_range=0.5)
-    base = ray_error_mm(on, neutral)
-    better = ray_error_mm(on, favour)
-    assert better < 0.5 * base
+    base = ray_error_mm(on, None)
+    better = ray_error_mm(on, prior)
+    assert better < 0.25 * base
     assert better < 15.0  # about one depth step (3.3 % of 0.44 m) from the truth
-    assert ray_error_mm(off, favour) == pytest.approx(base)
-    with pytest.raises(KitError, match="e.g. s/x:000009"):
-        aux.for_samples(["s/a:000000", "s/x:000009"])
+    assert ray_error_mm(off, prior) == pytest.approx(base)
+    # one candidate's logit against the formula, in numpy
+    mult = depth_multipliers(EPIPOLAR_CANDIDATES_K, 0.5)
+    cands = ray_candidates(uv0, coarse[..., 2], K[:, 0], mult)
+    logits = prior_ray_logits(cands, prior, K, T, 10.0)
+    assert int(logits[0, 0, 0].argmax()) == int(torch.argmin((0.8 * mult - 1.0).abs()))
+    c0 = cands[0, 0, 0, 3].double().numpy()
+    want = 0.0
+    for v in range(2):
+        Tv = T[0, v].double().numpy()
+        zc = 1000.0 * (Tv[:3, :3].T @ (c0 - Tv[:3, 3]))[2]  # the candidate's z in camera v
+        z_all = [
+            1000.0 * (Tv[:3, :3].T @ (c - Tv[:3, 3]))[2] for c in cands[0, 0, 0].double().numpy()
+        ]
+        rho = max(1.0, (max(z_all) - min(z_all)) / (math.sqrt(2 * math.pi) * 10.0))
+        c_v = Tv[:3, :3].T @ (c0 - Tv[:3, 3])
+        d = 1000.0 * (0.55 - Tv[2, 3]) / (Tv[:3, :3] @ (c_v / c_v[2]))[2]  # the plane there
+        want += math.log(0.1 + 0.9 * rho * math.exp(-0.5 * ((zc - d) / 10.0) ** 2))
+    assert float(logits[0, 0, 0, 3]) == pytest.approx(want, abs=2e-3)
+    none = prior.clone()
+    none[:, :, 1] = 0.0
+    assert torch.equal(prior_ray_logits(cands, none, K, T, 10.0), torch.zeros_like(logits))
+    none = prior.clone()
+    none[:, :, 0] = float("nan")
+    assert torch.equal(prior_ray_logits(cands, none, K, T, 10.0), torch.zeros_like(logits))
 
 
 def expected_validity(cands: np.ndarray, K: np.ndarray, T: np.ndarray) -> np.ndarray:

@@ -126,23 +126,27 @@ def test_full_jssr_gate_is_zero_when_no_candidate_is_valid() -> None:
     assert torch.isfinite(out["field_cam0_mm"]).all()
 
 
-def test_auxiliary_candidate_logits_reorder_the_ray_depths() -> None:
+def test_the_depth_prior_reorders_the_ray_depths() -> None:
     """The D4RT hook sits on the 32 ray depths of the epipolar stage (not the 945 support
-    candidates): it changes the ray's P; the flag off, the input is ignored."""
-    model = smoke_model("full_jssr", use_aux_candidate_logits=True).eval()
-    batch = synthetic_batch(1, 7, model.input_size_px, seed=5, with_aux=True)
+    candidates): the batch's depth prior changes the ray's P; the flag off, it is ignored;
+    the flag on, a batch without it is refused (never dropped silently)."""
+    model = smoke_model(
+        "full_jssr", use_aux_candidate_logits=True, depth_prior_path="unused-by-the-model"
+    ).eval()
+    batch = synthetic_batch(1, 7, model.input_size_px, seed=5, with_depth_prior=True)
     with torch.no_grad():
         a = model(batch)["ray_prob"]
-        batch["candidate_logits_aux"] = 3.0 * batch["candidate_logits_aux"]
+        batch["depth_prior_maps"][:, :, 0] += 60.0  # the prior's depths 60 mm further
         b = model(batch)["ray_prob"]
-    assert a.shape[-1] == batch["candidate_logits_aux"].shape[-1]
     assert not torch.allclose(a, b)
     off = smoke_model("full_jssr").eval()  # flag off: the input is ignored
     with torch.no_grad():
         c = off(batch)["ray_prob"]
-        del batch["candidate_logits_aux"]
+        del batch["depth_prior_maps"]
         d = off(batch)["ray_prob"]
     assert torch.equal(c, d)
+    with pytest.raises(KitError, match="batch has no 'depth_prior_maps'"):
+        model(batch)
 
 
 def test_bad_inputs_and_configs_are_kit_errors(tmp_path: Path) -> None:
