@@ -156,6 +156,7 @@ COMMAND_PATHS: dict[str, CommandPaths] = {
     ),
     "subsample": CommandPaths(("manifest",), ("out",)),
     "synth": CommandPaths(("config_path", "meshes_dir"), (), ("out_dir",)),
+    "synth-prior": CommandPaths(("mirror_dir", "manifests", "store"), (), ("out_dir",)),
     "train": CommandPaths(
         ("config_path", "model_config", "train_manifest", "store", "init_checkpoint"),
         folders=("out",),

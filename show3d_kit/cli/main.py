@@ -98,7 +98,7 @@ def configure_logging(verbosity: int) -> None:
 
 #: The stages of ``show3d-kit --help``, in the order of the loop; every command is in one.
 STAGES: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("Data", ("synth", "ingest", "extract", "subsample")),
+    ("Data", ("synth", "ingest", "extract", "subsample", "synth-prior")),
     ("Clean and split", ("clean", "clean-score", "split", "split-check")),
     (
         "Train",
