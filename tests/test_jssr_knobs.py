@@ -69,7 +69,7 @@ def test_a_checkpoint_config_without_epipolar_ray_keeps_its_old_ray() -> None:
     """Configs written before issue 18 had no epipolar_ray: their ray was the coarse
     endpoint's, and the factory builds them so (new configs name theirs)."""
     from show3d_kit.config import to_dict
-    from show3d_kit.training.factory import registry_factory
+    from show3d_kit.models.registry import registry_factory
 
     old = to_dict(load_variant_config("full_jssr", "smoke"))
     del old["epipolar_ray"]

@@ -30,8 +30,8 @@ from test_dataset import make_split  # noqa: E402
 
 from show3d_kit.errors import KitError  # noqa: E402
 from show3d_kit.models.batch import images_to_float  # noqa: E402
+from show3d_kit.models.registry import ModelFactory  # noqa: E402
 from show3d_kit.training.checkpoint import load_checkpoint  # noqa: E402
-from show3d_kit.training.factory import ModelFactory  # noqa: E402
 from show3d_kit.training.loop import train as train_request  # noqa: E402
 from show3d_kit.training.requests import PredictRequest, TrainRequest  # noqa: E402
 

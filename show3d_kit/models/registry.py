@@ -8,11 +8,21 @@ one; each variant's configs are ``pipelines/variants/<variant>.<scale>.toml``:
 ResNet-50 at 224x224 for the official row) and ``science`` (a pretrained
 EfficientNet-Lite0 encoder for the four DINO rows; see docs/models.md).
 
+How a training stage gets its model goes through a :class:`ModelFactory`: a model-config
+file to its resolved dict (every field, ``--set model.key=value`` overrides applied, unknown
+keys refused) and a variant plus that dict to a ``torch.nn.Module`` following the model API
+(``variant``, ``window``, ``input_size_px``, ``backbone_parameters()``,
+``head_parameters()``, ``forward(batch)``, ``loss(batch, outputs)``). :func:`registry_factory`
+is this registry's; a test hands the stages a stand-in factory of its own. Checkpoints store
+the resolved dict, so a model is rebuilt from a checkpoint alone.
+
 Importing this module does not import torch (the CLI builds its options from it).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -44,6 +54,9 @@ __all__ = [
     "variant_config_path",
     "load_variant_config",
     "count_parameters",
+    "ModelFactory",
+    "registry_factory",
+    "default_model_config_path",
 ]
 
 
@@ -138,3 +151,48 @@ def describe_variants(
             f"{n['backbone']:>12,} {n['head']:>11,} {n['total']:>12,}"
         )
     return lines
+
+
+@dataclass(frozen=True)
+class ModelFactory:
+    """``resolve(path, overrides) -> dict`` and ``build(variant, dict) -> Module``, with the known variants."""
+
+    resolve: Callable[[Path, dict[str, Any]], dict[str, Any]]
+    build: Callable[[str, dict[str, Any]], nn.Module]
+    variants: tuple[str, ...]
+
+    def check_variant(self, variant: str) -> None:
+        if variant not in self.variants:
+            raise KitError(
+                f"unknown variant {variant!r}; expected one of {', '.join(self.variants)}"
+            )
+
+
+def default_model_config_path(variant: str, scale: str = "smoke") -> Path:
+    """``pipelines/variants/<variant>.<scale>.toml`` (the kit's default configs)."""
+    from show3d_kit.resources import pipeline_file
+
+    return pipeline_file(f"{VARIANTS_SUBDIR}/{variant}.{scale}.toml")
+
+
+def registry_factory() -> ModelFactory:
+    """The kit's models: :func:`load_model_config` and :func:`build_model` of this registry."""
+    from show3d_kit.config import from_dict, to_dict
+
+    def resolve(path: Path, overrides: dict[str, Any]) -> dict[str, Any]:
+        from show3d_kit.models.weights import check_weights_policy
+
+        config = load_model_config(path)
+        if overrides:
+            data = to_dict(config)
+            data.update(overrides)
+            config = from_dict(ModelConfig, data, path=Path(path))
+        check_weights_policy(config, path)  # full scale: weights, or allow_random_init
+        return to_dict(config)
+
+    def build(variant: str, config: dict[str, Any]) -> nn.Module:
+        from show3d_kit.models.model_config import with_legacy_defaults  # older checkpoints
+
+        return build_model(variant, from_dict(ModelConfig, with_legacy_defaults(config)))
+
+    return ModelFactory(resolve=resolve, build=build, variants=VARIANTS)

@@ -139,9 +139,9 @@ def diagnose_checkpoint(
 ) -> dict[str, Any]:
     """The diagnostics (module docstring) of one full_jssr checkpoint on ``eval_manifest``."""
     from show3d_kit.errors import KitError
+    from show3d_kit.models.registry import registry_factory
     from show3d_kit.training import checkpoint as ckpt
     from show3d_kit.training.dataset import load_manifest, make_loader
-    from show3d_kit.training.factory import registry_factory
     from show3d_kit.training.feature_dataset import dataset_for
     from show3d_kit.training.predict import predictor
 

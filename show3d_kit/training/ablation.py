@@ -38,14 +38,13 @@ from show3d_kit.evaluation.baselines import (
 )
 from show3d_kit.evaluation.steps import STEP_CSV_COLUMNS, step_cells, step_comparisons, step_csv
 from show3d_kit.models.registry import TRAIN_SCALES as SCALES
-from show3d_kit.models.registry import require_variant
+from show3d_kit.models.registry import default_model_config_path, require_variant
 from show3d_kit.ownership import claim_folder
 from show3d_kit.provenance import file_sha256, git_commit, machine, results_stamp
 from show3d_kit.resources import pipeline_file
 from show3d_kit.training.checkpoint import CHECKPOINT_NAME
 from show3d_kit.training.config import load_train_config
 from show3d_kit.training.distributed import setup, teardown
-from show3d_kit.training.factory import default_model_config_path
 from show3d_kit.training.loop import read_run, train
 from show3d_kit.training.requests import PredictRequest, TrainAllRequest, TrainRequest
 

@@ -25,11 +25,11 @@ from show3d_kit.data.schema import label_column, read_manifest, write_manifest
 from show3d_kit.durable import replace_durably
 from show3d_kit.errors import KitError
 from show3d_kit.models.registry import TRAIN_SCALES as SCALES
+from show3d_kit.models.registry import default_model_config_path
 from show3d_kit.ownership import claim_folder
 from show3d_kit.provenance import file_sha256
 from show3d_kit.resources import pipeline_file
 from show3d_kit.training import checkpoint as ckpt
-from show3d_kit.training.factory import default_model_config_path
 from show3d_kit.training.loop import train
 from show3d_kit.training.requests import FinetuneRequest, TrainRequest
 
