@@ -52,7 +52,7 @@ from show3d_kit.constants import PAPER_INPUT_SIZE_PX, TEMPORAL_WINDOW, VIEWS
 from show3d_kit.data.extract import ExtractRequest, extract
 from show3d_kit.data.frame_codec import decode_frame, open_view
 from show3d_kit.data.frame_store import FRAMES_FILE, FrameStore, read_frame_list
-from show3d_kit.training.dataset import FieldDataset, load_manifest, make_loader
+from show3d_kit.datasets.field_dataset import FieldDataset, load_manifest, make_loader
 
 FULL_MAX_SIDE = 640
 REPO = Path(__file__).resolve().parents[1]

@@ -30,7 +30,7 @@ import numpy as np
 from show3d_kit.constants import STORE_FORMATS, VIDEO_FPS, VIEWS
 from show3d_kit.data.extract import decode_frames, store_size
 from show3d_kit.data.frame_codec import encode_frame
-from show3d_kit.data.mirror import RecordingPaths
+from show3d_kit.data.official_mirror import RecordingPaths
 
 TRAIN_FPS = 10
 TEST_FPS = 5

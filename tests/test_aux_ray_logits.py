@@ -30,6 +30,9 @@ from show3d_kit.data.synth.headset import intrinsics
 from show3d_kit.data.synth.mirror import load_meshes, plan_mirror
 from show3d_kit.data.synth.prior import noisy_prior, render_depth
 from show3d_kit.data.synth.render import TableTexture
+from show3d_kit.datasets.feature_dataset import dataset_for
+from show3d_kit.datasets.field_dataset import make_loader
+from show3d_kit.datasets.flip import flip_batch, flipped_rig
 from show3d_kit.errors import KitError
 from show3d_kit.geometry.camera import inverse_transform, project, transform_points, world_to_camera
 from show3d_kit.models.batch import StereoRig
@@ -37,9 +40,6 @@ from show3d_kit.models.jssr.aux_logits import prior_ray_logits, sample_prior
 from show3d_kit.models.jssr.epipolar import EpipolarStage, depth_multipliers, ray_candidates
 from show3d_kit.models.model_config import ModelConfig
 from show3d_kit.models.registry import build_model
-from show3d_kit.training.dataset import make_loader
-from show3d_kit.training.feature_dataset import dataset_for
-from show3d_kit.training.flip import flip_batch, flipped_rig
 from tests.test_dataset import STORE_H, STORE_W, make_rows, make_store
 from tests.test_feature_cache import VIT
 
@@ -144,7 +144,7 @@ def test_a_5mm_prior_from_the_true_depth_halves_the_ray_error(default_frames, tm
 
 
 def test_flipped_prior_logits_equal_the_unflipped_ones_mirrored(default_frames, tmp_path) -> None:
-    """Paired flipping (training/flip.py) of a batch with a prior with holes: the logits of
+    """Paired flipping (datasets/flip.py) of a batch with a prior with holes: the logits of
     the mirrored candidates (``X0' = M T_1^-1 X0``) in the flipped sample equal those of the
     candidates in the sample prepared unflipped; and flipping twice gives the batch back."""
     prior = _write_prior(tmp_path / "p", default_frames, 5.0, holes=0.2)
@@ -264,8 +264,8 @@ def test_training_with_the_prior_and_flipping_runs(tmp_path: Path) -> None:
 
 
 def test_the_feature_dataset_carries_the_prior(tmp_path: Path) -> None:
-    """The frozen-encoder feature cache (training/feature_dataset.py) serves the same maps."""
-    from show3d_kit.features.extract import write_features
+    """The frozen-encoder feature cache (datasets/feature_dataset.py) serves the same maps."""
+    from show3d_kit.features.encode import write_features
 
     manifest, store, df, prior = _split_with_prior(tmp_path)
     enc = tmp_path / "vit.toml"

@@ -16,11 +16,11 @@ import pyarrow.parquet as pq
 import pytest
 
 from show3d_kit.data.schema import read_manifest, write_manifest
+from show3d_kit.datasets.field_dataset import check_train_side
 from show3d_kit.errors import KitError
-from show3d_kit.models.weights import resolve_weights_path
+from show3d_kit.models.encoders.weights import resolve_weights_path
 from show3d_kit.submission.validate import validate_submission
 from show3d_kit.submission.zipfile_safe import special_member_kind
-from show3d_kit.training.dataset import check_train_side
 from tests import handmade_mirror as hm
 from tests.bad_input_fixture import TRAIN_CONFIG, assert_one_error, build_kit, invoke
 

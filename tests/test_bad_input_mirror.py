@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from show3d_kit.data.mirror import read_calibration, read_hand_poses
+from show3d_kit.data.official_mirror import read_calibration, read_hand_poses
 from show3d_kit.errors import KitError
 from tests import handmade_mirror as hm
 from tests.bad_input_fixture import SCENE, assert_one_error, build_kit, invoke

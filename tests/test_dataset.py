@@ -17,6 +17,7 @@ import torch
 
 from show3d_kit.constants import NUM_JOINTS
 from show3d_kit.data.schema import write_manifest
+from show3d_kit.datasets.field_dataset import FieldDataset, load_manifest
 from show3d_kit.errors import KitError
 from show3d_kit.geometry.camera import (
     PinholeCamera,
@@ -24,7 +25,6 @@ from show3d_kit.geometry.camera import (
     inverse_transform,
     rotate_vectors,
 )
-from show3d_kit.training.dataset import FieldDataset, load_manifest
 from tests.handmade_mirror import random_rotation  # noqa: E402
 from tests.manifest_rows import camera_columns, frame_columns, hand_columns
 
@@ -263,7 +263,7 @@ def test_loader_batches_equal_the_default_collate_of_samples(split, workers: int
     store) takes resize_area's fast path."""
     from torch.utils.data import BatchSampler, DataLoader, SequentialSampler, default_collate
 
-    from show3d_kit.training.dataset import make_loader
+    from show3d_kit.datasets.field_dataset import make_loader
 
     manifest, store, _ = split
     ds = FieldDataset(load_manifest(manifest), store, window=7, input_size_px=(STORE_W, 32))
@@ -291,8 +291,8 @@ def test_loader_reuses_a_batch_buffer_only_once_its_batch_is_gone(split, hold: b
     so that no batch needs a new shared-memory file."""
     from torch.utils.data import BatchSampler, SequentialSampler
 
-    from show3d_kit.training import batch_slots as slots_module
-    from show3d_kit.training.dataset import make_loader
+    from show3d_kit.datasets import batch_slots as slots_module
+    from show3d_kit.datasets.field_dataset import make_loader
 
     manifest, store, _ = split
     ds = FieldDataset(load_manifest(manifest), store, window=7, input_size_px=(STORE_W, 32))
@@ -325,7 +325,7 @@ def test_loader_reuses_a_batch_buffer_only_once_its_batch_is_gone(split, hold: b
 
 WORKER_AFTER_BUSY_OPENCV = """
 import cv2, numpy as np, torch
-from show3d_kit.training.dataset import FieldLoader, _seed_worker
+from show3d_kit.datasets.field_dataset import FieldLoader, _seed_worker
 
 cv2.setNumThreads(4)
 for _ in range(20):  # OpenCV's thread pool running in this process before the fork

@@ -10,12 +10,12 @@ import numpy as np
 import pandas as pd
 from click.testing import CliRunner
 
+from show3d_kit.clean.split import SplitConfig, split_manifest
 from show3d_kit.cli.main import cli
 from show3d_kit.constants import HANDS
 from show3d_kit.data.schema import read_manifest, write_manifest
 from show3d_kit.errors import KitError
 from show3d_kit.exit_codes import BAD_INPUT, BUG, CHECK_FAILED, OK
-from show3d_kit.split import SplitConfig, split_manifest
 from show3d_kit.submission.jsonl import write_rows
 from tests import test_clean, test_split
 from tests.test_submission import _small_manifest

@@ -12,14 +12,14 @@ import torch
 from click.testing import CliRunner
 
 from show3d_kit.cli.main import cli
+from show3d_kit.datasets.feature_dataset import FeatureDataset, dataset_for
+from show3d_kit.datasets.field_dataset import FieldDataset, load_manifest
 from show3d_kit.errors import KitError
-from show3d_kit.features.extract import write_features
+from show3d_kit.features.encode import write_features
 from show3d_kit.features.store import read_meta
-from show3d_kit.models.encoder import FrozenEncoder
+from show3d_kit.models.encoders.image_encoder import FrozenEncoder
 from show3d_kit.models.model_config import load_model_config
 from show3d_kit.models.registry import build_model
-from show3d_kit.training.dataset import FieldDataset, load_manifest
-from show3d_kit.training.feature_dataset import FeatureDataset, dataset_for
 from tests.test_dataset import STORE_H, STORE_W, make_split
 
 VIT = f"""backbone = "vit_small_patch16_dinov3"
@@ -173,8 +173,8 @@ def test_frozen_run_with_a_weights_file_predicts(cached: dict, tmp_path: Path) -
     import timm
     from safetensors.torch import save_file
 
+    from show3d_kit.inference.predict import predict
     from show3d_kit.training.loop import train
-    from show3d_kit.training.predict import predict
     from show3d_kit.training.requests import PredictRequest, TrainRequest
 
     torch.manual_seed(3)

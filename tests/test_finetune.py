@@ -15,11 +15,11 @@ from test_dataset import make_split  # noqa: E402
 
 from show3d_kit.data.schema import read_manifest  # noqa: E402
 from show3d_kit.errors import KitError  # noqa: E402
-from show3d_kit.training import finetune as ft  # noqa: E402
+from show3d_kit.experiments import finetune as ft  # noqa: E402
+from show3d_kit.experiments.finetune import object_targets  # noqa: E402
+from show3d_kit.inference.predict import predict as predict_request  # noqa: E402
 from show3d_kit.training.checkpoint import load_checkpoint  # noqa: E402
-from show3d_kit.training.finetune import object_targets  # noqa: E402
 from show3d_kit.training.loop import train as train_request  # noqa: E402
-from show3d_kit.training.predict import predict as predict_request  # noqa: E402
 from show3d_kit.training.requests import (  # noqa: E402
     FinetuneRequest,
     PredictRequest,
@@ -178,8 +178,8 @@ def test_stale_experts_are_refused_or_redone(base):
 
 
 def test_scale_picks_the_finetune_settings() -> None:
+    from show3d_kit.experiments.finetune import finetune_config
     from show3d_kit.training.config import load_train_config
-    from show3d_kit.training.finetune import finetune_config
 
     assert finetune_config("smoke").name == "finetune_smoke.toml"
     assert finetune_config("full").name == "finetune_full.toml"

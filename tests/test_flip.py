@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from show3d_kit.datasets.flip import flip_batch, flip_decisions
 from show3d_kit.geometry.camera import inverse_transform, project, transform_points
 from show3d_kit.models.batch import synthetic_batch
-from show3d_kit.training.flip import flip_batch, flip_decisions
 
 W, H = 40, 30
 

@@ -113,7 +113,7 @@ def test_killed_reextraction_is_never_served_mixed(mirror, tmp_path, point) -> N
 
 
 def test_wrong_row_count_is_refused_and_extract_repairs_it(mirror, tmp_path) -> None:
-    from show3d_kit.training.dataset import FieldDataset, load_manifest
+    from show3d_kit.datasets.field_dataset import FieldDataset, load_manifest
 
     root, raw = mirror
     store = tmp_path / "store"
@@ -195,7 +195,7 @@ def test_a_store_that_will_not_fit_is_refused(mirror, tmp_path, monkeypatch) -> 
 
 
 def test_full_scale_input_is_never_upsampled(tmp_path) -> None:
-    from show3d_kit.training.dataset import FieldDataset, load_manifest
+    from show3d_kit.datasets.field_dataset import FieldDataset, load_manifest
     from tests.test_dataset import STORE_H, STORE_W, make_split
 
     manifest, store, _ = make_split(tmp_path)  # a 32x40 store
@@ -238,7 +238,7 @@ def test_recording_folders_get_the_users_mode(mirror, tmp_path) -> None:
 
 
 def test_a_store_of_a_smaller_window_is_refused(mirror, tmp_path) -> None:
-    from show3d_kit.training.dataset import FieldDataset, load_manifest
+    from show3d_kit.datasets.field_dataset import FieldDataset, load_manifest
 
     root, raw = mirror
     E.extract(

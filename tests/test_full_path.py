@@ -19,7 +19,7 @@ import pytest
 from show3d_kit.constants import ABLATION_VARIANTS, TEMPORAL_WINDOW
 from show3d_kit.data.frame_store import FRAMES_FILE, FrameStore
 from show3d_kit.fullscale.rehearse import SHRINK, rehearse, stages
-from show3d_kit.training.plan_store import store_projection
+from show3d_kit.planning.store_size import store_projection
 
 #: 512x640: the smallest portrait frames a full-scale store holds for a 512x512 input
 #: (never upsampled); 8 frames a recording, sparse splats: quick to render.

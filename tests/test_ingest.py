@@ -13,7 +13,7 @@ import pytest
 
 from show3d_kit.data import label_rule as L
 from show3d_kit.data.ingest import ingest
-from show3d_kit.data.mirror import read_calibration, read_hand_poses, read_object_poses
+from show3d_kit.data.official_mirror import read_calibration, read_hand_poses, read_object_poses
 from show3d_kit.data.schema import read_manifest, stack_column
 from tests import handmade_mirror as hm
 from tests.shared_paths import OFFICIAL as SHARED

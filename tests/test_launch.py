@@ -229,8 +229,8 @@ def test_science_seeds_as_local_jobs_give_the_in_process_table(tmp_path: Path) -
 def test_experts_as_local_jobs_equal_the_in_process_experts(tmp_path: Path) -> None:
     import torch
 
+    from show3d_kit.experiments.finetune import object_targets
     from show3d_kit.training.checkpoint import load_checkpoint
-    from show3d_kit.training.finetune import object_targets
     from show3d_kit.training.loop import train
     from show3d_kit.training.requests import TrainRequest
 

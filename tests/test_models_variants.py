@@ -12,8 +12,8 @@ from click.testing import CliRunner
 from show3d_kit.config import load_config
 from show3d_kit.constants import ABLATION_VARIANTS, NUM_JOINTS
 from show3d_kit.errors import KitError
-from show3d_kit.models.backbones import Backbone
 from show3d_kit.models.batch import synthetic_batch
+from show3d_kit.models.encoders.backbones import Backbone
 from show3d_kit.models.registry import (
     VARIANTS,
     ModelConfig,
@@ -216,7 +216,7 @@ def test_variant_trains_on_a_dataset_batch(tmp_path: Path, variant: str) -> None
     """A batch from the training Dataset (the kit's own data path) goes through forward and backward."""
     from torch.utils.data import DataLoader
 
-    from show3d_kit.training.dataset import FieldDataset, load_manifest
+    from show3d_kit.datasets.field_dataset import FieldDataset, load_manifest
     from tests.test_dataset import make_split
 
     manifest, store, _ = make_split(tmp_path)
@@ -264,7 +264,7 @@ def test_every_parameter_of_every_variant_gets_a_gradient(tmp_path: Path) -> Non
     DDP runs without ``find_unused_parameters`` (pipelines/train/full_*.toml turn it off)."""
     from torch.utils.data import DataLoader
 
-    from show3d_kit.training.dataset import FieldDataset, load_manifest
+    from show3d_kit.datasets.field_dataset import FieldDataset, load_manifest
     from tests.test_dataset import make_split
 
     manifest, store, _ = make_split(tmp_path)

@@ -20,8 +20,8 @@ from show3d_kit.constants import ABLATION_VARIANTS, PAPER_TRAIN_TARGETS
 from show3d_kit.fullscale.rehearse import (
     SHRINK,  # width and depth only: input, window, settings at full scale
 )
-from show3d_kit.training.config import load_train_config
-from show3d_kit.training.plan import (
+from show3d_kit.planning.memory import measure_in_subprocess
+from show3d_kit.planning.plan import (
     TRAIN_CONFIGS,
     PlanRequest,
     Throughput,
@@ -30,9 +30,9 @@ from show3d_kit.training.plan import (
     plan_table,
     resolve_model_config,
 )
-from show3d_kit.training.plan_memory import measure_in_subprocess
-from show3d_kit.training.plan_step import estimate_step, meta_model
-from show3d_kit.training.plan_store import frames_per_view
+from show3d_kit.planning.step_cost import estimate_step, meta_model
+from show3d_kit.planning.store_size import frames_per_view
+from show3d_kit.training.config import load_train_config
 
 REPO = Path(__file__).resolve().parents[1]
 VIT_ROWS = tuple(v for v in ABLATION_VARIANTS if v != "official_resnet50")

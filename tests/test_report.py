@@ -478,8 +478,8 @@ def test_plot_labels_are_the_table_row_names() -> None:
 def test_the_docs_name_the_ablation_columns_the_code_reads() -> None:
     """docs/report.md's column list of ablation.csv is what read_ablation_table requires,
     and train-all writes every one of them (training.ablation.CSV_COLUMNS)."""
+    from show3d_kit.experiments.ablation import CSV_COLUMNS
     from show3d_kit.report.inputs import CSV_TO_DISPLAY
-    from show3d_kit.training.ablation import CSV_COLUMNS
 
     docs = (Path(__file__).resolve().parents[1] / "docs" / "report.md").read_text()
     found = re.search(r"`RESULTS_DIR/ablation\.csv` \(required; the columns read: `([^`]+)`", docs)

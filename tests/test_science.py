@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from show3d_kit.errors import KitError
-from show3d_kit.features.extract import write_features
+from show3d_kit.features.encode import write_features
 from show3d_kit.science.config import load_science_config
 from show3d_kit.science.run import run_science
 from show3d_kit.submission.predfile import read_predictions

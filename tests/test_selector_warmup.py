@@ -12,10 +12,9 @@ import pytest
 import torch
 
 from show3d_kit.models.batch import synthetic_batch
-from show3d_kit.models.registry import build_model, load_variant_config
+from show3d_kit.models.registry import build_model, load_variant_config, registry_factory
 from show3d_kit.training import checkpoint as ckpt
 from show3d_kit.training.config import load_train_config
-from show3d_kit.training.factory import registry_factory
 from show3d_kit.training.optim import make_optimizer
 from tests.test_dataset import make_split
 from tests.test_train import REPO, train

@@ -11,10 +11,16 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
+from show3d_kit.clean.split import (
+    SplitConfig,
+    check_split,
+    hash_unit,
+    load_split_config,
+    split_manifest,
+)
 from show3d_kit.constants import make_sample_id
 from show3d_kit.data.schema import read_manifest, write_manifest
 from show3d_kit.errors import KitError
-from show3d_kit.split import SplitConfig, check_split, hash_unit, load_split_config, split_manifest
 from tests.manifest_rows import frame_columns, hand_columns, official_camera
 
 STEP = 6  # 10 fps sampling of the 60 fps video
@@ -324,7 +330,7 @@ def test_each_side_knows_it_is_a_side_and_train_refuses_the_eval_one(clip_split)
     """The side is in the file (its kind), not in its name: a renamed eval.parquet is still
     the eval side, and ``train`` refuses it (unless --allow-eval-side)."""
     from show3d_kit.data.schema import manifest_metadata
-    from show3d_kit.training.dataset import check_train_side
+    from show3d_kit.datasets.field_dataset import check_train_side
 
     out, _ = clip_split
     assert manifest_metadata(out / "train.parquet")["kind"] == "train"

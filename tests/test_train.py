@@ -45,7 +45,7 @@ def train(*args: Any, factory: ModelFactory | None = None, **kw: Any) -> Path:
 
 def predict(*args: Any, factory: ModelFactory | None = None, **kw: Any) -> Path:
     """``predict`` of the request these arguments name (PredictRequest's fields, in its order)."""
-    from show3d_kit.training.predict import predict as predict_request
+    from show3d_kit.inference.predict import predict as predict_request
 
     return predict_request(PredictRequest(*args, **kw), factory=factory)
 
@@ -367,8 +367,8 @@ def test_resume_of_a_complete_run_changes_nothing(tmp_path: Path) -> None:
 
 def test_predict_rotates_to_world_for_every_row_without_labels(tmp_path: Path) -> None:
     from show3d_kit.data.schema import read_manifest, write_manifest
+    from show3d_kit.datasets.field_dataset import FieldDataset
     from show3d_kit.submission.predfile import read_predictions
-    from show3d_kit.training.dataset import FieldDataset
 
     manifest, store, df = make_split(tmp_path)
     cfg, model_cfg = _configs(tmp_path)
@@ -507,7 +507,7 @@ def test_cli_real_models_and_bad_input(tmp_path: Path) -> None:
 
 def test_train_all_writes_the_table_and_resumes(tmp_path: Path) -> None:
     from show3d_kit.data.schema import read_manifest, write_manifest
-    from show3d_kit.training.ablation import train_all as train_all_request
+    from show3d_kit.experiments.ablation import train_all as train_all_request
     from show3d_kit.training.requests import TrainAllRequest
 
     def train_all(*args: Any, **kw: Any) -> Path:

@@ -18,10 +18,10 @@ from click.testing import CliRunner
 
 from show3d_kit.cli.models import weights_command
 from show3d_kit.errors import KitError
-from show3d_kit.models.backbones import encoder_of
+from show3d_kit.models.encoders.backbones import encoder_of
+from show3d_kit.models.encoders.weight_layouts import detect_layout, to_meta_dinov3
+from show3d_kit.models.encoders.weights import check_weights_policy, load_encoder_weights
 from show3d_kit.models.registry import load_variant_config, variant_config_path
-from show3d_kit.models.weight_layouts import detect_layout, to_meta_dinov3
-from show3d_kit.models.weights import check_weights_policy, load_encoder_weights
 
 SMOKE_DINO = variant_config_path("dino_direct", "smoke")
 FULL_RESNET = variant_config_path("official_resnet50", "full")
@@ -180,7 +180,7 @@ def test_packaged_efficientnet_lite0_loads_every_tensor() -> None:
     report = load_encoder_weights(backbone, EFFNET_FILE)
     assert report.complete and report.loaded == report.total == 198
     # The stem's weights arrive under timm's names (EfficientNet-PyTorch's _conv_stem).
-    from show3d_kit.models.weights import read_state_dict
+    from show3d_kit.models.encoders.weights import read_state_dict
 
     raw = read_state_dict(EFFNET_FILE)
     assert torch.equal(backbone.net.conv_stem.weight, raw["_conv_stem.weight"])
@@ -189,7 +189,7 @@ def test_packaged_efficientnet_lite0_loads_every_tensor() -> None:
     # statistics need TensorFlow's eps 1e-3 and "same" padding.
     with pytest.raises(KitError, match="eps"):
         load_encoder_weights(encoder_of(replace(cfg, backbone="efficientnet_lite0")), EFFNET_FILE)
-    from show3d_kit.models.backbones import Backbone
+    from show3d_kit.models.encoders.backbones import Backbone
 
     eps_only = Backbone("efficientnet_lite0", (64, 64), {"bn_eps": 1e-3}, feature_stride_px=8)
     with pytest.raises(KitError, match="'same' padding"):

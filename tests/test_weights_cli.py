@@ -11,7 +11,7 @@ import torch
 from click.testing import CliRunner
 
 from show3d_kit.cli.main import cli
-from show3d_kit.models.backbones import encoder_of
+from show3d_kit.models.encoders.backbones import encoder_of
 from show3d_kit.models.registry import VARIANTS, load_variant_config
 from tests.test_dataset import make_split
 

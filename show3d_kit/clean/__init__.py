@@ -1,5 +1,8 @@
-"""Cleaning: drop geometrically inconsistent annotations (``show3d-kit clean``) and score
-the rejected set against a synthetic mirror's truth (``show3d-kit clean-score``)."""
+"""Cleaning and splitting, the stage between ingest and training: drop geometrically
+inconsistent annotations (``show3d-kit clean``), score the rejected set against a
+synthetic mirror's truth (``clean-score``) and cut training and evaluation sets with
+no overlap (``split``, ``split-check``). It may import data/, geometry/ and the
+top-level modules; nothing of torch."""
 
 from show3d_kit.clean.clean import clean_manifest, format_summary
 from show3d_kit.clean.config import CleanConfig, load_clean_config

@@ -19,7 +19,7 @@ Where the checks live:
 - :mod:`~show3d_kit.clean.checks_label`: the label rule, field lengths, nearest endpoints,
   endpoints on the object (and on its mesh's vertices, with the meshes at hand);
 - :mod:`~show3d_kit.clean.checks_temporal`: hand, joint and object jumps, swapped hands
-  (their neighbours: :mod:`~show3d_kit.clean.temporal`).
+  (their neighbours: :mod:`~show3d_kit.clean.neighbours`).
 
 This module lists them in the order they run.
 """

@@ -1,4 +1,4 @@
-"""Checks against temporal neighbours (:mod:`show3d_kit.clean.temporal`): a hand, a joint
+"""Checks against temporal neighbours (:mod:`show3d_kit.clean.neighbours`): a hand, a joint
 or the object jumping off its neighbours' path, and the two hands swapped.
 """
 
@@ -15,7 +15,7 @@ from show3d_kit.clean.arrays import (
 )
 from show3d_kit.clean.checks_pose import object_centres_mm
 from show3d_kit.clean.config import CleanConfig
-from show3d_kit.clean.temporal import (
+from show3d_kit.clean.neighbours import (
     mean_distance_m,
     neighbours,
     per_joint_neighbour_speed,

@@ -24,7 +24,7 @@ import pandas as pd
 
 from show3d_kit.clean.arrays import FRAME, SCOPES
 from show3d_kit.constants import HANDS
-from show3d_kit.data.mirror import load_json
+from show3d_kit.data.official_mirror import load_json
 from show3d_kit.data.schema import label_column, read_manifest
 from show3d_kit.errors import KitError
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from show3d_kit.cli.params import CONFIG_PATH, POSITIVE_INT
+from show3d_kit.cli.shared.params import CONFIG_PATH, POSITIVE_INT
 from show3d_kit.exit_codes import CHECK_FAILED
 
 COMMANDS: list[click.Command] = []
@@ -185,7 +185,7 @@ def split_cmd(
     OUT/split_report.json; prints the counts. Clip splits drop targets whose
     temporal window reaches into a clip of the other side.
     """
-    from show3d_kit.split import format_report, load_split_config, split_manifest
+    from show3d_kit.clean.split import format_report, load_split_config, split_manifest
 
     overrides: dict[str, object] = {}
     if by is not None:
@@ -215,7 +215,7 @@ def split_check_cmd(train: Path, eval_: Path, stride: int | None) -> None:
     their window neighbours; for subject / object splits no shared subject /
     object. Prints every problem and exits 1 if there is any, else 0.
     """
-    from show3d_kit.split import check_split
+    from show3d_kit.clean.split import check_split
 
     problems = check_split(train, eval_, stride_frames=stride)
     if problems:

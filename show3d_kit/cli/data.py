@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from show3d_kit.cli.params import MAX_SIDE_PX, POSITIVE_FLOAT, POSITIVE_INT
+from show3d_kit.cli.shared.params import MAX_SIDE_PX, POSITIVE_FLOAT, POSITIVE_INT
 from show3d_kit.constants import (
     DEFAULT_VIEW_RULE,
     STORE_FORMATS,

@@ -1,4 +1,4 @@
-"""``show3d-kit finetune``: object-specific experts from a base checkpoint (training/finetune.py)."""
+"""``show3d-kit finetune``: object-specific experts from a base checkpoint (experiments/finetune.py)."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ from pathlib import Path
 
 import click
 
-from show3d_kit.cli.launching import launch_options, launcher_options
-from show3d_kit.cli.params import (
+from show3d_kit.cli.shared.launching import launch_options, launcher_options
+from show3d_kit.cli.shared.params import (
     CONFIG_PATH,
     POSITIVE_INT,
     config_set_option,
@@ -98,8 +98,8 @@ def finetune_cmd(
     """Object-specific fine-tuning: continue BASE on one object's training targets (or every
     object's, one expert each). Writes OUT/checkpoint.pt, run.json, log.jsonl (per expert);
     `predict --experts DIR` then routes each sample to its object's expert."""
+    from show3d_kit.experiments.finetune import finetune, finetune_all
     from show3d_kit.training.config import parse_overrides
-    from show3d_kit.training.finetune import finetune, finetune_all
     from show3d_kit.training.requests import FinetuneRequest
 
     if all_objects == (object_alias is not None):

@@ -7,7 +7,7 @@ from typing import Any, TypeVar
 
 import click
 
-from show3d_kit.cli.params import CONFIG_PATH
+from show3d_kit.cli.shared.params import CONFIG_PATH
 from show3d_kit.errors import KitError
 from show3d_kit.models.registry import SCALES
 
@@ -107,9 +107,9 @@ def weights_command(file: str, model_config: str) -> None:
     tensors`. Exit 0 only when all M load with the model's shapes and nothing in
     the file is left unplaced; exit 2 otherwise (missing, mismatched, unexpected
     tensors, or an unreadable file), with the reason. Loads nothing anywhere."""
-    from show3d_kit.models.backbones import encoder_of
+    from show3d_kit.models.encoders.backbones import encoder_of
+    from show3d_kit.models.encoders.weights import match_weights
     from show3d_kit.models.model_config import load_model_config
-    from show3d_kit.models.weights import match_weights
 
     config = load_model_config(model_config)
     report, _ = match_weights(encoder_of(config), file)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from show3d_kit.cli.params import CONFIG_PATH
+from show3d_kit.cli.shared.params import CONFIG_PATH
 from show3d_kit.constants import ABLATION_VARIANTS
 from show3d_kit.errors import KitError
 from show3d_kit.models.registry import TRAIN_SCALES
@@ -95,8 +95,7 @@ def plan_cmd(
     the store's size for MANIFEST and the hours of the config's epochs on one H100 at a
     stated model-FLOPs utilisation. Prints a table; --json writes every number."""
     from show3d_kit.atomic import write_json
-    from show3d_kit.training.config import parse_overrides
-    from show3d_kit.training.plan import (
+    from show3d_kit.planning.plan import (
         DEFAULT_MFU,
         H100_DENSE_BF16_TFLOPS,
         PlanRequest,
@@ -104,6 +103,7 @@ def plan_cmd(
         make_plan,
         plan_table,
     )
+    from show3d_kit.training.config import parse_overrides
 
     for v in variants:
         if v not in ABLATION_VARIANTS:

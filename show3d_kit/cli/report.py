@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from show3d_kit.cli.params import NON_NEGATIVE_INT
+from show3d_kit.cli.shared.params import NON_NEGATIVE_INT
 from show3d_kit.errors import KitError
 from show3d_kit.report.defaults import DEFAULT_FRAMES, DEFAULT_SEED
 

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import click
 
-from show3d_kit.cli.launching import launch_options, launcher_options
 from show3d_kit.cli.models import backbone_weights_option
-from show3d_kit.cli.params import CONFIG_PATH, NON_NEGATIVE_INT
+from show3d_kit.cli.shared.launching import launch_options, launcher_options
+from show3d_kit.cli.shared.params import CONFIG_PATH, NON_NEGATIVE_INT
 
 _PATH = click.Path(path_type=Path)
 
@@ -84,7 +84,7 @@ def features_cmd(
 ) -> None:
     """Run the encoder of --model-config once over every stored frame of both views of --store
     and write a feature store (with the encoder's identity) for encoder = "frozen" models."""
-    from show3d_kit.features.extract import write_features
+    from show3d_kit.features.encode import write_features
 
     meta = write_features(
         store, model_config, out, weights=backbone_weights, batch_size=batch_size, force=force
@@ -256,7 +256,7 @@ def diagnose_cmd(
 @click.option("--out", required=True, type=_PATH, help="Manifest to write (same kind).")
 def subsample_cmd(manifest: Path, every: int, out: Path) -> None:
     """Keep the rows of MANIFEST whose frame index is a multiple of --every (e.g. 6: 10 fps)."""
-    from show3d_kit.science.subsample import subsample
+    from show3d_kit.data.subsample import subsample
 
     kept, total = subsample(manifest, every, out)
     click.echo(f"wrote {out}: {kept} of {total} rows (frame index a multiple of {every})")

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from show3d_kit import strict_json
-from show3d_kit.cli.params import CONFIG_PATH, POSITIVE_INT
+from show3d_kit.cli.shared.params import CONFIG_PATH, POSITIVE_INT
 
 COMMANDS: list[click.Command] = []
 

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import click
 
-from show3d_kit.cli.launching import launch_options, launcher_options
 from show3d_kit.cli.models import backbone_weights_option, weights_flags, with_weights_flags
-from show3d_kit.cli.params import (
+from show3d_kit.cli.shared.launching import launch_options, launcher_options
+from show3d_kit.cli.shared.params import (
     CONFIG_PATH,
     NON_NEGATIVE_INT,
     POSITIVE_INT,
@@ -96,8 +96,8 @@ def train_cmd(
     global batch 16, 8 epochs, paired flipping, epoch 8 kept). Writes RUN_DIR/checkpoint.pt (every N
     steps and at the end, atomically), RUN_DIR/run.json and RUN_DIR/log.jsonl. Under torchrun it
     trains data-parallel."""
+    from show3d_kit.datasets.field_dataset import check_train_side
     from show3d_kit.training.config import parse_overrides
-    from show3d_kit.training.dataset import check_train_side
     from show3d_kit.training.loop import train
     from show3d_kit.training.requests import TrainRequest
 
@@ -165,7 +165,7 @@ def predict_cmd(
 ) -> None:
     """Predict both hands of every row of MANIFEST with CHECKPOINT; writes OUT (.npz, world mm,
     the kit's prediction format) with the variant, checkpoint sha256 and configs as metadata."""
-    from show3d_kit.training.predict import predict
+    from show3d_kit.inference.predict import predict
     from show3d_kit.training.requests import PredictRequest
 
     request = PredictRequest(
@@ -302,7 +302,7 @@ def train_all_cmd(
     )
     options = launch_options(launch, out)
     if options is None:
-        from show3d_kit.training.ablation import train_all
+        from show3d_kit.experiments.ablation import train_all
 
         path = train_all(request)
     else:

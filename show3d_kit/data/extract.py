@@ -51,7 +51,7 @@ from show3d_kit.data.frame_store import (
     recording_problem,
     window_frames,
 )
-from show3d_kit.data.mirror import RecordingPaths, read_calibration
+from show3d_kit.data.official_mirror import RecordingPaths, read_calibration
 from show3d_kit.data.schema import read_manifest
 from show3d_kit.data.store_lock import SETTINGS_SLOT, locked, recording_slot
 from show3d_kit.durable import replace_durably

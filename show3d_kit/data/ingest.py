@@ -32,14 +32,14 @@ import pandas as pd
 from show3d_kit.constants import HANDS, NUM_JOINTS, VIDEO_FPS, VIEW_RULES, VIEWS, make_sample_id
 from show3d_kit.data.glb import read_glb
 from show3d_kit.data.label_rule import MeshIndex, fields_indexed, hand_has_target, object_is_valid
-from show3d_kit.data.mirror import (
+from show3d_kit.data.official_manifests import OfficialManifest, read_official_manifest
+from show3d_kit.data.official_mirror import (
     Calibration,
     RecordingPaths,
     read_calibration,
     read_hand_poses,
     read_object_poses,
 )
-from show3d_kit.data.official_manifests import OfficialManifest, read_official_manifest
 from show3d_kit.data.schema import write_manifest
 from show3d_kit.errors import KitError
 from show3d_kit.progress import progress_bar

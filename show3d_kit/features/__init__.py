@@ -1,4 +1,3 @@
-"""The frozen-encoder feature store: its format and reader (:mod:`.store`) and the stage that
-writes it (:mod:`.extract`, ``show3d-kit features``). Reads the frame store of
-:mod:`show3d_kit.data` and the encoder of :mod:`show3d_kit.models`; feeds
-:mod:`show3d_kit.training`."""
+"""The frozen-encoder feature store: its format and reader (:mod:`.store`) and the stage
+that writes it (:mod:`.encode`, ``show3d-kit features``). It may import data/ (the frame
+store), models/ (the encoder) and the top-level modules; datasets/ reads it."""

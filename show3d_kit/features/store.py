@@ -1,5 +1,5 @@
 """The feature store: a model config's encoder maps of every stored frame, computed once
-(``show3d-kit features``, :mod:`show3d_kit.features.extract`) and read back::
+(``show3d-kit features``, :mod:`show3d_kit.features.encode`) and read back::
 
     FEATURES/features.json                     {"format", "encoder": identity, "grid_hw",
                                                 "dtype", "frame_store", ...}
@@ -8,7 +8,7 @@
     FEATURES/<subject>/<scene>/frames.json     the frame store's row order (written last)
 
 ``encoder`` is the identity of the encoder that made the maps
-(:func:`show3d_kit.models.encoder.encoder_identity`). A model config with
+(:func:`show3d_kit.models.encoders.image_encoder.encoder_identity`). A model config with
 ``encoder = "frozen"`` names the store in ``feature_store``; :class:`FeatureStore`
 opened with that model's identity refuses a store made by another encoder.
 """

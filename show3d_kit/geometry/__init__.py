@@ -1,1 +1,2 @@
-"""Cameras, projection, rays and frame changes. Imports nothing of the kit but constants."""
+"""Cameras, projection, rays and frame changes (numpy and torch alike). It may import the
+top-level modules only."""

@@ -17,13 +17,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from show3d_kit.errors import KitError
+from show3d_kit.experiments import ablation, finetune
 from show3d_kit.launch.executor import job_gpus, require_launcher, run_jobs
 from show3d_kit.launch.jobs import Job
 from show3d_kit.launch.options import LaunchOptions
 from show3d_kit.ownership import claim_folder
 from show3d_kit.science import run
 from show3d_kit.science.run import ScienceRequest
-from show3d_kit.training import ablation, finetune
 from show3d_kit.training.checkpoint import CHECKPOINT_NAME
 from show3d_kit.training.requests import FinetuneRequest, TrainAllRequest
 from show3d_kit.training.run_record import run_complete

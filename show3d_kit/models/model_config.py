@@ -57,7 +57,7 @@ class ModelConfig:
     feature_store: str | None = None
     #: Local backbone checkpoint (.safetensors / .pth / .pt) in timm's, torchvision's,
     #: Meta's DINOv3 or EfficientNet-PyTorch's layout; None: random initialisation.
-    #: Every encoder tensor must load (see show3d_kit/models/weights.py).
+    #: Every encoder tensor must load (see show3d_kit/models/encoders/weights.py).
     weights: str | None = None
     #: Load a weights file that leaves encoder tensors at their initial values
     #: (``--allow-partial-weights``); the load report still names them.

@@ -32,7 +32,7 @@ from show3d_kit.errors import KitError
 from show3d_kit.geometry.camera import inverse_transform, project, transform_points
 from show3d_kit.models.batch import StereoRig, check_inputs, check_targets
 from show3d_kit.models.decoder import JointQueryDecoder
-from show3d_kit.models.encoder import batch_maps, make_encoder
+from show3d_kit.models.encoders.image_encoder import batch_maps, make_encoder
 from show3d_kit.models.heads import JointFieldHeads, mlp
 from show3d_kit.models.jssr.epipolar import EpipolarStage
 from show3d_kit.models.jssr.gate import ResidualGate, gated_field

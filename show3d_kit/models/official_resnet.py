@@ -3,7 +3,7 @@ Table 1 row "Official ResNet-50").
 
 headset0 only (view 0 of the target frame), the whole frame resized to 224x224
 by the dataset, grayscale repeated to 3 channels and ImageNet-normalised
-(:class:`~show3d_kit.models.backbones.Backbone`); global-average-pooled ResNet-50
+(:class:`~show3d_kit.models.encoders.backbones.Backbone`); global-average-pooled ResNet-50
 features, an MLP (512, 512, ReLU, dropout 0.5) and a linear layer regressing
 (2, 21, 3) in the camera-0 frame, in units of 100 mm (a fixed output scale).
 Loss: the masked mean joint L2 of the field, in mm, divided by ``main_loss_scale_mm``.
@@ -16,7 +16,7 @@ from torch import nn
 
 from show3d_kit.constants import NUM_JOINTS
 from show3d_kit.models.batch import check_inputs, check_targets, images_to_float
-from show3d_kit.models.encoder import FrozenEncoder, make_encoder
+from show3d_kit.models.encoders.image_encoder import FrozenEncoder, make_encoder
 from show3d_kit.models.heads import OUTPUT_SCALE_MM
 from show3d_kit.models.losses import masked_mean_l2
 from show3d_kit.models.model_config import ModelConfig

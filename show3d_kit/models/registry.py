@@ -84,7 +84,7 @@ def train_all_model_overrides(
 def check_variant_configs(scale: str, overrides: dict[str, dict[str, Any]]) -> None:
     """Load every row's config with its overrides and apply the weights policy, so that
     train-all refuses a missing weights file before the first row trains."""
-    from show3d_kit.models.weights import check_weights_policy
+    from show3d_kit.models.encoders.weights import check_weights_policy
 
     for variant, mine in overrides.items():
         path = variant_config_path(variant, scale)
@@ -180,7 +180,7 @@ def registry_factory() -> ModelFactory:
     from show3d_kit.config import from_dict, to_dict
 
     def resolve(path: Path, overrides: dict[str, Any]) -> dict[str, Any]:
-        from show3d_kit.models.weights import check_weights_policy
+        from show3d_kit.models.encoders.weights import check_weights_policy
 
         config = load_model_config(path)
         if overrides:

@@ -138,12 +138,12 @@ def diagnose_checkpoint(
     checkpoint: Path, eval_manifest: Path, store: Path, batch_size: int = 16
 ) -> dict[str, Any]:
     """The diagnostics (module docstring) of one full_jssr checkpoint on ``eval_manifest``."""
+    from show3d_kit.datasets.feature_dataset import dataset_for
+    from show3d_kit.datasets.field_dataset import load_manifest, make_loader
     from show3d_kit.errors import KitError
+    from show3d_kit.inference.predict import predictor
     from show3d_kit.models.registry import registry_factory
     from show3d_kit.training import checkpoint as ckpt
-    from show3d_kit.training.dataset import load_manifest, make_loader
-    from show3d_kit.training.feature_dataset import dataset_for
-    from show3d_kit.training.predict import predictor
 
     payload = ckpt.load_checkpoint(checkpoint)
     model = predictor(payload, checkpoint, registry_factory(), torch.device("cpu"))

@@ -145,12 +145,12 @@ def selection_probe(
 ) -> dict[str, Any]:
     """:func:`run_probes` of a ``full_jssr`` checkpoint on two manifests; the result dict
     (``sigma_mm``: π's width, None: the checkpoint's ``surface_sigma_mm``)."""
+    from show3d_kit.datasets.feature_dataset import dataset_for
+    from show3d_kit.datasets.field_dataset import load_manifest, make_loader
     from show3d_kit.errors import KitError
+    from show3d_kit.inference.predict import predictor
+    from show3d_kit.models.registry import registry_factory
     from show3d_kit.training import checkpoint as ckpt
-    from show3d_kit.training.dataset import load_manifest, make_loader
-    from show3d_kit.training.factory import registry_factory
-    from show3d_kit.training.feature_dataset import dataset_for
-    from show3d_kit.training.predict import predictor
 
     if steps < 0 or batch_size < 1 or not lr > 0 or (sigma_mm is not None and not sigma_mm > 0):
         raise KitError("probe: need steps >= 0, batch size >= 1, lr > 0 and sigma > 0")

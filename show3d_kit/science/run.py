@@ -62,9 +62,9 @@ def _run_row_seed(
     workers: int,
 ) -> tuple[Path, float | None]:
     """Train (unless complete) and predict one row with one seed; ``(prediction, train seconds)``."""
+    from show3d_kit.inference.predict import predict
     from show3d_kit.training.checkpoint import CHECKPOINT_NAME
     from show3d_kit.training.loop import read_run, run_complete, train
-    from show3d_kit.training.predict import predict
     from show3d_kit.training.requests import PredictRequest, TrainRequest
 
     run_dir = out / "runs" / row.key / f"seed{seed}"
@@ -213,7 +213,7 @@ def write_resolvability(
     stride, and, for contrast, at the smoke regime's 128x160 px with 16-px patches."""
     from show3d_kit.features.store import read_meta
     from show3d_kit.models.model_config import load_model_config
-    from show3d_kit.science.geometry import resolvability
+    from show3d_kit.science.resolvability import resolvability
 
     enc = read_meta(features)["encoder"]
     diag = next((r for r in config.rows if r.key == config.diagnose), config.rows[-1])

@@ -183,12 +183,12 @@ def selector_only_check(
     samples of ``manifest``; ``sigma_mm`` None: the checkpoint's ``surface_sigma_mm``."""
     from torch.utils.data import Subset
 
+    from show3d_kit.datasets.feature_dataset import dataset_for
+    from show3d_kit.datasets.field_dataset import load_manifest, make_loader
     from show3d_kit.errors import KitError
+    from show3d_kit.inference.predict import predictor
     from show3d_kit.models.registry import registry_factory
     from show3d_kit.training import checkpoint as ckpt
-    from show3d_kit.training.dataset import load_manifest, make_loader
-    from show3d_kit.training.feature_dataset import dataset_for
-    from show3d_kit.training.predict import predictor
 
     if samples < 1 or steps < 0 or batch_size < 1 or not lr > 0:
         raise KitError("selector-only: need samples >= 1, steps >= 0, batch size >= 1, lr > 0")

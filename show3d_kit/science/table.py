@@ -147,7 +147,7 @@ def write_tables(
         )
         text += f"\nTrivial predictors on the same eval split: {refs}.\n"
     if provenance.get("resolvability"):
-        from show3d_kit.science.geometry import format_lines
+        from show3d_kit.science.resolvability import format_lines
 
         for key in ("science", "smoke_regime"):
             text += "\n" + "\n".join(format_lines(provenance["resolvability"][key])) + "\n"

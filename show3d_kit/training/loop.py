@@ -26,6 +26,9 @@ import torch
 
 from show3d_kit.atomic import write_text_atomic
 from show3d_kit.config import to_dict
+from show3d_kit.datasets.feature_dataset import dataset_for
+from show3d_kit.datasets.field_dataset import load_manifest, make_loader
+from show3d_kit.datasets.flip import flip_batch, flip_decisions
 from show3d_kit.errors import KitError
 from show3d_kit.models.registry import ModelFactory, default_model_config_path, registry_factory
 from show3d_kit.ownership import claim_folder
@@ -33,10 +36,7 @@ from show3d_kit.provenance import file_sha256, git_commit
 from show3d_kit.training import checkpoint as ckpt
 from show3d_kit.training import tracking
 from show3d_kit.training.config import TrainConfig, load_train_config
-from show3d_kit.training.dataset import load_manifest, make_loader
 from show3d_kit.training.distributed import World, barrier, setup, teardown
-from show3d_kit.training.feature_dataset import dataset_for
-from show3d_kit.training.flip import flip_batch, flip_decisions
 from show3d_kit.training.init_weights import load_init
 from show3d_kit.training.optim import lr_factor, make_optimizer
 from show3d_kit.training.requests import TrainRequest

@@ -9,7 +9,7 @@ at run time, from the candidates the search actually looks at.
 
 The batch carries ``depth_prior_maps (B, V=2, 2, H, W)`` at the model's input size (channel 0
 the depth in mm, 0 where none; channel 1 the reliability), the views and pixels those of
-``images`` (so paired flipping mirrors it with them, :mod:`show3d_kit.training.flip`).
+``images`` (so paired flipping mirrors it with them, :mod:`show3d_kit.datasets.flip`).
 For candidate ``c_jk`` and view ``v``:
 
 - ``z_vjk``: the candidate's depth in camera ``v`` (mm); the prior is sampled at its

@@ -2,7 +2,7 @@
 of :mod:`show3d_kit.features.store`).
 
 Every stored frame of both views is resized to the model's input size exactly as
-the training dataset does (:meth:`show3d_kit.training.dataset.FieldDataset.images`:
+the training dataset does (:meth:`show3d_kit.datasets.field_dataset.FieldDataset.images`:
 ``cv2.INTER_AREA``, then ``/ 255``), encoded in eval mode without gradients, and
 kept as float16. The store is written into a temporary folder beside ``--out``
 and renamed into place at the end: an interrupted run leaves nothing behind.
@@ -31,7 +31,7 @@ from show3d_kit.features.store import (
     FORMAT_VERSION,
     FRAMES_FILE,
 )
-from show3d_kit.models.encoder import build_image_encoder, encoder_identity
+from show3d_kit.models.encoders.image_encoder import build_image_encoder, encoder_identity
 
 #: torch seed under which a randomly initialised encoder is built (and its identity taken).
 RANDOM_INIT_SEED = 0

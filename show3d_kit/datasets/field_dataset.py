@@ -44,9 +44,9 @@ from show3d_kit.data.schema import (
     read_manifest,
     stack_column,
 )
+from show3d_kit.datasets.batch_slots import SLOT_KEY, BatchSlots
 from show3d_kit.errors import KitError
 from show3d_kit.geometry.camera import inverse_transform, rotation, world_to_camera
-from show3d_kit.training.batch_slots import SLOT_KEY, BatchSlots
 
 #: Manifest kinds the training and prediction stages read.
 MANIFEST_KINDS = ("train", "eval", "clean", "raw")

@@ -52,10 +52,10 @@ def resolvability(
     max_hands: int = 2000,
 ) -> dict[str, Any]:
     """The numbers of the module docstring (percentiles over hands / joints)."""
+    from show3d_kit.datasets.field_dataset import camera_targets, load_manifest
     from show3d_kit.geometry.camera import inverse_transform, project, transform_points
     from show3d_kit.models.jssr.epipolar import depth_multipliers, ray_candidates
     from show3d_kit.models.jssr.support import build_support
-    from show3d_kit.training.dataset import camera_targets, load_manifest
 
     df = load_manifest(manifest)
     arr = {k: torch.from_numpy(v) for k, v in camera_targets(df, input_size_px).items()}

@@ -1,8 +1,8 @@
 """The image encoder of a model: trainable, or frozen on cached maps (a feature store).
 
 ``encoder = "finetune"`` (the default): :func:`build_image_encoder` builds the config's
-backbone (:mod:`show3d_kit.models.backbones`) and loads its weights file, if any
-(:mod:`show3d_kit.models.weights`). ``encoder = "frozen"``: the model has no image
+backbone (:mod:`show3d_kit.models.encoders.backbones`) and loads its weights file, if any
+(:mod:`show3d_kit.models.encoders.weights`). ``encoder = "frozen"``: the model has no image
 encoder but a :class:`FrozenEncoder`, and the dataset hands it ``features (B, T, 2, C,
 h, w)`` from the feature store named by ``feature_store`` instead of ``images``
 (the store and the stage that writes it: :mod:`show3d_kit.features`).
@@ -24,9 +24,13 @@ import torch
 from torch import nn
 
 from show3d_kit.errors import KitError
-from show3d_kit.models.backbones import Backbone, BackboneOutput, encoder_of
 from show3d_kit.models.batch import images_to_float
-from show3d_kit.models.weights import LoadReport, load_encoder_weights, resolve_weights_path
+from show3d_kit.models.encoders.backbones import Backbone, BackboneOutput, encoder_of
+from show3d_kit.models.encoders.weights import (
+    LoadReport,
+    load_encoder_weights,
+    resolve_weights_path,
+)
 
 #: ``encoder`` values of a model config.
 ENCODER_MODES: tuple[str, ...] = ("finetune", "frozen")

@@ -1,6 +1,6 @@
 """The dataset of a frozen-encoder model: cached encoder maps instead of images.
 
-:class:`FeatureDataset` is :class:`~show3d_kit.training.dataset.FieldDataset`
+:class:`FeatureDataset` is :class:`~show3d_kit.datasets.field_dataset.FieldDataset`
 (same rows, cameras and targets) whose samples carry ``features (T, 2, C, h, w)``
 float32 from the feature store (:mod:`show3d_kit.features.store`) in
 place of ``images``; the temporal window follows the frame store's rule.
@@ -18,10 +18,10 @@ import pandas as pd
 import torch
 
 from show3d_kit.data.depth_prior import DepthPrior
+from show3d_kit.datasets.field_dataset import FieldDataset
 from show3d_kit.errors import KitError
 from show3d_kit.features.store import FeatureStore
-from show3d_kit.models.encoder import FrozenEncoder
-from show3d_kit.training.dataset import FieldDataset
+from show3d_kit.models.encoders.image_encoder import FrozenEncoder
 
 
 class FeatureDataset(FieldDataset):

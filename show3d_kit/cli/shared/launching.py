@@ -11,7 +11,7 @@ from typing import Any
 
 import click
 
-from show3d_kit.cli.params import NON_NEGATIVE_INT, POSITIVE_INT
+from show3d_kit.cli.shared.params import NON_NEGATIVE_INT, POSITIVE_INT
 from show3d_kit.launch.options import LAUNCH_DIR, LAUNCHERS, LaunchOptions
 
 _KEYS = (

@@ -1,6 +1,6 @@
 """The peak memory of one training micro-batch, measured (`show3d-kit plan --measure-memory`).
 
-The default estimate (seconds, on fake tensors) is :mod:`show3d_kit.training.plan_step`'s.
+The default estimate (seconds, on fake tensors) is :mod:`show3d_kit.planning.step_cost`'s.
 
 Measured (``plan --measure-memory``, in a fresh process each, so that one variant's peak
 does not hide another's):
@@ -32,7 +32,7 @@ from typing import Any
 
 import torch
 
-from show3d_kit.training.plan_step import step_batch
+from show3d_kit.planning.step_cost import step_batch
 
 #: Weights, gradients and AdamW's two moments, float32.
 STATIC_BYTES_PER_PARAM_BYTE = 4
@@ -175,7 +175,7 @@ def measure_in_subprocess(
     a process whose thread pools ran can hang)."""
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(
-        ["torch", "show3d_kit.training.plan_memory", "show3d_kit.models.registry"]
+        ["torch", "show3d_kit.planning.memory", "show3d_kit.models.registry"]
     )
     with ctx.Pool(1) as pool:
         return pool.apply(measure_memory, (variant, model_config, train_config, device))

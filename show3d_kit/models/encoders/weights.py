@@ -4,7 +4,7 @@ require every encoder tensor to be loaded.
 ``load_encoder_weights(backbone, path)`` reads ``.safetensors`` or ``.pth``/``.pt``
 (a bare state dict or one under ``state_dict``/``model``/``teacher``/``student``),
 strips wrapper prefixes (``module.``, ``backbone.`` ...), recognises the layout
-(:mod:`show3d_kit.models.weight_layouts`: timm/torchvision, Meta's DINOv3,
+(:mod:`show3d_kit.models.encoders.weight_layouts`: timm/torchvision, Meta's DINOv3,
 EfficientNet-PyTorch), converts to the timm model's names and compares with the
 encoder's state dict. The encoder tensors are every tensor of that state dict
 (parameters and persistent buffers, batch-norm statistics included). A file is
@@ -31,10 +31,10 @@ import torch
 
 from show3d_kit.errors import KitError
 from show3d_kit.extras import install_hint
-from show3d_kit.models.weight_layouts import convert, detect_layout
+from show3d_kit.models.encoders.weight_layouts import convert, detect_layout
 
 if TYPE_CHECKING:
-    from show3d_kit.models.backbones import Backbone
+    from show3d_kit.models.encoders.backbones import Backbone
     from show3d_kit.models.model_config import ModelConfig
 
 log = logging.getLogger(__name__)

@@ -23,14 +23,14 @@ import numpy as np
 import torch
 
 from show3d_kit.constants import HANDS, NUM_JOINTS
+from show3d_kit.datasets.feature_dataset import dataset_for
+from show3d_kit.datasets.field_dataset import FieldDataset, load_manifest, make_loader
 from show3d_kit.errors import KitError
 from show3d_kit.geometry.camera import rotate_vectors
 from show3d_kit.models.registry import ModelFactory, registry_factory
 from show3d_kit.provenance import file_sha256
 from show3d_kit.training import checkpoint as ckpt
-from show3d_kit.training.dataset import FieldDataset, load_manifest, make_loader
 from show3d_kit.training.distributed import pick_device
-from show3d_kit.training.feature_dataset import dataset_for
 from show3d_kit.training.requests import PredictRequest
 from show3d_kit.training.run_record import read_run
 from show3d_kit.training.staleness import check_expert_base, refuse_incomplete

@@ -1,7 +1,7 @@
 """Shared-memory buffers for the images of a loader's batches, reused by their worker.
 
-:class:`show3d_kit.training.dataset.FieldLoader` makes one :class:`BatchSlots` for its
-workers; :meth:`FieldDataset.__getitems__ <show3d_kit.training.dataset.FieldDataset.__getitems__>`
+:class:`show3d_kit.datasets.field_dataset.FieldLoader` makes one :class:`BatchSlots` for its
+workers; :meth:`FieldDataset.__getitems__ <show3d_kit.datasets.field_dataset.FieldDataset.__getitems__>`
 decodes a batch into a free buffer (``benchmarks/bench_loader.py`` measures the loader).
 """
 

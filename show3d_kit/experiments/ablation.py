@@ -202,7 +202,7 @@ def _train_and_predict(
 ) -> float | None:
     """Train ``variant``'s run and, on the main process, predict the eval manifest unless its
     prediction is current; returns the seconds predict took (None: not predicted here)."""
-    from show3d_kit.training.predict import predict
+    from show3d_kit.inference.predict import predict
 
     out, eval_manifest = Path(request.out), Path(request.eval_manifest)
     run_dir = out / "runs" / variant

@@ -7,11 +7,11 @@ config, ``pipelines/train/full_1gpu.toml`` at full scale):
 - FLOPs of one training sample, forward and backward, counted by
   ``torch.utils.flop_counter.FlopCounterMode`` on a forward + backward of the real
   architecture with fake tensors (shapes only, no arithmetic;
-  :class:`show3d_kit.training.plan_step.StepTracer`),
+  :class:`show3d_kit.planning.step_cost.StepTracer`),
   at the config's micro-batch and divided by it (every counted operator is linear in
   the batch);
 - the peak memory of one training micro-batch, estimated in the same fake training step
-  (:func:`show3d_kit.training.plan_step.estimate_step`, seconds on the CPU), or with
+  (:func:`show3d_kit.planning.step_cost.estimate_step`, seconds on the CPU), or with
   ``memory="measure"`` measured by a real forward + backward in a fresh process (on a
   GPU at the config's micro-batch, else on the CPU at micro-batch 1 and scaled);
 - the projected hours of the config's epochs on one H100 at a stated model-FLOPs
@@ -71,7 +71,7 @@ def resolve_model_config(
 
 def parameter_counts(variant: str, config: ModelConfig) -> dict[str, int]:
     """Encoder, head and total parameters, the model built on the meta device (no memory)."""
-    from show3d_kit.training.plan_step import meta_model
+    from show3d_kit.planning.step_cost import meta_model
 
     return count_parameters(meta_model(variant, config))
 
@@ -81,7 +81,7 @@ def epoch_samples(manifest: Path | None) -> tuple[int, str]:
     if manifest is None:
         return PAPER_TRAIN_TARGETS, "the paper's clip-held-out training targets (72,307)"
     from show3d_kit.data.schema import read_manifest
-    from show3d_kit.training.plan_store import MANIFEST_KINDS, target_rows
+    from show3d_kit.planning.store_size import MANIFEST_KINDS, target_rows
 
     return target_rows(read_manifest(manifest, MANIFEST_KINDS)), f"target rows of {manifest}"
 
@@ -139,8 +139,8 @@ def plan_variant(
 ) -> dict[str, Any]:
     """The plan of one variant (the JSON's ``variants.<variant>``): one fake training step
     gives the FLOPs and (by default) the memory estimate."""
-    from show3d_kit.training.plan_memory import measure_in_subprocess
-    from show3d_kit.training.plan_step import estimate_step, meta_model
+    from show3d_kit.planning.memory import measure_in_subprocess
+    from show3d_kit.planning.step_cost import estimate_step, meta_model
 
     config = resolve_model_config(variant, request.scale, dict(request.model_overrides))
     model = meta_model(variant, config)
@@ -173,9 +173,9 @@ def plan_variant(
 
 def make_plan(request: PlanRequest) -> dict[str, Any]:
     """The whole plan: assumptions, the store (with a manifest) and one entry per variant."""
+    from show3d_kit.planning.store_size import DEFAULT_MAX_SIDE, store_projection
     from show3d_kit.progress import progress_bar
     from show3d_kit.provenance import git_commit
-    from show3d_kit.training.plan_store import DEFAULT_MAX_SIDE, store_projection
 
     scale, throughput = request.scale, request.throughput
     config_path = Path(request.train_config or TRAIN_CONFIGS[scale])

@@ -2,8 +2,8 @@
 processes both views; the official baseline's ResNet-50).
 
 Built with ``timm.create_model(name, pretrained=False)``: never a download. Weights
-come only from a local file (:mod:`show3d_kit.models.weights`); without one the
-encoder is randomly initialised (:func:`show3d_kit.models.encoder.build_image_encoder`
+come only from a local file (:mod:`show3d_kit.models.encoders.weights`); without one the
+encoder is randomly initialised (:func:`show3d_kit.models.encoders.image_encoder.build_image_encoder`
 builds an encoder and loads its file). Input is grayscale in [0, 1], repeated to three
 channels and ImageNet-normalised. Output: a dense feature map ``(N, C, h, w)``
 (ViT patch tokens reshaped to the patch grid; a CNN's last stage, or its deepest
