@@ -1,10 +1,13 @@
-"""House rules checked over the whole tree: light command start-up, module and function sizes,
-no import cycle (between modules or rooms), models/ free of data/, at most 10 parameters."""
+"""House rules checked over the whole tree: light command start-up, long modules and functions
+that say why they are one topic, rooms of at most 15 modules with one name for one thing and a
+docstring of what they may import, no import cycle (between modules or rooms), models/ free of
+data/, scoring free of torch, at most 10 parameters."""
 
 from __future__ import annotations
 
 import ast
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -81,42 +84,241 @@ def test_logging_levels_of_v_and_q(capsys):
         kit.setLevel(logging.NOTSET)
 
 
-# --- sizes: no function over 100 lines, no module over 400 (BRIEF, "How we write it") ---
+# --- sizes: a module over 400 lines or a function over 100 says why it is one topic ---
 
 MAX_FUNCTION_LINES = 100
 MAX_MODULE_LINES = 400
+#: What a long module's (or function's) docstring says: why it is one topic, not several.
+ONE_TOPIC = "One topic:"
 
-#: Paths allowed over a limit while they are being split on another branch (none today:
-#: training/loop.py and synth/motion.py were split, issue 12).
-KNOWN_OFFENDERS: set[str] = set()
+#: The modules over 400 lines (package paths), each with ``One topic: ...`` in its
+#: docstring. A long module not listed fails, and so does a listed one that is not long.
+LONG_MODULES: set[str] = set()
+
+#: The functions over 100 lines (``path:qualified name``), each with ``One topic: ...`` in
+#: its docstring; the same two-way check.
+LONG_FUNCTIONS: set[str] = set()
 
 
-def size_offenders() -> list[str]:
-    """``path: what`` for every module and function of the package over its limit."""
-    import ast
-
-    out = []
-    for path in sorted((ROOT / "show3d_kit").rglob("*.py")):
-        rel = path.relative_to(ROOT).as_posix()
+def long_modules(root: Path) -> dict[str, bool]:
+    """Every module of ``root/show3d_kit`` over the line limit, and whether its docstring
+    says why it is one topic."""
+    out = {}
+    for path in sorted((root / "show3d_kit").rglob("*.py")):
         text = path.read_text(encoding="utf-8")
-        n_lines = len(text.splitlines())
-        if n_lines > MAX_MODULE_LINES:
-            out.append(f"{rel}: module of {n_lines} lines")
-        for node in ast.walk(ast.parse(text)):
-            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                length = node.end_lineno - node.lineno + 1
-                if length > MAX_FUNCTION_LINES:
-                    out.append(f"{rel}: {node.name} of {length} lines (line {node.lineno})")
+        if len(text.splitlines()) > MAX_MODULE_LINES:
+            doc = ast.get_docstring(ast.parse(text)) or ""
+            out[path.relative_to(root).as_posix()] = ONE_TOPIC in doc
     return out
 
 
-def test_no_function_over_100_lines_no_module_over_400():
-    assert size_offenders() == []
+def long_functions(root: Path) -> dict[str, bool]:
+    """``path:qualified name`` of every function over the line limit, and whether its
+    docstring says why it is one topic."""
+    out: dict[str, bool] = {}
+
+    def visit(node: ast.AST, rel: str, prefix: str) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                if child.end_lineno - child.lineno + 1 > MAX_FUNCTION_LINES:
+                    doc = ast.get_docstring(child) or ""
+                    out[f"{rel}:{prefix}{child.name}"] = ONE_TOPIC in doc
+                visit(child, rel, f"{prefix}{child.name}.")
+            elif isinstance(child, ast.ClassDef):
+                visit(child, rel, f"{prefix}{child.name}.")
+            else:
+                visit(child, rel, prefix)
+
+    for path in sorted((root / "show3d_kit").rglob("*.py")):
+        rel = path.relative_to(root).as_posix()
+        visit(ast.parse(path.read_text(encoding="utf-8")), rel, "")
+    return out
 
 
-def test_no_new_size_offenders():
-    new = [o for o in size_offenders() if o.split(":")[0] not in KNOWN_OFFENDERS]
-    assert new == []
+def test_the_size_checks_see_long_modules_and_functions(tmp_path: Path) -> None:
+    """A long module or function is found, and so is whether it says why it is one topic."""
+    body = "\n".join(f"    x{i} = {i}" for i in range(MAX_FUNCTION_LINES))
+    texts = {
+        "short.py": '"""Short."""\n',
+        "long_said.py": f'"""Long. {ONE_TOPIC} one table."""\n' + "y = 1\n" * MAX_MODULE_LINES,
+        "long_silent.py": '"""Long."""\n' + "y = 1\n" * MAX_MODULE_LINES,
+        "funcs.py": (
+            f'class A:\n    def f(self):\n        """{ONE_TOPIC} one loop."""\n'
+            + body.replace("    ", "        ")
+            + "\n\ndef g():\n"
+            + body
+            + "\n"
+        ),
+    }
+    for name, text in texts.items():
+        (tmp_path / "show3d_kit" / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / "show3d_kit" / name).write_text(text)
+    assert long_modules(tmp_path) == {
+        "show3d_kit/long_said.py": True,
+        "show3d_kit/long_silent.py": False,
+    }
+    assert long_functions(tmp_path) == {
+        "show3d_kit/funcs.py:A.f": True,
+        "show3d_kit/funcs.py:g": False,
+    }
+
+
+def test_a_long_module_says_why_it_is_one_topic() -> None:
+    found = long_modules(ROOT)
+    assert sorted(set(found) - LONG_MODULES) == [], "long modules: list them in LONG_MODULES"
+    assert sorted(LONG_MODULES - set(found)) == [], "no longer long: remove from LONG_MODULES"
+    assert sorted(p for p, said in found.items() if not said) == [], (
+        f"docstring lacks {ONE_TOPIC!r}"
+    )
+
+
+def test_a_long_function_says_why_it_is_one_topic() -> None:
+    found = long_functions(ROOT)
+    assert sorted(set(found) - LONG_FUNCTIONS) == [], "long functions: list them in LONG_FUNCTIONS"
+    assert sorted(LONG_FUNCTIONS - set(found)) == [], "no longer long: remove from LONG_FUNCTIONS"
+    assert sorted(p for p, said in found.items() if not said) == [], (
+        f"docstring lacks {ONE_TOPIC!r}"
+    )
+
+
+# --- rooms: at most 15 modules each, one name for one thing, a docstring that says what
+# --- the room holds and what it may import (docs/development.md, "Layout") ---
+
+MAX_ROOM_MODULES = 15
+
+
+def rooms(package_root: Path) -> dict[str, list[str]]:
+    """Each room (a package, sub-rooms included, the top level too) and its own modules."""
+    out: dict[str, list[str]] = {}
+    for init in sorted(package_root.rglob("__init__.py")):
+        room = init.parent.relative_to(package_root.parent).as_posix()
+        out[room] = sorted(p.stem for p in init.parent.glob("*.py") if p.name != "__init__.py")
+    return out
+
+
+def test_no_room_holds_more_than_15_modules() -> None:
+    sizes = {room: len(mods) for room, mods in rooms(ROOT / "show3d_kit").items()}
+    assert {room: n for room, n in sizes.items() if n > MAX_ROOM_MODULES} == {}
+
+
+#: Names that two modules (or a module and a room) share because they are one concept in
+#: parallel rooms: the name -> the paths that share it, and why. A new sharing fails, and
+#: so does a listed one that is gone.
+SHARED_NAMES: dict[str, tuple[set[str], str]] = {
+    "config": (
+        {
+            "show3d_kit/config.py",
+            "show3d_kit/clean/config.py",
+            "show3d_kit/data/synth/config.py",
+            "show3d_kit/science/config.py",
+            "show3d_kit/training/config.py",
+        },
+        "configuration from a pipelines/ TOML file: the top-level module loads any config "
+        "into a frozen dataclass that refuses unknown keys, each room's config.py is its "
+        "dataclass and default file",
+    ),
+    "clean": (
+        {"show3d_kit/clean/", "show3d_kit/clean/clean.py"},
+        "the room's main stage (`show3d-kit clean`) named as its room",
+    ),
+    "report": (
+        {"show3d_kit/report/", "show3d_kit/report/report.py", "show3d_kit/cli/report.py"},
+        "the room's main stage (make_report) named as its room; cli/report.py its command",
+    ),
+    "plan": (
+        {"show3d_kit/planning/plan.py", "show3d_kit/cli/plan.py"},
+        "the compute plan and its command `show3d-kit plan`",
+    ),
+    "finetune": (
+        {"show3d_kit/experiments/finetune.py", "show3d_kit/cli/finetune.py"},
+        "the experts' fine-tuning and its command `show3d-kit finetune`",
+    ),
+    **{
+        area: (
+            {f"show3d_kit/{room}/", f"show3d_kit/cli/{area}.py"},
+            f"cli/{area}.py holds the commands of the {room}/ room (the CLI is a parallel "
+            "room of thin faces, one module per area)",
+        )
+        for area, room in [
+            ("data", "data"),
+            ("evaluation", "evaluation"),
+            ("fullscale", "fullscale"),
+            ("models", "models"),
+            ("science", "science"),
+            ("submission", "submission"),
+            ("synth", "data/synth"),
+            ("training", "training"),
+        ]
+    },
+}
+
+
+def shared_names(package_root: Path) -> dict[str, set[str]]:
+    """Every name that more than one module or room of the package carries, and where."""
+    where: dict[str, set[str]] = {}
+    for path in sorted(package_root.rglob("*.py")):
+        rel = path.relative_to(package_root.parent).as_posix()
+        if path.name == "__init__.py":
+            if path.parent != package_root:
+                where.setdefault(path.parent.name, set()).add(rel.removesuffix("__init__.py"))
+        else:
+            where.setdefault(path.stem, set()).add(rel)
+    return {name: paths for name, paths in where.items() if len(paths) > 1}
+
+
+def test_no_module_name_for_two_things() -> None:
+    found = shared_names(ROOT / "show3d_kit")
+    expected = {name: paths for name, (paths, _why) in SHARED_NAMES.items()}
+    assert {n: sorted(p) for n, p in found.items() if expected.get(n) != p} == {}, (
+        "a name shared by two modules: rename one, or list it in SHARED_NAMES with the reason"
+    )
+    assert sorted(set(expected) - set(found)) == [], "no longer shared: remove from SHARED_NAMES"
+
+
+MAY_IMPORT = "It may import"
+
+
+def allowed_rooms(doc: str) -> set[str] | None:
+    """The rooms a room's docstring lets it import: the ``x/`` names of its sentence that
+    starts with "It may import", up to its first ``;`` or full stop (``every room``: None)."""
+    sentence = re.split(r";|\.(?:\s|$)", doc.split(MAY_IMPORT, 1)[1].replace("\n", " "))[0]
+    if sentence.strip().startswith("every room"):
+        return None
+    return set(re.findall(r"([a-z_]+)/", sentence))
+
+
+def test_every_room_says_what_it_holds_and_what_it_may_import() -> None:
+    """Every room's ``__init__`` says what it holds and, in a sentence "It may import ...",
+    which rooms; the room imports no other (the top-level modules are every room's)."""
+    package_root = ROOT / "show3d_kit"
+    graph = import_graph(package_root)
+    top_modules = {f"show3d_kit.{p.stem}" for p in package_root.glob("*.py")}
+    wrong = {}
+    for room in rooms(package_root):
+        if room == "show3d_kit":
+            continue
+        doc = ast.get_docstring(ast.parse((ROOT / room / "__init__.py").read_text())) or ""
+        if MAY_IMPORT not in doc or len(doc.split(MAY_IMPORT)[0].split()) < 5:
+            wrong[room] = "no sentence of what it holds and what it may import"
+            continue
+        allowed = allowed_rooms(doc)
+        dotted = room.replace("/", ".")
+        used = {
+            room_of(dep)
+            for mod, deps in graph.items()
+            if mod == dotted or mod.startswith(dotted + ".")
+            for dep in deps
+            if dep != dotted and not dep.startswith(dotted + ".") and dep not in top_modules
+        }
+        if allowed is not None and used - allowed:
+            wrong[room] = f"imports {sorted(used - allowed)} beyond its docstring's list"
+    assert wrong == {}
+
+
+def test_the_may_import_sentence_is_read_as_written() -> None:
+    doc = "The x. It may import data/, geometry/ and the top-level modules; never models/."
+    assert allowed_rooms(doc) == {"data", "geometry"}
+    assert allowed_rooms("Faces. It may import every room (lazily).") is None
 
 
 @pytest.mark.train
@@ -338,9 +540,39 @@ def test_models_import_nothing_of_data() -> None:
         for mod, deps in graph.items()
         if mod.startswith("show3d_kit.models.")
         for dep in deps
-        if dep.startswith(("show3d_kit.data.", "show3d_kit.features.")) or dep == "show3d_kit.data"
+        if dep.startswith(("show3d_kit.data.", "show3d_kit.features.", "show3d_kit.datasets."))
+        or dep in ("show3d_kit.data", "show3d_kit.features", "show3d_kit.datasets")
     }
     assert used == set()
+
+
+def imports_torch(path: Path) -> bool:
+    """Whether a module names torch (or a library built on it) in any import of its AST."""
+    torchy = ("torch", "torchvision", "timm")
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import) and any(a.name.split(".")[0] in torchy for a in node.names):
+            return True
+        if isinstance(node, ast.ImportFrom) and not node.level:
+            if (node.module or "").split(".")[0] in torchy:
+                return True
+    return False
+
+
+def test_scoring_imports_nothing_of_torch() -> None:
+    """evaluation/ and submission/, and every kit module they reach, import no torch (not
+    even inside a function): the core scores on an install without the ``train`` extra."""
+    package_root = ROOT / "show3d_kit"
+    graph = import_graph(package_root)
+    paths = {module_name(p, package_root): p for p in package_root.rglob("*.py")}
+    todo = [m for m in graph if m.startswith(("show3d_kit.evaluation", "show3d_kit.submission"))]
+    seen: set[str] = set()
+    while todo:
+        mod = todo.pop()
+        if mod not in seen:
+            seen.add(mod)
+            todo.extend(graph[mod])
+    assert sorted(m for m in seen if imports_torch(paths[m])) == []
+    assert imports_torch(package_root / "training" / "loop.py")  # the check can fail
 
 
 # --- calls that name their arguments: at most 10 parameters outside the CLI's click functions ---
@@ -398,3 +630,58 @@ def test_no_function_takes_more_than_10_parameters() -> None:
     over = {name for name, n in parameter_counts(ROOT).items() if n > MAX_PARAMETERS}
     assert sorted(over - KNOWN_PARAMETER_OFFENDERS) == [], "new functions over 10 parameters"
     assert sorted(KNOWN_PARAMETER_OFFENDERS - over) == [], "no longer over: remove from the set"
+
+
+# --- docs/development.md: its layout is the tree's, its benchmark list the folder's ---
+
+
+def documented_layout(text: str) -> dict[str, set[str]]:
+    """The entries of the first code block under "## Layout": ``package`` (the rooms and
+    top-level modules of ``show3d_kit/``, as paths below it: ``data/``, ``data/synth/``,
+    ``errors.py``) and ``repository`` (the other top-level folders)."""
+    block = text.split("## Layout", 1)[1].split("```", 2)[1]
+    out: dict[str, set[str]] = {"package": set(), "repository": set()}
+    stack: list[str] = []
+    for line in block.splitlines():
+        if not line.strip():
+            continue
+        depth = (len(line) - len(line.lstrip(" "))) // 2
+        name = line.split()[0]
+        stack[depth:] = [name]
+        if depth == 0:
+            if name != "show3d_kit/":
+                out["repository"].add(name)
+        elif stack[0] == "show3d_kit/":
+            out["package"].add("".join(stack[1:]))
+    return out
+
+
+def package_layout(package_root: Path) -> set[str]:
+    """The rooms (sub-rooms included) and the top-level modules of the package."""
+    found = {p.name for p in package_root.glob("*.py") if p.name != "__init__.py"}
+    for init in package_root.rglob("__init__.py"):
+        if init.parent != package_root:
+            found.add(init.parent.relative_to(package_root).as_posix() + "/")
+    return found
+
+
+def test_the_layout_reader_sees_rooms_sub_rooms_and_modules() -> None:
+    text = "## Layout\n\n```\nshow3d_kit/\n  a.py  x\n  b/    y\n    c/  z\n  d/\ndocs/ w\n```\n"
+    assert documented_layout(text) == {
+        "package": {"a.py", "b/", "b/c/", "d/"},
+        "repository": {"docs/"},
+    }
+
+
+def test_development_md_layout_is_the_tree() -> None:
+    doc = documented_layout((ROOT / "docs" / "development.md").read_text(encoding="utf-8"))
+    tree = package_layout(ROOT / "show3d_kit")
+    assert sorted(tree - doc["package"]) == [], "in the tree, missing from docs/development.md"
+    assert sorted(doc["package"] - tree) == [], "in docs/development.md, not in the tree"
+    assert sorted(d for d in doc["repository"] if not (ROOT / d).is_dir()) == []
+
+
+def test_development_md_names_every_benchmark() -> None:
+    text = (ROOT / "docs" / "development.md").read_text(encoding="utf-8")
+    scripts = sorted(p.name for p in (ROOT / "benchmarks").glob("bench_*.py"))
+    assert [name for name in scripts if f"`{name}`" not in text] == []
