@@ -203,7 +203,9 @@ def test_no_room_holds_more_than_15_modules() -> None:
 
 #: Names that two modules (or a module and a room) share because they are one concept in
 #: parallel rooms: the name -> the paths that share it, and why. A new sharing fails, and
-#: so does a listed one that is gone.
+#: so does a listed one that is gone. Besides these, ``cli/<area>.py`` may share its name
+#: with the room ``<area>/`` whose commands it holds (the CLI is a parallel room of thin
+#: faces, one module per area: cli/data.py, cli/training.py, cli/synth.py, ...).
 SHARED_NAMES: dict[str, tuple[set[str], str]] = {
     "config": (
         {
@@ -233,23 +235,6 @@ SHARED_NAMES: dict[str, tuple[set[str], str]] = {
         {"show3d_kit/experiments/finetune.py", "show3d_kit/cli/finetune.py"},
         "the experts' fine-tuning and its command `show3d-kit finetune`",
     ),
-    **{
-        area: (
-            {f"show3d_kit/{room}/", f"show3d_kit/cli/{area}.py"},
-            f"cli/{area}.py holds the commands of the {room}/ room (the CLI is a parallel "
-            "room of thin faces, one module per area)",
-        )
-        for area, room in [
-            ("data", "data"),
-            ("evaluation", "evaluation"),
-            ("fullscale", "fullscale"),
-            ("models", "models"),
-            ("science", "science"),
-            ("submission", "submission"),
-            ("synth", "data/synth"),
-            ("training", "training"),
-        ]
-    },
 }
 
 
@@ -266,8 +251,20 @@ def shared_names(package_root: Path) -> dict[str, set[str]]:
     return {name: paths for name, paths in where.items() if len(paths) > 1}
 
 
+def is_cli_face(paths: set[str]) -> bool:
+    """``{show3d_kit/cli/X.py, show3d_kit/.../X/}``: the commands of room X and the room."""
+    faces = {p for p in paths if p.startswith("show3d_kit/cli/") and p.endswith(".py")}
+    return len(faces) == 1 and len(paths) == 2 and all(p.endswith("/") for p in paths - faces)
+
+
+def test_a_cli_face_is_the_cli_module_and_its_room_only() -> None:
+    assert is_cli_face({"show3d_kit/cli/synth.py", "show3d_kit/data/synth/"})
+    assert not is_cli_face({"show3d_kit/cli/store.py", "show3d_kit/features/store.py"})
+    assert not is_cli_face({"show3d_kit/cli/data.py", "show3d_kit/data/", "show3d_kit/x/data.py"})
+
+
 def test_no_module_name_for_two_things() -> None:
-    found = shared_names(ROOT / "show3d_kit")
+    found = {n: p for n, p in shared_names(ROOT / "show3d_kit").items() if not is_cli_face(p)}
     expected = {name: paths for name, (paths, _why) in SHARED_NAMES.items()}
     assert {n: sorted(p) for n, p in found.items() if expected.get(n) != p} == {}, (
         "a name shared by two modules: rename one, or list it in SHARED_NAMES with the reason"
