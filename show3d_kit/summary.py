@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-from show3d_kit.provenance import machine_line
+from show3d_kit.machine import machine_line
 
 
 def _rows(path: Path) -> str:

@@ -93,7 +93,7 @@ ONE_TOPIC = "One topic:"
 
 #: The modules over 400 lines (package paths), each with ``One topic: ...`` in its
 #: docstring. A long module not listed fails, and so does a listed one that is not long.
-LONG_MODULES: set[str] = set()
+LONG_MODULES: set[str] = {"show3d_kit/datasets/field_dataset.py"}
 
 #: The functions over 100 lines (``path:qualified name``), each with ``One topic: ...`` in
 #: its docstring; the same two-way check.
@@ -207,6 +207,14 @@ def test_no_room_holds_more_than_15_modules() -> None:
 #: with the room ``<area>/`` whose commands it holds (the CLI is a parallel room of thin
 #: faces, one module per area: cli/data.py, cli/training.py, cli/synth.py, ...).
 SHARED_NAMES: dict[str, tuple[set[str], str]] = {
+    "page": (
+        {"show3d_kit/leaderboard/page.py", "show3d_kit/report/page.py"},
+        "each room's HTML page (the board's and the report's), in the report's one style",
+    ),
+    "schema": (
+        {"show3d_kit/data/schema.py", "show3d_kit/leaderboard/schema.py"},
+        "each room's stored format: the parquet manifests' columns, the leaderboard's tables",
+    ),
     "config": (
         {
             "show3d_kit/config.py",

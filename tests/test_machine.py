@@ -1,4 +1,4 @@
-"""The machine a number was computed on (show3d_kit/provenance.py): what it records, the
+"""The machine a number was computed on (show3d_kit/machine.py): what it records, the
 line every results page and the demo summary print, and that the core stays torch-free."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from show3d_kit.provenance import KERNEL_ENV, cpu_model, machine, machine_line, results_stamp
+from show3d_kit.machine import KERNEL_ENV, cpu_model, machine, machine_line, results_stamp
 from show3d_kit.summary import summary_lines
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -26,7 +26,7 @@ class Blocker(importlib.abc.MetaPathFinder):
             raise ModuleNotFoundError(f"No module named {name!r} (blocked)", name=name)
         return None
 sys.meta_path.insert(0, Blocker())
-from show3d_kit.provenance import machine, machine_line
+from show3d_kit.machine import machine, machine_line
 info = machine()
 print(json.dumps({"info": info, "line": machine_line(info), "torch": "torch" in sys.modules}))
 """

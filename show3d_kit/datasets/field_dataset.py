@@ -1,5 +1,9 @@
 """A torch Dataset over a manifest and the frame store, producing the model batch contract.
 
+One topic: turning one manifest row into one sample of the batch contract (the window's
+frames, the cameras, the targets in camera 0, the depth prior's maps) and fetching a batch
+of them whole; the loader around it is :mod:`show3d_kit.datasets.batch_slots`'s.
+
 For each row (a *target* row, with at least one hand's label, for training;
 every row for prediction) it yields the stereo pairs of the variant's window
 (the target frame ``f`` and ``f + stride * k``, ``k = -3..3`` for Temporal7; a

@@ -37,10 +37,11 @@ from show3d_kit.evaluation.baselines import (
     write_reference_baselines,
 )
 from show3d_kit.evaluation.steps import STEP_CSV_COLUMNS, step_cells, step_comparisons, step_csv
+from show3d_kit.machine import machine, results_stamp
 from show3d_kit.models.registry import TRAIN_SCALES as SCALES
 from show3d_kit.models.registry import default_model_config_path, require_variant
 from show3d_kit.ownership import claim_folder
-from show3d_kit.provenance import file_sha256, git_commit, machine, results_stamp
+from show3d_kit.provenance import file_sha256, git_commit
 from show3d_kit.resources import pipeline_file
 from show3d_kit.training.checkpoint import CHECKPOINT_NAME
 from show3d_kit.training.config import load_train_config

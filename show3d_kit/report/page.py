@@ -12,7 +12,7 @@ from pathlib import Path
 import pandas as pd
 
 from show3d_kit.constants import HANDS
-from show3d_kit.provenance import machine_line, results_stamp
+from show3d_kit.machine import machine_line, results_stamp
 from show3d_kit.report.ablation_table import CAPTION as ABLATION_CAPTION
 from show3d_kit.report.ablation_table import display_table
 from show3d_kit.report.curves import CURVES_DIR, CURVES_PAGE

@@ -18,7 +18,7 @@ from typing import Any
 
 from show3d_kit.atomic import write_json, write_text_atomic
 from show3d_kit.evaluation.steps import STEP_CSV_COLUMNS, step_cells, step_csv
-from show3d_kit.provenance import machine, results_stamp
+from show3d_kit.machine import machine, results_stamp
 
 #: Columns of ``ablation.csv``.
 CSV_COLUMNS: tuple[str, ...] = (

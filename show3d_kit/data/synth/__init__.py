@@ -4,7 +4,8 @@
 (docs/format.md "A mirror on disk") from a rendered scene: a moving
 stereo headset, two 21-joint hands and a textured object, with the messy parts
 of real annotations and a list of inconsistent annotations planted on purpose
-(``synth_truth.json``). See ``docs/synth.md``.
+(``synth_truth.json``). See ``docs/synth.md``. It may import data/, geometry/ and the
+top-level modules.
 """
 
 from __future__ import annotations
