@@ -22,7 +22,7 @@ from show3d_kit.constants import HANDS, JOINT_NAMES, NUM_JOINTS, make_sample_id
 from show3d_kit.data.frame_store import FrameStore
 from show3d_kit.data.schema import write_manifest
 from show3d_kit.errors import KitError
-from show3d_kit.provenance import cpu_model
+from show3d_kit.machine import cpu_model
 from show3d_kit.report.inputs import read_eval
 from show3d_kit.report.overlays import GT_BGR, PRED_BGR, camera_of, draw_overlay
 from show3d_kit.report.report import choose_frames, make_report

@@ -543,7 +543,7 @@ def test_train_all_writes_the_table_and_resumes(tmp_path: Path) -> None:
     ):
         assert f"| {name} |" in text
     # the caption names the commit, date and machine; ablation.json records the machine
-    from show3d_kit.provenance import cpu_model
+    from show3d_kit.machine import cpu_model
 
     assert "Commit " in text.splitlines()[0] and f"machine: {cpu_model()}" in text
     assert (
