@@ -83,7 +83,7 @@ def synth_cmd(
 COMMANDS.append(synth_cmd)
 
 
-@click.command("synth-prior")
+@click.command("synth-prior", short_help="Write a depth prior for a synthetic mirror's store.")
 @click.option(
     "--mirror",
     "mirror_dir",
