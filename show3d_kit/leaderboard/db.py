@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import re
 import sqlite3
+import time
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -116,6 +117,22 @@ def _psycopg() -> Any:
     return psycopg
 
 
+def _journal_mode_wal(conn: sqlite3.Connection) -> str:
+    """Switch a connection's database to WAL. The switch of a new file can answer "database
+    is locked" at once, without waiting on the busy timeout, while another process switches
+    it too (seen with four processes creating one database): retried until the timeout."""
+    deadline = time.monotonic() + BUSY_TIMEOUT_MS / 1000
+    while True:
+        try:
+            return str(conn.execute("PRAGMA journal_mode = WAL").fetchone()[0])
+        except sqlite3.OperationalError as err:
+            if "locked" not in str(err) and "busy" not in str(err):
+                raise
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.01)
+
+
 def _connect_sqlite(path: Path) -> Database:
     if path.is_dir():
         raise KitError("is a folder, expected a database file (.sqlite)", path=path)
@@ -125,7 +142,7 @@ def _connect_sqlite(path: Path) -> Database:
         # isolation_level=None: the module's own BEGIN / COMMIT, nothing implicit
         conn = sqlite3.connect(path, timeout=BUSY_TIMEOUT_MS / 1000, isolation_level=None)
         conn.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
-        mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
+        mode = _journal_mode_wal(conn)
         conn.execute("PRAGMA foreign_keys = ON")
     except sqlite3.DatabaseError as err:
         raise KitError(f"not a readable SQLite database ({err})", path=path) from None
