@@ -10,7 +10,9 @@ import json
 import re
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -112,27 +114,33 @@ def long_modules(root: Path) -> dict[str, bool]:
     return out
 
 
-def long_functions(root: Path) -> dict[str, bool]:
-    """``path:qualified name`` of every function over the line limit, and whether its
-    docstring says why it is one topic."""
-    out: dict[str, bool] = {}
+def functions_of(root: Path) -> Iterator[tuple[str, str, ast.FunctionDef | ast.AsyncFunctionDef]]:
+    """Every function of ``root/show3d_kit`` (methods and nested ones too): its module's path,
+    its qualified name and its node."""
 
-    def visit(node: ast.AST, rel: str, prefix: str) -> None:
+    def visit(node: ast.AST, rel: str, prefix: str) -> Iterator[tuple[str, str, Any]]:
         for child in ast.iter_child_nodes(node):
             if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                if child.end_lineno - child.lineno + 1 > MAX_FUNCTION_LINES:
-                    doc = ast.get_docstring(child) or ""
-                    out[f"{rel}:{prefix}{child.name}"] = ONE_TOPIC in doc
-                visit(child, rel, f"{prefix}{child.name}.")
+                yield rel, f"{prefix}{child.name}", child
+                yield from visit(child, rel, f"{prefix}{child.name}.")
             elif isinstance(child, ast.ClassDef):
-                visit(child, rel, f"{prefix}{child.name}.")
+                yield from visit(child, rel, f"{prefix}{child.name}.")
             else:
-                visit(child, rel, prefix)
+                yield from visit(child, rel, prefix)
 
     for path in sorted((root / "show3d_kit").rglob("*.py")):
         rel = path.relative_to(root).as_posix()
-        visit(ast.parse(path.read_text(encoding="utf-8")), rel, "")
-    return out
+        yield from visit(ast.parse(path.read_text(encoding="utf-8")), rel, "")
+
+
+def long_functions(root: Path) -> dict[str, bool]:
+    """``path:qualified name`` of every function over the line limit, and whether its
+    docstring says why it is one topic."""
+    return {
+        f"{rel}:{name}": ONE_TOPIC in (ast.get_docstring(node) or "")
+        for rel, name, node in functions_of(root)
+        if node.end_lineno - node.lineno + 1 > MAX_FUNCTION_LINES
+    }
 
 
 def test_the_size_checks_see_long_modules_and_functions(tmp_path: Path) -> None:
@@ -333,7 +341,9 @@ def test_the_report_leaves_matplotlib_global_state_alone(tmp_path):
 import sys
 import matplotlib
 before = matplotlib.rcParams._get_backend_or_none()
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 from show3d_kit.report.plots import plot_ade_per_joint
 from show3d_kit.constants import NUM_JOINTS
 plot_ade_per_joint({{"a": {{"both_mm": [1.0] * NUM_JOINTS}}}}, Path({str(tmp_path)!r}) / "x.png")
@@ -601,25 +611,13 @@ def parameter_counts(root: Path) -> dict[str, int]:
     """``path:qualified name`` of every function outside the click commands and its parameter
     count (``self``, ``*args`` and ``**kwargs`` included)."""
     out: dict[str, int] = {}
-
-    def visit(node: ast.AST, rel: str, prefix: str) -> None:
-        for child in ast.iter_child_nodes(node):
-            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                if not _is_click_function(rel, child):
-                    a = child.args
-                    n = len(a.posonlyargs) + len(a.args) + len(a.kwonlyargs)
-                    n += (a.vararg is not None) + (a.kwarg is not None)
-                    key = f"{rel}:{prefix}{child.name}"  # a property's setter shares its name
-                    out[key] = max(n, out.get(key, 0))
-                visit(child, rel, f"{prefix}{child.name}.")
-            elif isinstance(child, ast.ClassDef):
-                visit(child, rel, f"{prefix}{child.name}.")
-            else:
-                visit(child, rel, prefix)
-
-    for path in sorted((root / "show3d_kit").rglob("*.py")):
-        rel = path.relative_to(root).as_posix()
-        visit(ast.parse(path.read_text(encoding="utf-8")), rel, "")
+    for rel, name, node in functions_of(root):
+        if not _is_click_function(rel, node):
+            a = node.args
+            n = len(a.posonlyargs) + len(a.args) + len(a.kwonlyargs)
+            n += (a.vararg is not None) + (a.kwarg is not None)
+            key = f"{rel}:{name}"  # a property's setter shares its name
+            out[key] = max(n, out.get(key, 0))
     return out
 
 
