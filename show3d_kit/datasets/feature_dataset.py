@@ -64,13 +64,7 @@ class FeatureDataset(FieldDataset):
     def __getitem__(self, i: int) -> dict[str, Any]:
         subject, scene = self.recordings[i]
         maps = self.features.window(subject, scene, int(self.frame_index[i]), self.window)
-        sample: dict[str, Any] = {"features": torch.from_numpy(maps.astype(np.float32))}
-        for key, value in self.arrays.items():
-            sample[key] = torch.from_numpy(value[i])
-        if self.depth_prior is not None:
-            sample["depth_prior_maps"] = torch.from_numpy(self.prior_maps(i))
-        sample["row"] = torch.tensor(int(self.rows[i]), dtype=torch.int64)
-        return sample
+        return self.with_targets(i, {"features": torch.from_numpy(maps.astype(np.float32))})
 
 
 def dataset_for(

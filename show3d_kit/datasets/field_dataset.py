@@ -251,7 +251,11 @@ class FieldDataset(Dataset):
         )
 
     def __getitem__(self, i: int) -> dict[str, Any]:
-        sample: dict[str, Any] = {"images": torch.from_numpy(self.images(i))}
+        return self.with_targets(i, {"images": torch.from_numpy(self.images(i))})
+
+    def with_targets(self, i: int, sample: dict[str, Any]) -> dict[str, Any]:
+        """Sample ``i``'s cameras, targets, depth-prior maps and row, added to ``sample``
+        (which holds what the model reads of its pixels: images, or cached features)."""
         for key, value in self.arrays.items():
             sample[key] = torch.from_numpy(value[i])
         if self.depth_prior is not None:
