@@ -13,7 +13,7 @@ from click.testing import CliRunner
 
 from show3d_kit.cli.main import cli
 from show3d_kit.datasets.feature_dataset import FeatureDataset, dataset_for
-from show3d_kit.datasets.field_dataset import FieldDataset, load_manifest
+from show3d_kit.datasets.field_dataset import FieldDataset, load_manifest, make_loader
 from show3d_kit.errors import KitError
 from show3d_kit.features.encode import write_features
 from show3d_kit.features.store import read_meta
@@ -100,6 +100,26 @@ def test_frozen_model_on_features_equals_the_image_model(cached: dict, variant: 
     assert torch.isfinite(b).all()
     scale = float(a.abs().max())
     assert float((a - b).abs().max()) < 2e-2 * scale + 1e-3
+
+
+def test_feature_batches_through_worker_processes(cached: dict) -> None:
+    """A feature dataset's batches come through a loader with workers as without: its samples
+    have no images, so the loader pools no image buffers for them (make science with
+    --workers 1 stopped on a KeyError 'images' when it did)."""
+    torch.manual_seed(0)
+    frozen = build_model("full_jssr", load_model_config(cached["configs"]["vit"][1]))
+    ds = dataset_for(frozen, load_manifest(cached["manifest"]), cached["store"])
+    assert isinstance(ds, FeatureDataset) and not ds.decodes_batches
+
+    def batches(workers: int) -> list[dict]:
+        loader = make_loader(ds, batch_size=3, workers=workers, seed=0, pin_memory=False)
+        return list(loader)
+
+    alone, pooled = batches(0), batches(1)
+    assert len(alone) == len(pooled) == -(-len(ds) // 3)
+    for a, b in zip(alone, pooled, strict=True):
+        assert a.keys() == b.keys() and "images" not in a
+        assert all(torch.equal(a[k], b[k]) for k in a)
 
 
 def test_refusals(cached: dict) -> None:

@@ -112,3 +112,36 @@ def test_full_jssr_starts_from_a_twoview_checkpoint(tmp_path: Path) -> None:
     shared = [k for k in child if not k.startswith(("epipolar.", "surface.", "gate."))]
     assert shared and all(torch.equal(parent[k], child[k]) for k in shared)
     assert "coarse_weight.0.weight" in parent and "coarse_weight.0.weight" not in child
+
+
+def _selection_grads(**changes: object) -> tuple[torch.Tensor, dict[str, torch.Tensor | None]]:
+    """The output and the gradient of each loss part at the selection's φ (full_jssr smoke)."""
+    grads: dict[str, torch.Tensor | None] = {}
+    for part in ("field_mm", "surf_gate", "surf_kl", "surf_ade_mm"):
+        torch.manual_seed(0)
+        cfg = replace(load_variant_config("full_jssr", "smoke"), **changes)
+        model = build_model("full_jssr", cfg)
+        batch = synthetic_batch(2, 7, model.input_size_px, seed=1)
+        with torch.no_grad():
+            model.gate.net[-1].weight.normal_()  # γ off 0, so the output reads the selection
+        out = model(batch)
+        _, parts = model.loss(batch, out)
+        parts[part].backward()
+        grads[part] = model.surface.phi[0].weight.grad
+    return out["field_cam0_mm"].detach(), grads
+
+
+def test_selection_from_the_kl_alone_when_both_gradients_are_stopped() -> None:
+    def norm(g: torch.Tensor | None) -> float:
+        return 0.0 if g is None else float(g.abs().sum())
+
+    paper_out, paper = _selection_grads()
+    assert all(norm(paper[k]) > 0 for k in paper)  # every term reaches P in the paper's
+    out, stopped = _selection_grads(
+        selection_grad_from_output=False, surface_ade_grad_to_selection=False
+    )
+    assert torch.equal(out, paper_out)  # the outputs are unchanged
+    assert norm(stopped["surf_kl"]) > 0
+    assert (
+        norm(stopped["field_mm"]) == norm(stopped["surf_gate"]) == norm(stopped["surf_ade_mm"]) == 0
+    )

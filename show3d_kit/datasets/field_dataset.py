@@ -263,6 +263,13 @@ class FieldDataset(Dataset):
         sample["row"] = torch.tensor(int(self.rows[i]), dtype=torch.int64)
         return sample
 
+    @property
+    def decodes_batches(self) -> bool:
+        """Whether :meth:`__getitems__` decodes a batch's windows into one images tensor
+        (this class's samples) or fetches sample by sample (a subclass with samples of its
+        own, cached features: no images, so no pooled image buffers either)."""
+        return type(self).__getitem__ is FieldDataset.__getitem__
+
     def __getitems__(self, indices: list[int]) -> list[dict[str, Any]]:
         """The samples of one batch, fetched together (the DataLoader calls this).
 
@@ -275,7 +282,7 @@ class FieldDataset(Dataset):
         arrays tensors in the main process; any other collate sees the usual list of
         samples (views into it). A subclass with samples of its own (cached features)
         is fetched sample by sample."""
-        if type(self).__getitem__ is not FieldDataset.__getitem__:
+        if not self.decodes_batches:
             return [self[i] for i in indices]  # type: ignore[return-value]
         idx = np.asarray(indices, dtype=np.int64)
         width, height = self.input_size_px
@@ -341,7 +348,7 @@ class FieldLoader(DataLoader):
     def __init__(self, dataset: Any, *args: Any, **kwargs: Any) -> None:
         super().__init__(dataset, *args, **kwargs)
         self._slots: BatchSlots | None = None
-        if isinstance(dataset, FieldDataset) and self.num_workers > 0:
+        if isinstance(dataset, FieldDataset) and dataset.decodes_batches and self.num_workers > 0:
             # The batches in flight (prefetch), the one handed out and the one before it
             # (still held by the caller while it asks for the next), one spare.
             self._slots = BatchSlots(self.num_workers, (self.prefetch_factor or 2) + 3)

@@ -95,7 +95,8 @@ def ade_surface_field(
 ) -> torch.Tensor:
     """The f̂surf that L_surf's ADE term reads: ``field_surf_mm`` itself (the paper's), or, with
     ``grad_to_selection`` False (model config ``surface_ade_grad_to_selection``), the same value
-    ``1000 (sg(P) c) - p̂`` with P's gradient stopped, so P learns from the KL alone."""
+    ``1000 (sg(P) c) - p̂`` with P's gradient stopped: this term then trains P not at all
+    (the main loss still does, through f̂final, unless ``selection_grad_from_output`` is off)."""
     if grad_to_selection:
         return field_surf_mm
     safe = torch.where(valid[..., None], candidates_cam0_m, torch.zeros_like(candidates_cam0_m))

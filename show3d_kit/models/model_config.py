@@ -116,9 +116,16 @@ class ModelConfig:
     #: φ, q and r), "selector_gate" (and the gate), "jssr_stage" (epipolar search, selection
     #: and gate: the staged schedule's second stage, the parent frozen).
     selector_warmup_trains: str = "selector"
-    #: False: the ADE(f̂surf) term of L_surf sends no gradient to P (P learns from the KL
-    #: alone; the term still trains the joints and the parent). The paper's True.
+    #: False: the ADE(f̂surf) term of L_surf sends no gradient to P (the term still trains the
+    #: joints and the parent; P still learns from the main loss through f̂final and the gate
+    #: unless ``selection_grad_from_output`` is False too). The paper's True.
     surface_ade_grad_to_selection: bool = True
+    #: False: f̂final and the gate read the selection with its gradient stopped (P, the pooled
+    #: candidate feature, the entropy and the expected score), so neither the main loss nor
+    #: the gate's term trains φ, q, r; the candidates keep their gradient to the parent. The
+    #: outputs are unchanged. With ``surface_ade_grad_to_selection`` False too, P learns from
+    #: the KL alone. The paper's True.
+    selection_grad_from_output: bool = True
     #: The official baseline's MLP and dropout (docs/format.md "Reference numbers").
     official_mlp: tuple[int, ...] = OFFICIAL_BASELINE_MLP
     official_dropout: float = field(

@@ -37,7 +37,11 @@ from show3d_kit.models.heads import JointFieldHeads, mlp
 from show3d_kit.models.jssr.epipolar import EpipolarStage
 from show3d_kit.models.jssr.gate import ResidualGate, gated_field
 from show3d_kit.models.jssr.support import build_support
-from show3d_kit.models.jssr.surface import SurfaceSelector, normalised_coords
+from show3d_kit.models.jssr.surface import (
+    SurfaceSelector,
+    normalised_coords,
+    without_selection_grad,
+)
 from show3d_kit.models.losses import (
     SelectionTarget,
     ade_surface_field,
@@ -210,14 +214,18 @@ class StereoJointNet(nn.Module):
         support = build_support(parent_m)
         surf = self.surface(rep, support, current, K_px, T_cam0, image_size)
         field_surf = MM_PER_M * surf.endpoint_cam0_m - joints
-        gamma = self.gate(rep, surf.pooled, surf.entropy, surf.expected_score, surf.any_valid)
+        read = surf  # what f̂final and the gate read: the selection, or its values alone
+        if not self.config.selection_grad_from_output:
+            read = without_selection_grad(surf, support.candidates_cam0_m)
+        gamma = self.gate(rep, read.pooled, read.entropy, read.expected_score, read.any_valid)
         out["support_cam0_m"] = support.candidates_cam0_m
         out["support_valid"] = surf.valid
         out["surface_logits"] = surf.logits
         out["surface_prob"] = surf.prob
         out["field_surf_cam0_mm"] = field_surf
         out["gamma"] = gamma
-        out["field_cam0_mm"] = gated_field(field_par, field_surf, gamma)
+        field_surf_read = field_surf if read is surf else MM_PER_M * read.endpoint_cam0_m - joints
+        out["field_cam0_mm"] = gated_field(field_par, field_surf_read, gamma)
         return out
 
     def _depth_prior(

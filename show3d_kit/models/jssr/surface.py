@@ -17,7 +17,7 @@ logit is not added here: it "only reorders" the epipolar stage's 32 ray depths
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 from torch import nn
@@ -57,6 +57,23 @@ def select_from_support(
     prob = masked_softmax(logits, valid[:, :, None, :])
     safe = torch.where(valid[..., None], candidates_cam0_m, torch.zeros_like(candidates_cam0_m))
     return prob, prob @ safe
+
+
+def without_selection_grad(result: SurfaceResult, candidates_cam0_m: torch.Tensor) -> SurfaceResult:
+    """``result`` with the selection's gradient stopped (model key ``selection_grad_from_output``
+    false): the same values, but P, the pooled feature, the entropy and the expected score
+    are detached; ``ê_surf = sg(P) c`` keeps the candidates' gradient (to the parent)."""
+    prob = result.prob.detach()
+    safe = torch.where(
+        result.valid[..., None], candidates_cam0_m, torch.zeros_like(candidates_cam0_m)
+    )
+    return replace(
+        result,
+        endpoint_cam0_m=prob @ safe,
+        pooled=result.pooled.detach(),
+        entropy=result.entropy.detach(),
+        expected_score=result.expected_score.detach(),
+    )
 
 
 class SurfaceSelector(nn.Module):
