@@ -2,7 +2,7 @@
 
 Usage: python benchmarks/bench_loader.py --manifest raw.parquet --stores DIR [--root MIRROR]
            [--plan plan.json --variant temporal7 | --h100-samples-per-s X]
-           [--workers 1] [--samples 24] [--rounds 5] [--formats jpeg] [--stride 6]
+           [--workers 1] [--batch 1] [--samples 24] [--rounds 5] [--formats jpeg] [--stride 6]
 
 Extracts the manifest (a mirror at the official 1024x1280; ``show3d-kit synth``
 renders one) into ``DIR/<format>`` at the full-scale store settings (``--max-side
@@ -14,8 +14,10 @@ process, so that both see the same load of a shared machine:
   encoded bytes read beforehand, on this one core: the limit of one loader worker;
 - the loader: full-scale samples, 7-frame stereo windows resized to 512x512
   (:class:`FieldDataset`, every row, uint8 images), through :func:`make_loader` with
-  each worker count (batch 1, a fresh loader per round, its start-up and a warm-up of
-  ``2 * workers + 1`` samples not timed), in frames (samples x 14) per second.
+  each worker count (batch ``--batch``: 1 by default, the hardest case, where the
+  per-batch hand-over weighs most; ``pipelines/train/full_1gpu.toml``'s loader batch is
+  its ``micro_batch``, 8), a fresh loader per round, its start-up and a warm-up of
+  ``2 * workers + 1`` batches not timed, in frames (samples x 14) per second.
 
 Printed first: the recordings' length (stored rows, and the video frames they span)
 against the official test manifest's average recording (its frames at 5 fps and the
@@ -141,20 +143,25 @@ def decode_rate(rows: list[np.ndarray], fmt: str, frames: int) -> tuple[int, flo
     return frames, time.perf_counter() - t0
 
 
-def loader_rate(ds: FieldDataset, workers: int, samples: int, seed: int) -> tuple[int, float]:
-    """``(frames, seconds)`` of ``samples`` random rows through a fresh loader, after its
-    start-up and a warm-up of ``2 * workers + 1`` samples."""
+def loader_rate(
+    ds: FieldDataset, workers: int, samples: int, seed: int, batch_size: int = 1
+) -> tuple[int, float]:
+    """``(frames, seconds)`` of ``samples`` random rows (rounded up to whole batches of
+    ``batch_size``) through a fresh loader, after its start-up and a warm-up of
+    ``2 * workers + 1`` batches."""
     warm = 2 * workers + 1
-    draw = RandomSampler(ds, replacement=True, num_samples=warm + samples)
-    batches = BatchSampler(draw, batch_size=1, drop_last=False)
+    timed = math.ceil(samples / batch_size)
+    draw = RandomSampler(ds, replacement=True, num_samples=(warm + timed) * batch_size)
+    batches = BatchSampler(draw, batch_size=batch_size, drop_last=False)
     loader = make_loader(ds, batch_sampler=batches, workers=workers, seed=seed, pin_memory=False)
     it = iter(loader)
     for _ in range(warm):
         next(it)
     t0 = time.perf_counter()
-    for _ in range(samples):
+    for _ in range(timed):
         batch = next(it)
     dt = time.perf_counter() - t0
+    samples = timed * batch_size
     assert not batch["images"].dtype.is_floating_point  # uint8 through the workers
     assert batch["images"].shape[1:3] == (TEMPORAL_WINDOW, len(VIEWS))
     del it, loader
@@ -173,12 +180,14 @@ def bench_format(
         decoded[0] += n
         decoded[1] += dt
         for w in workers:
-            m, lt = loader_rate(ds, w, args.samples, seed=r)
+            m, lt = loader_rate(ds, w, args.samples, seed=r, batch_size=args.batch)
             loaded[w][0] += m
             loaded[w][1] += lt
             ratios[w].append((m / lt / w) / (n / dt))
     decode_fps = decoded[0] / decoded[1]
-    print(f"{fmt:>5} store: decode only {decode_fps:,.0f} frames/s (one core)")
+    print(
+        f"{fmt:>5} store: decode only {decode_fps:,.0f} frames/s (one core); loader batch {args.batch}"
+    )
     out = {"decode_fps": decode_fps}
     for w in workers:
         fps = loaded[w][0] / loaded[w][1]
@@ -203,6 +212,7 @@ def main() -> None:
     ap.add_argument("--variant", default="temporal7")
     ap.add_argument("--h100-samples-per-s", type=float)
     ap.add_argument("--workers", default="1")
+    ap.add_argument("--batch", type=int, default=1, help="the loader's batch size")
     ap.add_argument("--samples", type=int, default=24, help="timed samples per round")
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--formats", default="jpeg")

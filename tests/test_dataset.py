@@ -285,10 +285,11 @@ def test_loader_batches_equal_the_default_collate_of_samples(split, workers: int
 
 @pytest.mark.parametrize("hold", [True, False])
 def test_loader_reuses_a_batch_buffer_only_once_its_batch_is_gone(split, hold: bool) -> None:
-    """A worker writes a batch into one of its shared buffers again only after this process
-    dropped every tensor of the batch it held there: batches kept (all of them, over two
-    epochs of persistent workers) keep their pixels; batches dropped free their buffers,
-    so that no batch needs a new shared-memory file."""
+    """A worker writes a batch into one of the buffers this process mapped again only after
+    this process dropped every tensor of the batch it held there: batches kept (all of them,
+    over two epochs of persistent workers) keep their pixels, and once every buffer is held
+    the later batches come in new shared-memory files; batches dropped free their buffers,
+    so that every batch comes through one (only its name crosses the process boundary)."""
     from torch.utils.data import BatchSampler, SequentialSampler
 
     from show3d_kit.datasets import batch_slots as slots_module
@@ -298,16 +299,17 @@ def test_loader_reuses_a_batch_buffer_only_once_its_batch_is_gone(split, hold: b
     ds = FieldDataset(load_manifest(manifest), store, window=7, input_size_px=(STORE_W, 32))
     batches = BatchSampler(SequentialSampler(ds), batch_size=1, drop_last=False)
     loader = make_loader(ds, batch_sampler=batches, workers=1, seed=0, pin_memory=False)
-    slots: list[int] = []
-    handed_out = slots_module.BatchSlots.handed_out
+    assert loader._slots is not None and loader._slots.slot_nbytes == 7 * 2 * 32 * STORE_W
+    received: list[int] = []
+    receive = slots_module.BatchSlots.receive
 
-    def record(self, worker: int, slot: int, images: torch.Tensor) -> None:
-        slots.append(slot)
-        handed_out(self, worker, slot, images)
+    def record(self, worker: int, slot: int, shape: tuple[int, ...]) -> torch.Tensor:
+        received.append(slot)
+        return receive(self, worker, slot, shape)
 
     kept = []
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(slots_module.BatchSlots, "handed_out", record)
+        mp.setattr(slots_module.BatchSlots, "receive", record)
         for _ in range(2):
             for got, idx in zip(loader, batches, strict=True):
                 view = got["images"][0, 3]  # a view keeps the buffer's storage alive too
@@ -316,11 +318,40 @@ def test_loader_reuses_a_batch_buffer_only_once_its_batch_is_gone(split, hold: b
                 del got, view
     for view, i in kept:
         assert torch.equal(view, ds[i]["images"][3])
-    assert len(slots) == 2 * len(ds) > loader._slots.free.shape[1]
+    capacity = loader._slots.free.shape[1]
+    assert 2 * len(ds) > capacity
     if hold:  # every buffer kept: the later batches went to new files
-        assert slots.count(-1) == len(slots) - loader._slots.free.shape[1]
+        assert sorted(received) == list(range(capacity))
     else:
-        assert -1 not in slots and len(set(slots)) < len(slots)
+        assert len(received) == 2 * len(ds) and len(set(received)) < len(received)
+
+
+def test_a_pooled_batch_leaves_its_worker_without_its_images(split) -> None:
+    """What a worker sends for a batch in a buffer: its name and the small arrays, no image
+    tensor (a tensor would go through a shared-memory file and a descriptor of its own)."""
+    import pickle
+
+    from show3d_kit.datasets.batch_slots import SLOT_KEY, BatchSlots
+    from show3d_kit.datasets.field_dataset import collate
+
+    manifest, store, _ = split
+    ds = FieldDataset(load_manifest(manifest), store, window=7, input_size_px=(STORE_W, 32))
+    ds._slots = BatchSlots(1, 2, 2 * 7 * 2 * 32 * STORE_W)
+
+    class Worker:
+        id = 0
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("show3d_kit.datasets.field_dataset.get_worker_info", lambda: Worker())
+        sent = collate(ds.__getitems__([0, 1]))
+    assert "images" not in sent and sent[SLOT_KEY] == (0, 0, (2, 7, 2, 32, STORE_W))
+    assert len(pickle.dumps(sent)) < 0.25 * 2 * 7 * 2 * 32 * STORE_W
+    images = ds._slots.receive(0, 0, (2, 7, 2, 32, STORE_W))
+    assert torch.equal(images[1], ds[1]["images"]) and torch.equal(images[0], ds[0]["images"])
+    assert ds._slots.free[0].tolist() == [0, 1]  # taken until its tensor is gone
+    del images
+    ds._slots.release_expired()
+    assert ds._slots.free[0].tolist() == [1, 1]
 
 
 WORKER_AFTER_BUSY_OPENCV = """

@@ -291,9 +291,8 @@ class FieldDataset(Dataset):
         slot = -1
         if worker is None:
             images = torch.empty(shape, dtype=torch.uint8)
-        elif self._slots is not None:  # a shared buffer of this worker's, reused
-            shared, slot = self._slots.take(worker.id, math.prod(shape))
-            images = torch.empty(0, dtype=torch.uint8).set_(shared).view(shape)
+        elif self._slots is not None:  # a buffer the loader's process mapped, reused
+            images, slot = self._slots.take(worker.id, shape)
         else:  # allocated in shared memory (share_memory_() would copy it there)
             shared = torch.UntypedStorage._new_shared(math.prod(shape))
             images = torch.empty(0, dtype=torch.uint8).set_(shared).view(shape)
@@ -307,8 +306,8 @@ class FieldDataset(Dataset):
             batch["depth_prior_maps"] = np.stack([self.prior_maps(int(i)) for i in idx])
         batch["row"] = self.rows[idx].astype(np.int64)
         samples = _Samples(batch)
-        if worker is not None and self._slots is not None:
-            samples.slot = (worker.id, slot)  # collate passes it on, FieldLoader takes it out
+        if worker is not None and slot >= 0:  # the images stay in the buffer: only its name
+            samples.slot = (worker.id, slot, shape)  # goes (FieldLoader puts them back)
         return samples
 
 
@@ -321,8 +320,8 @@ class _Samples(list):
         n = len(batch["row"])
         super().__init__({k: v[b] for k, v in batch.items()} for b in range(n))
         self.batch = batch
-        #: ``(worker id, slot)`` of the images' buffer (:class:`BatchSlots`), if pooled.
-        self.slot: tuple[int, int] | None = None
+        #: ``(worker id, slot, shape)`` of the images' buffer (:class:`BatchSlots`), if pooled.
+        self.slot: tuple[int, int, tuple[int, ...]] | None = None
 
 
 def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
@@ -331,7 +330,8 @@ def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
     if isinstance(samples, _Samples):
         if samples.slot is None:
             return samples.batch
-        return {**samples.batch, SLOT_KEY: samples.slot}
+        without = {k: v for k, v in samples.batch.items() if k != "images"}
+        return {SLOT_KEY: samples.slot, **without}
     return default_collate(samples)
 
 
@@ -348,10 +348,20 @@ class FieldLoader(DataLoader):
     def __init__(self, dataset: Any, *args: Any, **kwargs: Any) -> None:
         super().__init__(dataset, *args, **kwargs)
         self._slots: BatchSlots | None = None
-        if isinstance(dataset, FieldDataset) and dataset.decodes_batches and self.num_workers > 0:
+        pooled = isinstance(dataset, FieldDataset) and dataset.decodes_batches
+        if pooled and self.num_workers > 0 and self.collate_fn is collate:
             # The batches in flight (prefetch), the one handed out and the one before it
             # (still held by the caller while it asks for the next), one spare.
-            self._slots = BatchSlots(self.num_workers, (self.prefetch_factor or 2) + 3)
+            slots = (self.prefetch_factor or 2) + 3
+            self._slots = BatchSlots(self.num_workers, slots, self._batch_nbytes(dataset))
+
+    def _batch_nbytes(self, dataset: FieldDataset) -> int | None:
+        """The bytes of the largest batch's images (None: the batch size is not known)."""
+        size = self.batch_size or getattr(self.batch_sampler, "batch_size", None)
+        if not isinstance(size, int) or size < 1:
+            return None
+        width, height = dataset.input_size_px
+        return size * dataset.window * 2 * height * width
 
     def __iter__(self) -> Iterator[dict[str, Any]]:  # type: ignore[override]
         slots = self._slots
@@ -360,10 +370,15 @@ class FieldLoader(DataLoader):
                 yield as_tensors(batch)
                 continue
             slots.release_expired()
-            worker, slot = batch.pop(SLOT_KEY, (0, -1))
+            name = batch.pop(SLOT_KEY, None)
             batch = as_tensors(batch)
-            slots.handed_out(int(worker), int(slot), batch["images"])
-            del worker, slot
+            if name is not None:  # the images in a buffer of this process's: put back
+                images = slots.receive(int(name[0]), int(name[1]), tuple(name[2]))
+                if self.pin_memory:  # the DataLoader pinned the rest without them
+                    images = images.pin_memory()
+                batch = {"images": images, **batch}
+                del images
+            del name
             yield batch
 
     def _batches(self) -> Iterator[dict[str, Any]]:
