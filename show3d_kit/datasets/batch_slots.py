@@ -18,6 +18,13 @@ import torch
 SLOT_KEY = "_batch_slot"
 
 
+def shared_images(shape: tuple[int, ...]) -> torch.Tensor:
+    """A uint8 tensor of ``shape`` in a new shared-memory file (``share_memory_()`` would
+    allocate it, then copy it there): what a DataLoader hands over from a worker."""
+    shared = torch.UntypedStorage._new_shared(int(np.prod(shape)))
+    return torch.empty(0, dtype=torch.uint8).set_(shared).view(shape)
+
+
 class BatchSlots:
     """Shared-memory buffers for the images of a FieldLoader's batches, each reused by its
     worker once the loader's process holds no tensor of it any more.
@@ -64,8 +71,7 @@ class BatchSlots:
             for slot in np.flatnonzero(free).tolist():
                 free[slot] = 0
                 return self._view(worker, slot, shape), slot
-        shared = torch.UntypedStorage._new_shared(nbytes)
-        return torch.empty(0, dtype=torch.uint8).set_(shared).view(shape), -1
+        return shared_images(shape), -1
 
     def receive(self, worker: int, slot: int, shape: tuple[int, ...]) -> torch.Tensor:
         """In the loader's process: the images a worker wrote into ``slot``, as a tensor

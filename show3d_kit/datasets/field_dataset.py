@@ -48,7 +48,7 @@ from show3d_kit.data.schema import (
     read_manifest,
     stack_column,
 )
-from show3d_kit.datasets.batch_slots import SLOT_KEY, BatchSlots
+from show3d_kit.datasets.batch_slots import SLOT_KEY, BatchSlots, shared_images
 from show3d_kit.errors import KitError
 from show3d_kit.geometry.camera import inverse_transform, rotation, world_to_camera
 
@@ -293,9 +293,8 @@ class FieldDataset(Dataset):
             images = torch.empty(shape, dtype=torch.uint8)
         elif self._slots is not None:  # a buffer the loader's process mapped, reused
             images, slot = self._slots.take(worker.id, shape)
-        else:  # allocated in shared memory (share_memory_() would copy it there)
-            shared = torch.UntypedStorage._new_shared(math.prod(shape))
-            images = torch.empty(0, dtype=torch.uint8).set_(shared).view(shape)
+        else:  # allocated in shared memory
+            images = shared_images(shape)
         pixels = images.numpy()
         for b, i in enumerate(idx):
             self.images(int(i), out=pixels[b])

@@ -29,6 +29,7 @@ from show3d_kit.constants import (
     SURF_LOSS_GATE_WEIGHT,
     SURF_LOSS_KL_WEIGHT,
 )
+from show3d_kit.models.jssr.surface import surface_endpoint
 from show3d_kit.models.sampling import masked_log_softmax, masked_softmax
 
 
@@ -99,8 +100,8 @@ def ade_surface_field(
     (the main loss still does, through f̂final, unless ``selection_grad_from_output`` is off)."""
     if grad_to_selection:
         return field_surf_mm
-    safe = torch.where(valid[..., None], candidates_cam0_m, torch.zeros_like(candidates_cam0_m))
-    return MM_PER_M * (prob.detach() @ safe) - joints_pred_cam0_mm
+    endpoint_m = surface_endpoint(prob.detach(), valid, candidates_cam0_m)
+    return MM_PER_M * endpoint_m - joints_pred_cam0_mm
 
 
 def gate_target(

@@ -214,9 +214,11 @@ class StereoJointNet(nn.Module):
         support = build_support(parent_m)
         surf = self.surface(rep, support, current, K_px, T_cam0, image_size)
         field_surf = MM_PER_M * surf.endpoint_cam0_m - joints
-        read = surf  # what f̂final and the gate read: the selection, or its values alone
+        # What f̂final and the gate read: the selection, or its values alone.
+        read, field_read = surf, field_surf
         if not self.config.selection_grad_from_output:
             read = without_selection_grad(surf, support.candidates_cam0_m)
+            field_read = MM_PER_M * read.endpoint_cam0_m - joints
         gamma = self.gate(rep, read.pooled, read.entropy, read.expected_score, read.any_valid)
         out["support_cam0_m"] = support.candidates_cam0_m
         out["support_valid"] = surf.valid
@@ -224,8 +226,7 @@ class StereoJointNet(nn.Module):
         out["surface_prob"] = surf.prob
         out["field_surf_cam0_mm"] = field_surf
         out["gamma"] = gamma
-        field_surf_read = field_surf if read is surf else MM_PER_M * read.endpoint_cam0_m - joints
-        out["field_cam0_mm"] = gated_field(field_par, field_surf_read, gamma)
+        out["field_cam0_mm"] = gated_field(field_par, field_read, gamma)
         return out
 
     def _depth_prior(

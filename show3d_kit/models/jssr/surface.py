@@ -55,21 +55,25 @@ def select_from_support(
     ``logits (B, H, J, N)``, ``valid (B, H, N)``, ``candidates_cam0_m (B, H, N, 3)``:
     every joint of a hand selects from the same N candidates."""
     prob = masked_softmax(logits, valid[:, :, None, :])
+    return prob, surface_endpoint(prob, valid, candidates_cam0_m)
+
+
+def surface_endpoint(
+    prob: torch.Tensor, valid: torch.Tensor, candidates_cam0_m: torch.Tensor
+) -> torch.Tensor:
+    """``eq:surface-endpoint``'s ``ê_surf = sum_k P_jk c_k`` (B, H, J, 3), the invalid
+    candidates (where P is 0) read as the origin so that they add nothing."""
     safe = torch.where(valid[..., None], candidates_cam0_m, torch.zeros_like(candidates_cam0_m))
-    return prob, prob @ safe
+    return prob @ safe
 
 
 def without_selection_grad(result: SurfaceResult, candidates_cam0_m: torch.Tensor) -> SurfaceResult:
     """``result`` with the selection's gradient stopped (model key ``selection_grad_from_output``
     false): the same values, but P, the pooled feature, the entropy and the expected score
     are detached; ``ê_surf = sg(P) c`` keeps the candidates' gradient (to the parent)."""
-    prob = result.prob.detach()
-    safe = torch.where(
-        result.valid[..., None], candidates_cam0_m, torch.zeros_like(candidates_cam0_m)
-    )
     return replace(
         result,
-        endpoint_cam0_m=prob @ safe,
+        endpoint_cam0_m=surface_endpoint(result.prob.detach(), result.valid, candidates_cam0_m),
         pooled=result.pooled.detach(),
         entropy=result.entropy.detach(),
         expected_score=result.expected_score.detach(),
