@@ -23,12 +23,15 @@ FPS       ?= $(if $(filter $(OUT)/mirror,$(MIRROR)),30,10)
 VIEW_RULE ?= headset0
 WORKERS   ?= 2
 SCALE     ?= smoke
-# The frame store follows SCALE: its longest side and format are pipelines/store.toml (why
-# 256 px npy for smoke, 640 px jpeg for full), the file `show3d-kit rehearse` reads too.
+# The frame store follows SCALE: its frame size and format are pipelines/store.toml (why
+# 256 px npy for smoke, 512x512 jpeg for full), the file `show3d-kit rehearse` reads too.
+# STORE_SIZE: a longest side (256: the aspect kept) or an exact WxH (512x512);
 # STORE_FORMAT=png for lossless.
-store_setting = $(shell $(PYTHON) -c 'import tomllib; print(tomllib.load(open("pipelines/store.toml", "rb"))["$(if $(filter full,$(SCALE)),full,smoke)"]["$(1)"])')
-MAX_SIDE  ?= $(call store_setting,max_side_px)
+store_scale = $(if $(filter full,$(SCALE)),full,smoke)
+store_setting = $(shell $(PYTHON) -c 'import tomllib; print(tomllib.load(open("pipelines/store.toml", "rb"))["$(store_scale)"]["$(1)"])')
+STORE_SIZE ?= $(shell $(PYTHON) -c 'import tomllib; s = tomllib.load(open("pipelines/store.toml", "rb"))["$(store_scale)"]; print("x".join(map(str, s["size_px"])) if "size_px" in s else s["max_side_px"])')
 STORE_FORMAT ?= $(call store_setting,format)
+store_size_args = $(if $(findstring x,$(STORE_SIZE)),--size,--max-side) $(STORE_SIZE)
 STORE_DIR ?= $(OUT)/store$(if $(filter full,$(SCALE)),_full)
 # Backbone weights of train-all (local files): WEIGHTS for the four DINOv3 rows, RESNET_WEIGHTS
 # for the official row; SCALE=full refuses to train without them unless ALLOW_RANDOM_INIT=1.
@@ -98,7 +101,7 @@ $(RAW): $(MANIFEST) | $(STAMP)
 	$(KIT) ingest --root $(MIRROR) --manifest $(MANIFEST) --fps $(FPS) --meshes $(MESHES) --view-rule $(VIEW_RULE) --out $@
 
 $(STORE): $(RAW)
-	$(KIT) extract --manifest $(RAW) --out $(STORE_DIR) --max-side $(MAX_SIDE) --format $(STORE_FORMAT) --workers $(WORKERS)
+	$(KIT) extract --manifest $(RAW) --out $(STORE_DIR) $(store_size_args) --format $(STORE_FORMAT) --workers $(WORKERS)
 
 data: $(RAW) $(STORE) ## synth (default mirror only), ingest and extract
 
@@ -128,7 +131,7 @@ $(TEST_RAW): $(TEST_MANIFEST) | $(STAMP)
 	$(KIT) ingest --root $(MIRROR) --manifest $(TEST_MANIFEST) --meshes $(MESHES) --view-rule $(VIEW_RULE) --out $@
 
 $(TEST_STORE): $(TEST_RAW) $(STORE)
-	$(KIT) extract --manifest $(TEST_RAW) --out $(STORE_DIR) --max-side $(MAX_SIDE) --format $(STORE_FORMAT) --workers $(WORKERS)
+	$(KIT) extract --manifest $(TEST_RAW) --out $(STORE_DIR) $(store_size_args) --format $(STORE_FORMAT) --workers $(WORKERS)
 	touch $@
 
 $(EXPERTS): $(TRAINALL) $(REQUEST)

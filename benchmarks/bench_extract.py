@@ -29,8 +29,8 @@ import cv2
 import numpy as np
 
 from show3d_kit.constants import VIEWS
-from show3d_kit.data.extract import ExtractRequest, decode_frames, extract, store_size
-from show3d_kit.data.frame_store import FRAMES_FILE
+from show3d_kit.data.extract import ExtractRequest, decode_frames, extract
+from show3d_kit.data.frame_store import FRAMES_FILE, store_size
 from show3d_kit.data.official_mirror import RecordingPaths
 from show3d_kit.data.schema import read_manifest
 

@@ -3,17 +3,20 @@
 Usage: python benchmarks/bench_loader.py --manifest raw.parquet --stores DIR [--root MIRROR]
            [--plan plan.json --variant temporal7 | --h100-samples-per-s X]
            [--workers 1] [--batch 1] [--samples 24] [--rounds 5] [--formats jpeg] [--stride 6]
+           [--store-sizes 512x512,640]
 
 Extracts the manifest (a mirror at the official 1024x1280; ``show3d-kit synth``
-renders one) into ``DIR/<format>`` at the full-scale store settings (``--max-side
-640``: 512x640 frames) when not there yet, then, ``--rounds`` times in turn in this one
-process, so that both see the same load of a shared machine:
+renders one) into ``DIR/<format>-<size>`` for each of ``--store-sizes`` (default: the
+full-scale store of ``pipelines/store.toml``, 512x512 frames; ``640``: the 512x640 store
+the kit kept before, whose frames the loader resizes to 512x512) when not there yet, then,
+``--rounds`` times in turn in this one process, so that all see the same load of a shared
+machine, for each store:
 
 - decode only: the store's own decoder (:func:`show3d_kit.data.frame_codec.decode_frame`;
   ``npy``: a copy of the memory-mapped row) over the rows of the same store files, their
   encoded bytes read beforehand, on this one core: the limit of one loader worker;
-- the loader: full-scale samples, 7-frame stereo windows resized to 512x512
-  (:class:`FieldDataset`, every row, uint8 images), through :func:`make_loader` with
+- the loader: full-scale samples, 7-frame stereo windows at 512x512 (resized when the
+  store's frames are not; :class:`FieldDataset`, every row, uint8 images), through :func:`make_loader` with
   each worker count (batch ``--batch``: 1 by default, the hardest case, where the
   per-batch hand-over weighs most; ``pipelines/train/full_1gpu.toml``'s loader batch is
   its ``micro_batch``, 8), a fresh loader per round, its start-up and a warm-up of
@@ -30,8 +33,9 @@ frames/s counts frames it never decoded). ``--stride``: the store's window strid
 the default stride 6 is: the same rows, windows and decoding per sample at a
 sixth of the video to render.
 
-Printed per format: both rates over all rounds, their ratio (per worker), and the
-median of the rounds' ratios. The H100 figure is ``variants.<variant>.h100_samples_per_s``
+Printed per format and store: both rates over all rounds, their ratio (per worker), and
+the median of the rounds' ratios; with several stores, each one's loader frames/s against
+the first's. The H100 figure is ``variants.<variant>.h100_samples_per_s``
 of a ``show3d-kit plan --json`` file, or ``--h100-samples-per-s``; the workers that feed
 one H100 are that figure over the samples/s of one worker.
 """
@@ -54,9 +58,11 @@ from show3d_kit.constants import PAPER_INPUT_SIZE_PX, TEMPORAL_WINDOW, VIEWS
 from show3d_kit.data.extract import ExtractRequest, extract
 from show3d_kit.data.frame_codec import decode_frame, open_view
 from show3d_kit.data.frame_store import FRAMES_FILE, FrameStore, read_frame_list
+from show3d_kit.data.store_settings import load_store_settings
 from show3d_kit.datasets.field_dataset import FieldDataset, load_manifest, make_loader
 
-FULL_MAX_SIDE = 640
+#: The full-scale store's frame size (``pipelines/store.toml``), as ``--store-sizes`` writes it.
+FULL_STORE_SIZE = load_store_settings("full").size_args()[1]
 REPO = Path(__file__).resolve().parents[1]
 TEST_MANIFEST = "show3d-official/test_manifest_5fps_202607.jsonl"
 TEST_MANIFESTS = (REPO.parent / "shared" / TEST_MANIFEST, Path("/work/shared") / TEST_MANIFEST)
@@ -168,37 +174,63 @@ def loader_rate(
     return samples * FRAMES_PER_SAMPLE, dt
 
 
-def bench_format(
-    ds: FieldDataset, rows: list[np.ndarray], fmt: str, workers: list[int], args: argparse.Namespace
-) -> dict[str, float]:
-    """Interleaved rounds of decode-only and of the loader at each worker count."""
-    decoded = [0, 0.0]
-    loaded = {w: [0, 0.0] for w in workers}
-    ratios: dict[int, list[float]] = {w: [] for w in workers}
+def bench_stores(
+    stores: list[tuple[str, FieldDataset, list[np.ndarray]]],
+    fmt: str,
+    workers: list[int],
+    args: argparse.Namespace,
+) -> dict[str, dict[str, float]]:
+    """Interleaved rounds of decode-only and of the loader at each worker count, for each
+    store in turn within a round (so that all see the same load of a shared machine)."""
+    decoded = {label: [0, 0.0] for label, _, _ in stores}
+    loaded = {(label, w): [0, 0.0] for label, _, _ in stores for w in workers}
+    ratios: dict[tuple[str, int], list[float]] = {key: [] for key in loaded}
     for r in range(args.rounds):
-        n, dt = decode_rate(rows, fmt, args.samples * FRAMES_PER_SAMPLE)
-        decoded[0] += n
-        decoded[1] += dt
-        for w in workers:
-            m, lt = loader_rate(ds, w, args.samples, seed=r, batch_size=args.batch)
-            loaded[w][0] += m
-            loaded[w][1] += lt
-            ratios[w].append((m / lt / w) / (n / dt))
-    decode_fps = decoded[0] / decoded[1]
-    print(
-        f"{fmt:>5} store: decode only {decode_fps:,.0f} frames/s (one core); loader batch {args.batch}"
-    )
-    out = {"decode_fps": decode_fps}
-    for w in workers:
-        fps = loaded[w][0] / loaded[w][1]
-        out[f"loader_fps_{w}"] = fps
+        for label, ds, rows in stores:
+            n, dt = decode_rate(rows, fmt, args.samples * FRAMES_PER_SAMPLE)
+            decoded[label][0] += n
+            decoded[label][1] += dt
+            for w in workers:
+                m, lt = loader_rate(ds, w, args.samples, seed=r, batch_size=args.batch)
+                loaded[(label, w)][0] += m
+                loaded[(label, w)][1] += lt
+                ratios[(label, w)].append((m / lt / w) / (n / dt))
+    out: dict[str, dict[str, float]] = {}
+    for label, ds, _ in stores:
+        decode_fps = decoded[label][0] / decoded[label][1]
+        sw, sh = ds.store.size_px
         print(
-            f"{'':>12}{w} worker{'s' if w > 1 else ''}: {fps:,.0f} frames/s"
-            f" ({fps / FRAMES_PER_SAMPLE:.1f} samples/s); per worker / decode only ="
-            f" {fps / w / decode_fps:.2f} (median of {args.rounds} rounds"
-            f" {statistics.median(ratios[w]):.2f})"
+            f"{fmt:>5} store {label} ({sw}x{sh} frames): decode only {decode_fps:,.0f}"
+            f" frames/s (one core); loader batch {args.batch}"
         )
+        out[label] = {"decode_fps": decode_fps}
+        for w in workers:
+            fps = loaded[(label, w)][0] / loaded[(label, w)][1]
+            out[label][f"loader_fps_{w}"] = fps
+            print(
+                f"{'':>12}{w} worker{'s' if w > 1 else ''}: {fps:,.0f} frames/s"
+                f" ({fps / FRAMES_PER_SAMPLE:.1f} samples/s); per worker / decode only ="
+                f" {fps / w / decode_fps:.2f} (median of {args.rounds} rounds"
+                f" {statistics.median(ratios[(label, w)]):.2f})"
+            )
+    if len(stores) > 1:
+        base, *others = [label for label, _, _ in stores]
+        for label in others:
+            for w in workers:
+                key = f"loader_fps_{w}"
+                print(
+                    f"{'':>12}{w} worker{'s' if w > 1 else ''}: store {label} / store {base}:"
+                    f" {out[label][key] / out[base][key]:.2f}x the loader's frames/s"
+                )
     return out
+
+
+def store_request(size: str) -> dict[str, object]:
+    """``ExtractRequest`` keywords of a ``--store-sizes`` entry: ``WxH`` exactly, or a longest side."""
+    if "x" in size:
+        w, h = (int(v) for v in size.split("x"))
+        return {"size_px": (w, h)}
+    return {"max_side": int(size)}
 
 
 def main() -> None:
@@ -217,6 +249,12 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--formats", default="jpeg")
     ap.add_argument("--stride", type=int, default=6, help="the store's window stride")
+    ap.add_argument(
+        "--store-sizes",
+        default=FULL_STORE_SIZE,
+        help="stores to compare, in turn within each round: WxH exactly or a longest side"
+        f" (e.g. {FULL_STORE_SIZE},640: today's full-scale store against the 512x640 one)",
+    )
     args = ap.parse_args()
     h100, source = h100_samples_per_s(args)
     size = (PAPER_INPUT_SIZE_PX, PAPER_INPUT_SIZE_PX)
@@ -226,22 +264,25 @@ def main() -> None:
     print(f"one H100 consumes: {h100 if h100 else '?'} samples/s, from {source}")
     print(official_length())
     for fmt in args.formats.split(","):
-        store = args.stores / fmt
-        request = ExtractRequest(
-            args.manifest,
-            store,
-            root=args.root,
-            max_side=FULL_MAX_SIDE,
-            store_format=fmt,
-            stride=args.stride,
-        )
-        extract(request, progress=False)
-        ds = FieldDataset(df, store, window=TEMPORAL_WINDOW, input_size_px=size,
-                          targets_only=False)  # fmt: skip
-        print(recording_length(ds))
-        rates = bench_format(ds, stored_rows(store), fmt, workers, args)
+        stores = []
+        for label in args.store_sizes.split(","):
+            store = args.stores / f"{fmt}-{label}"
+            request = ExtractRequest(
+                args.manifest,
+                store,
+                root=args.root,
+                store_format=fmt,
+                stride=args.stride,
+                **store_request(label),  # type: ignore[arg-type]
+            )
+            extract(request, progress=False)
+            ds = FieldDataset(df, store, window=TEMPORAL_WINDOW, input_size_px=size,
+                              targets_only=False)  # fmt: skip
+            stores.append((label, ds, stored_rows(store)))
+        print(recording_length(stores[0][1]))
+        rates = bench_stores(stores, fmt, workers, args)
         one = workers[0]
-        per_worker = rates[f"loader_fps_{one}"] / one / FRAMES_PER_SAMPLE
+        per_worker = rates[stores[0][0]][f"loader_fps_{one}"] / one / FRAMES_PER_SAMPLE
         if h100:
             print(f"{'':>12}{math.ceil(h100 / per_worker)} workers feed one H100")
 

@@ -1,13 +1,14 @@
 """Bytes per stored frame of each store format, and the official train set's projected store.
 
 Usage: python benchmarks/bench_store_size.py --mirror FULLRES_MIRROR [--frames 24]
-           [--noise-sigma 0] [--official /work/shared/show3d-official]
+           [--noise-sigma 0] [--official /work/shared/show3d-official] [--sizes 512x512,640,0]
 
 Decodes ``--frames`` frames of each view of the mirror's first recordings (render
 one at the official size with ``show3d-kit synth --config`` and ``width_px = 1024``,
-``height_px = 1280``), stores them at each ``--max-side`` (640: the full-scale store,
-512x640; 0: native) in every format, and prints bytes/frame, encode and decode
-milliseconds per frame. The official projection: the 468 recordings of the train
+``height_px = 1280``), stores them at each of ``--sizes`` (``WxH`` exactly, or a longest
+side: default the full-scale store of ``pipelines/store.toml``, 512x512; 640, the 512x640
+store the kit kept before; 0, native) in every format, and prints bytes/frame, encode and
+decode milliseconds per frame. The official projection: the 468 recordings of the train
 manifest, each as long as the test manifest's recordings are on average (the train
 manifest lists recordings, not frames), sampled at 10 fps (every 6th video frame;
 the window neighbours at stride 6 fall on the same frames), both views.
@@ -28,11 +29,15 @@ import cv2
 import numpy as np
 
 from show3d_kit.constants import STORE_FORMATS, VIDEO_FPS, VIEWS
-from show3d_kit.data.extract import decode_frames, store_size
+from show3d_kit.data.extract import decode_frames
 from show3d_kit.data.frame_codec import encode_frame
+from show3d_kit.data.frame_store import store_size
 from show3d_kit.data.official_mirror import RecordingPaths
+from show3d_kit.data.store_settings import load_store_settings
 
 TRAIN_FPS = 10
+#: The full-scale store's frame size (``pipelines/store.toml``), as ``--sizes`` writes it.
+FULL_STORE_SIZE = load_store_settings("full").size_args()[1]
 TEST_FPS = 5
 
 
@@ -105,6 +110,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=24)
     ap.add_argument("--official", type=Path, default=Path("/work/shared/show3d-official"))
     ap.add_argument("--noise-sigma", type=float, default=0.0)
+    ap.add_argument("--sizes", default=f"{FULL_STORE_SIZE},640,0")
     args = ap.parse_args()
     n_train, frames_per_view = official_frames_per_view(args.official)
     print(f"extra noise: sigma {args.noise_sigma} grey levels")
@@ -112,11 +118,12 @@ def main() -> None:
         f"official train set: {n_train} recordings x {frames_per_view / n_train:.1f} frames "
         f"(10 fps, mean test-recording length) = {frames_per_view:,.0f} frames per view, 2 views"
     )
-    print(f"{'max-side':>8} {'size':>9} {'format':>6} {'bytes/frame':>12} {'ratio':>6} "
+    print(f"{'store':>8} {'size':>9} {'format':>6} {'bytes/frame':>12} {'ratio':>6} "
           f"{'enc ms':>7} {'dec ms':>7} {'official GB':>12}")  # fmt: skip
-    for max_side in (640, 0):
-        native = sample_frames(args.mirror, 1, None).shape[1:][::-1]
-        size = store_size(native[0], native[1], max_side or None)
+    native = sample_frames(args.mirror, 1, None).shape[1:][::-1]
+    for label in args.sizes.split(","):
+        exact = tuple(int(v) for v in label.split("x")) if "x" in label else None
+        size = store_size(native[0], native[1], None if exact else int(label) or None, exact)
         frames = sample_frames(args.mirror, args.frames, size)
         if args.noise_sigma > 0:
             noise = np.random.default_rng(0).normal(0.0, args.noise_sigma, frames.shape)
@@ -125,10 +132,10 @@ def main() -> None:
             b, enc, dec, fidelity = measure(frames, fmt)
             gb = b * frames_per_view * len(VIEWS) / 1e9
             print(
-                f"{max_side or 'native':>8} {size[0]}x{size[1]:<4} {fmt:>6} {b:12,.0f} "
+                f"{label if label != '0' else 'native':>8} {size[0]}x{size[1]:<4} {fmt:>6} {b:12,.0f} "
                 f"{b / frames[0].size:6.3f} {enc:7.2f} {dec:7.2f} {gb:12.1f}  {fidelity}"
             )
-        if max_side == 640:
+        if label == FULL_STORE_SIZE:
             png_levels(frames)
 
 

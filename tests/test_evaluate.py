@@ -364,3 +364,10 @@ def test_sample_ids_split_as_python_slices_them() -> None:
         assert (subject[i], scene[i], frame[i]) == (subj, scn, int(digits))
     with pytest.raises(KitError, match="'A/b:12'"):
         split_sample_ids(np.asarray(["X/y:000001", "A/b:12"]), "ids")
+    for bad in ("/y:000001", "X/:000001", "X:000001", "X/y000001", "X/y:00001x"):
+        with pytest.raises(KitError, match="is not '<subject>/<scene>:<frame, 6 digits>'"):
+            split_sample_ids(np.asarray(["X/y:000001", bad]), "ids")
+    with pytest.raises(KitError, match="'X/y:z:000001' has more than one ':'"):
+        split_sample_ids(np.asarray(["X/y:z:000001"]), "ids")
+    subject, scene, frame = split_sample_ids(np.zeros(0, dtype=str), "ids")
+    assert subject.shape == scene.shape == frame.shape == (0,) and frame.dtype == np.int64

@@ -293,3 +293,69 @@ def test_window_writes_into_the_given_array(mirror, tmp_path) -> None:
     assert not out[0].any()
     with pytest.raises(ValueError, match="C-contiguous uint8"):
         fs.window(hm.SUBJECT, hm.SCENES[0], 18, 7, size_px=size, out=out[0, :, :, :-1])
+
+
+def test_a_store_of_an_exact_size_is_the_native_frames_squeezed_once(mirror, tmp_path) -> None:
+    """``--size WxH`` (the full-scale store: the models' square input) stores each frame
+    resized once from the video's size, the aspect not kept; the loader then reads the
+    stored pixels as they are, with the intrinsics of that size."""
+    import cv2
+
+    from show3d_kit.datasets.field_dataset import FieldDataset, load_manifest
+
+    root, raw = mirror
+    native, square = tmp_path / "native", tmp_path / "square"
+    E.extract(E.ExtractRequest(raw, native, root=root, window=1, max_side=0), progress=False)
+    size = (hm.W // 2, hm.W // 2)  # 16x16 from 32x40: 2x across, 2.5x down
+    counts = E.extract(
+        E.ExtractRequest(raw, square, root=root, window=1, max_side=640, size_px=size),
+        progress=False,
+    )
+    assert counts["extracted"] == 2
+    meta = json.loads((square / "store.json").read_text())
+    assert (meta["width_px"], meta["height_px"], meta["source_width_px"]) == (16, 16, hm.W)
+    full, small = FrameStore(native), FrameStore(square)
+    for frame in json.loads((square / hm.SUBJECT / hm.SCENES[0] / "frames.json").read_text()):
+        for view in ("headset0", "headset1"):
+            want = cv2.resize(
+                full.get(hm.SUBJECT, hm.SCENES[0], view, frame), size, interpolation=cv2.INTER_AREA
+            )
+            np.testing.assert_array_equal(small.get(hm.SUBJECT, hm.SCENES[0], view, frame), want)
+    df = load_manifest(raw)
+    ds = FieldDataset(df, square, window=1, input_size_px=size, targets_only=False)
+    i = 0
+    subject, scene = ds.recordings[i]
+    stored = small.get(subject, scene, "headset1", int(ds.frame_index[i]))
+    np.testing.assert_array_equal(ds[i]["images"][0, 1].numpy(), stored)  # no resize
+    K_full = FieldDataset(df, native, window=1, input_size_px=(hm.W, hm.H), targets_only=False)
+    K_native, K_square = K_full.arrays["K_px"][i, 0], ds.arrays["K_px"][i, 0]
+    assert K_square[0, 0] == pytest.approx(K_native[0, 0] * 16 / hm.W)
+    assert K_square[1, 1] == pytest.approx(K_native[1, 1] * 16 / hm.H)  # each axis its own scale
+
+
+def test_a_store_size_above_the_videos_is_refused(mirror, tmp_path) -> None:
+    root, raw = mirror
+    request = E.ExtractRequest(raw, tmp_path / "s", root=root, size_px=(hm.W, hm.H + 1))
+    with pytest.raises(KitError, match=f"larger than the videos' {hm.W}x{hm.H}.*never upsampled"):
+        E.extract(request, progress=False)
+    assert not (tmp_path / "s").exists()
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--size", "16x16", "--max-side", "256"], "give --size or --max-side, not both"),
+        (["--size", "512"], "'512' is not WxH"),
+        (["--size", "8x16"], "each side must be at least 16 px"),
+    ],
+)
+def test_extract_cli_refuses_a_bad_size(mirror, tmp_path, extra, message) -> None:
+    from click.testing import CliRunner
+
+    from show3d_kit.cli.main import cli
+
+    root, raw = mirror
+    args = ["extract", "--manifest", str(raw), "--out", str(tmp_path / "s"), "--root", str(root)]
+    res = CliRunner().invoke(cli, [*args, *extra])
+    assert res.exit_code == 2 and message in res.output, res.output
+    assert not (tmp_path / "s").exists()

@@ -4,7 +4,8 @@ Everything but the encoders' and heads' width and depth is at full scale: the fu
 configs (pipelines/variants/<V>.full.toml, pipelines/train/full_1gpu.toml,
 finetune_full.toml), 512x512 inputs, window 7, the full-scale store settings, weights
 files passed with ``--set model.weights``; micro-batch 1 and 2 optimizer steps on a
-tiny mirror (two 8-frame training recordings at 512x640, one test recording). The rehearsal
+tiny mirror (two 8-frame training recordings at 512x640, one test recording; stored
+squeezed to the 512x512 input, as 1024x1280 frames are). The rehearsal
 itself (real ViT-B/16 and ResNet-50) is ``make rehearse-full``, outside the tests."""
 
 from __future__ import annotations
@@ -18,11 +19,12 @@ import pytest
 
 from show3d_kit.constants import ABLATION_VARIANTS, TEMPORAL_WINDOW
 from show3d_kit.data.frame_store import FRAMES_FILE, FrameStore
+from show3d_kit.data.store_settings import load_store_settings
 from show3d_kit.fullscale.rehearse import SHRINK, rehearse, stages
 from show3d_kit.planning.store_size import store_projection
 
-#: 512x640: the smallest portrait frames a full-scale store holds for a 512x512 input
-#: (never upsampled); 8 frames a recording, sparse splats: quick to render.
+#: 512x640: the smallest portrait frames of the official aspect that cover the full-scale
+#: store's 512x512 (never upsampled); 8 frames a recording, sparse splats: quick to render.
 pytestmark = pytest.mark.slow  # 21 processes; about 20 min on this shared machine today
 
 TINY_MIRROR = """
@@ -92,7 +94,10 @@ def test_runs_used_the_full_configs_changed_only_as_stated(rehearsal: Path) -> N
 def test_store_at_full_scale_settings_and_plan_projection(rehearsal: Path) -> None:
     store = rehearsal / "store"
     meta = json.loads((store / "store.json").read_text())
-    assert (meta["width_px"], meta["height_px"]) == (512, 640)  # native: never scaled down
+    settings = load_store_settings("full")
+    assert settings.size_px == (512, 512)  # the models' input: the loader resizes nothing
+    assert (meta["width_px"], meta["height_px"]) == (512, 512)  # 512x640 squeezed
+    assert (meta["source_width_px"], meta["source_height_px"]) == (512, 640)
     train_scenes = _train_scenes(rehearsal)
     train_frames = 0
     assert meta["format"] == "jpeg"  # the full-scale store: compact (the Makefile's SCALE=full)
@@ -101,14 +106,14 @@ def test_store_at_full_scale_settings_and_plan_projection(rehearsal: Path) -> No
         subject, scene = frames.parent.parent.name, frames.parent.name
         stored = json.loads(frames.read_text())
         image = frame_store.get(subject, scene, "headset1", stored[-1])
-        assert image.dtype == np.uint8 and image.shape == (640, 512)
+        assert image.dtype == np.uint8 and image.shape == (512, 512)
         if scene in train_scenes:
             train_frames += len(stored)
-    projection = store_projection(rehearsal / "raw.parquet", 640)
+    projection = store_projection(rehearsal / "raw.parquet", None, settings.size_px)
     # the projection leaves out the clamp at the recording's end: at most 3 frames high each
     high = (TEMPORAL_WINDOW // 2) * projection["recordings"]
     assert train_frames <= projection["frames_per_view"] <= train_frames + high
-    assert projection["size_bytes"] == projection["frames_per_view"] * 2 * 512 * 640
+    assert projection["size_bytes"] == projection["frames_per_view"] * 2 * 512 * 512
 
 
 def _train_scenes(run: Path) -> set[str]:

@@ -374,24 +374,40 @@ def _make_value(*args: str) -> str:
 @pytest.mark.parametrize("scale", ["smoke", "full"])
 def test_the_makefile_and_the_rehearsal_read_one_store_settings_file(scale: str) -> None:
     """`make ... SCALE=full` and `show3d-kit rehearse` extract the store of pipelines/store.toml."""
-    from show3d_kit.fullscale.settings import load_store_settings
+    from show3d_kit.data.store_settings import load_store_settings
 
     settings = load_store_settings(scale)
     printed = _make_value(
-        "--eval", "print-%: ; @echo $($*)", "print-MAX_SIDE", "print-STORE_FORMAT", f"SCALE={scale}"
+        "--eval",
+        "print-%: ; @echo $($*)",
+        "print-store_size_args",
+        "print-STORE_FORMAT",
+        f"SCALE={scale}",
     )
-    assert printed.split() == [str(settings.max_side_px), settings.format]
+    assert printed.split() == [*settings.size_args(), settings.format]
+    make_extract = _make_value("-n", "data", f"SCALE={scale}", "STAMP=")
+    assert " ".join(settings.extract_args()) in make_extract
     if scale == "full":
         from show3d_kit.fullscale.rehearse import stages
 
         extract = dict(stages(ROOT / "work" / "r", global_batch=1, shrink=False))["extract"]
         assert " ".join(settings.extract_args()) in " ".join(extract)
-        assert (settings.max_side_px, settings.format) == (640, "jpeg")  # 512x512 never upsampled
+        # the input of every full-scale row (512x512, 224x224 for ResNet-50): never resized up
+        assert (settings.size_px, settings.format) == ((512, 512), "jpeg")
+    else:
+        assert (settings.max_side_px, settings.format) == (256, "npy")
+
+
+def test_a_store_size_given_on_the_make_line_wins() -> None:
+    line = _make_value("-n", "data", "SCALE=full", "STORE_SIZE=640", "STAMP=")
+    assert "--max-side 640 --format jpeg" in line
+    line = _make_value("-n", "data", "STORE_SIZE=320x384", "STAMP=")
+    assert "--size 320x384 --format npy" in line
 
 
 def test_store_settings_refuse_unknown_keys_and_scales(tmp_path: Path) -> None:
+    from show3d_kit.data.store_settings import load_store_settings
     from show3d_kit.errors import KitError
-    from show3d_kit.fullscale.settings import load_store_settings
 
     path = tmp_path / "store.toml"
     body = '[smoke]\nmax_side_px = 256\nformat = "npy"\n[full]\nmax_side_px = 640\n'
@@ -404,6 +420,9 @@ def test_store_settings_refuse_unknown_keys_and_scales(tmp_path: Path) -> None:
     path.write_text(body + 'format = "jpeg"\n')
     with pytest.raises(KitError, match="unknown scale 'huge'"):
         load_store_settings("huge", path)
+    path.write_text(body + 'format = "jpeg"\nsize_px = [512, 512]\n')
+    with pytest.raises(KitError, match="one of max_side_px or size_px"):
+        load_store_settings("full", path)
 
 
 def test_make_rehearse_full_drives_the_cli() -> None:
@@ -623,7 +642,7 @@ def parameter_counts(root: Path) -> dict[str, int]:
 
 def test_parameter_counts_see_methods_and_star_args_but_not_click_commands() -> None:
     counts = parameter_counts(ROOT)
-    assert counts["show3d_kit/fullscale/settings.py:StoreSettings.extract_args"] == 1
+    assert counts["show3d_kit/data/store_settings.py:StoreSettings.extract_args"] == 1
     assert counts["show3d_kit/cli/main.py:_StderrHandler.stream"] == 2  # the setter's (self, value)
     assert "show3d_kit/cli/fullscale.py:rehearse_cmd" not in counts  # a click command
     assert counts["show3d_kit/paths.py:guard_paths"] == 1

@@ -214,3 +214,31 @@ def test_measured_and_no_memory_modes() -> None:
     assert measured["flops_per_sample"] == none["flops_per_sample"] > 0
     with pytest.raises(ValueError, match="memory"):
         replace(base, memory="guess")
+
+
+def test_the_store_projection_follows_the_scales_store_settings(tmp_path: Path) -> None:
+    """``plan --manifest`` projects the store ``make ... SCALE=...`` extracts
+    (``pipelines/store.toml``), or the size given; one clear line where that store cannot be
+    made from the manifest's videos (never upsampled)."""
+    from click.testing import CliRunner
+
+    from show3d_kit.cli.main import cli
+    from tests.test_dataset import make_split
+
+    manifest, _, _ = make_split(tmp_path)  # 64x80 videos
+    base = ["plan", "--variant", "dino_direct", "--no-memory", "--manifest", str(manifest)]
+
+    def store(*extra: str) -> dict:
+        out = tmp_path / "plan.json"
+        res = CliRunner().invoke(cli, [*base, *extra, "--json", str(out)])
+        assert res.exit_code == 0, res.output
+        return json.loads(out.read_text())["store"]
+
+    smoke = store("--scale", "smoke")  # 256 px longest side: the 64x80 frames as they are
+    assert smoke["frame_size_px"] == [64, 80] and smoke["bytes_per_frame"] == 64 * 80
+    assert store("--scale", "full", "--size", "16x16")["frame_size_px"] == [16, 16]
+    assert store("--scale", "full", "--max-side", "20")["frame_size_px"] == [16, 20]
+    res = CliRunner().invoke(cli, [*base, "--scale", "full"])  # 512x512 from 64x80: refused
+    assert res.exit_code == 2 and "512x512 is larger than the videos' 64x80" in res.output
+    res = CliRunner().invoke(cli, [*base, "--size", "16x16", "--max-side", "20"])
+    assert res.exit_code == 2 and "give --size or --max-side, not both" in res.output

@@ -326,6 +326,38 @@ def test_overlay_puts_true_joint_and_endpoint_at_their_projection(setup) -> None
     assert (ov.image_bgr == PRED_BGR).all(axis=-1).sum() > 50  # predictions are drawn
 
 
+def test_a_squeezed_store_is_drawn_at_the_videos_aspect(setup) -> None:
+    """A store of another aspect (the full-scale one: 1024x1280 videos at 512x512) is shown
+    unsqueezed, and the joints still land on their projection."""
+    from show3d_kit.report.overlays import panel_size
+
+    df = setup["df"]
+    row = df.iloc[0]
+    store = FrameStore(setup["store"])
+    side = STORE_W  # a square store of the portrait frames
+    images = [
+        cv2.resize(
+            store.get(row["subject_id"], row["scene_id"], v, int(row["frame_index"])),
+            (side, side),
+            interpolation=cv2.INTER_AREA,
+        )
+        for v in ("headset0", "headset1")
+    ]
+    cams = [camera_of(row, c) for c in ("cam0", "cam1")]
+    joints = {h: np.asarray(row[f"{h}_landmarks_world_mm"]).reshape(NUM_JOINTS, 3) for h in HANDS}
+    ov = draw_overlay(images, cams, joints, {}, {}, view_names=["headset0", "headset1"])
+    w, h = panel_size(side, side, cams[0], ov.scale)
+    assert h == side * ov.scale and w == round(h * cams[0].width_px / cams[0].height_px)
+    assert (ov.cameras[0].width_px, ov.cameras[0].height_px) == (w, h)
+    x0, y0 = ov.origins_px[0]
+    for hand in HANDS:
+        uv = np.rint(_project_by_hand(row, "cam0", joints[hand], w, h)).astype(int)
+        for u, v in uv:
+            assert tuple(ov.image_bgr[y0 + v, x0 + u]) == GT_BGR
+    # a store that kept the aspect up to rounding keeps its own size
+    assert panel_size(205, 256, cams[0], 3) == (615, 768)
+
+
 def test_generated_overlay_is_upscaled_side_by_side(setup) -> None:
     entry = json.loads((setup["out"] / "overlays.json").read_text())[0]
     img = cv2.imread(str(setup["out"] / entry["file"]))

@@ -59,6 +59,16 @@ def _numbers(extra: int) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _numbers_moved() -> str:
+    """The first row's first joint with 2 numbers and its second with 4: 63 in all."""
+    lines = _lines()
+    row = json.loads(lines[0])
+    a, b = row[KEYS[0]][:2]
+    row[KEYS[0]][:2] = [a[:2], [*b, a[2]]]
+    lines[0] = json.dumps(row)
+    return "\n".join(lines) + "\n"
+
+
 def _joined(sep: str) -> str:
     lines = _lines()
     return sep.join(lines[:2]) + "\n" + lines[2] + "\n"
@@ -91,6 +101,7 @@ CASES: dict[str, tuple[str, bool, bool]] = {
     "row over two lines": (GOOD.replace(f', "{KEYS[1]}"', f',\n"{KEYS[1]}"', 1), False, False),
     "62 numbers": (_numbers(-1), False, False),
     "64 numbers": (_numbers(+1), False, False),
+    "2 and 4 numbers (63 in all)": (_numbers_moved(), False, False),
     "20 joints": (_joints(20), False, False),
     "22 joints": (_joints(22), False, False),
     "key twice": (GOOD.replace(f'"{KEYS[1]}"', f'"{KEYS[0]}"', 1), True, False),

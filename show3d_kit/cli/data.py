@@ -6,7 +6,12 @@ from pathlib import Path
 
 import click
 
-from show3d_kit.cli.shared.params import MAX_SIDE_PX, POSITIVE_FLOAT, POSITIVE_INT
+from show3d_kit.cli.shared.params import (
+    MAX_SIDE_PX,
+    POSITIVE_FLOAT,
+    POSITIVE_INT,
+    STORE_SIZE_PX,
+)
 from show3d_kit.constants import (
     DEFAULT_VIEW_RULE,
     STORE_FORMATS,
@@ -108,7 +113,15 @@ def ingest_cmd(
     type=MAX_SIDE_PX,
     default=256,
     show_default=True,
-    help="Longest side of stored frames in px (0: native size). Full scale (512x512 input): 640.",
+    help="Longest side of stored frames in px, the aspect kept (0: native size).",
+)
+@click.option(
+    "--size",
+    "size_px",
+    type=STORE_SIZE_PX,
+    default=None,
+    help="Stored frames' exact WxH instead of --max-side (the aspect not kept). Full scale:"
+    " 512x512, the models' input, so the loader never resizes (pipelines/store.toml).",
 )
 @click.option(
     "--format",
@@ -138,6 +151,7 @@ def extract_cmd(
     window: int,
     stride: int,
     max_side: int,
+    size_px: tuple[int, int] | None,
     store_format: str,
     workers: int,
     shard: str,
@@ -147,6 +161,9 @@ def extract_cmd(
     projected size first and refuses a store that will not fit on its disk."""
     from show3d_kit.data.extract import ExtractRequest, extract, parse_shard
 
+    given = click.get_current_context().get_parameter_source("max_side")
+    if size_px is not None and given is not click.core.ParameterSource.DEFAULT:
+        raise click.UsageError("give --size or --max-side, not both")
     request = ExtractRequest(
         manifest,
         store,
@@ -154,6 +171,7 @@ def extract_cmd(
         window=window,
         stride=stride,
         max_side=max_side or None,
+        size_px=size_px,
         store_format=store_format,
         workers=workers,
         shard=parse_shard(shard),

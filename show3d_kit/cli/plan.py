@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from show3d_kit.cli.shared.params import CONFIG_PATH
+from show3d_kit.cli.shared.params import CONFIG_PATH, MAX_SIDE_PX, STORE_SIZE_PX
 from show3d_kit.constants import ABLATION_VARIANTS
 from show3d_kit.errors import KitError
 from show3d_kit.models.registry import TRAIN_SCALES
@@ -56,9 +56,17 @@ _PATH = click.Path(path_type=Path)
 )
 @click.option(
     "--max-side",
-    type=int,
+    type=MAX_SIDE_PX,
     default=None,
-    help="Stored frames' longest side for the store's size [default: 256 smoke, 640 full].",
+    help="Stored frames' longest side for the store's size [default: pipelines/store.toml,"
+    " 256 smoke; full: 512x512 exactly].",
+)
+@click.option(
+    "--size",
+    "size_px",
+    type=STORE_SIZE_PX,
+    default=None,
+    help="Stored frames' exact WxH for the store's size, instead of --max-side.",
 )
 @click.option(
     "--device",
@@ -84,6 +92,7 @@ def plan_cmd(
     mfu: float | None,
     peak_tflops: float | None,
     max_side: int | None,
+    size_px: tuple[int, int] | None,
     device: str,
     measure_memory: bool,
     no_memory: bool,
@@ -118,6 +127,8 @@ def plan_cmd(
         )
     if measure_memory and no_memory:
         raise KitError("--measure-memory and --no-memory exclude each other")
+    if max_side is not None and size_px is not None:
+        raise KitError("give --size or --max-side, not both")
     if manifest is not None and not manifest.is_file():
         raise KitError("manifest not found", path=manifest)
     overrides, model_overrides = parse_overrides(sets)
@@ -129,6 +140,7 @@ def plan_cmd(
         model_overrides=model_overrides,
         manifest=manifest,
         max_side=max_side,
+        size_px=size_px,
         throughput=throughput,
         memory="none" if no_memory else "measure" if measure_memory else "estimate",
         device=device,

@@ -49,6 +49,7 @@ from show3d_kit.data.frame_store import (
     STORE_META,
     StoreMeta,
     recording_problem,
+    store_size,
     window_frames,
 )
 from show3d_kit.data.official_mirror import RecordingPaths, read_calibration
@@ -67,14 +68,6 @@ OLD_SUFFIX = ".extract-old"
 #: Frames encoded to project the size of a compact store (the first recording's first).
 SIZE_SAMPLE_FRAMES = 4
 GB = 1e9
-
-
-def store_size(width_px: int, height_px: int, max_side: int | None) -> tuple[int, int]:
-    """The stored size: the native size scaled so its longer side is at most ``max_side``."""
-    if not max_side or max(width_px, height_px) <= max_side:
-        return width_px, height_px
-    s = max_side / max(width_px, height_px)
-    return max(1, round(width_px * s)), max(1, round(height_px * s))
 
 
 def decode_frames(video: Path, wanted: list[int], size_px: tuple[int, int]) -> np.ndarray:
@@ -117,6 +110,8 @@ class ExtractRequest:
     window: int = TEMPORAL_WINDOW
     stride: int = WINDOW_STRIDE_FRAMES
     max_side: int | None = DEFAULT_MAX_SIDE  # None or 0: the native size
+    #: The stored ``(width, height)`` exactly (:func:`store_size`); given, ``max_side`` is unused.
+    size_px: tuple[int, int] | None = None
     store_format: str = "npy"
     workers: int = 1
     shard: tuple[int, int] = (0, 1)
@@ -127,6 +122,8 @@ class ExtractRequest:
         if self.root is not None:
             object.__setattr__(self, "root", Path(self.root))
         object.__setattr__(self, "max_side", self.max_side or None)
+        if self.size_px is not None:
+            object.__setattr__(self, "size_px", (int(self.size_px[0]), int(self.size_px[1])))
 
 
 @dataclass(frozen=True)
@@ -244,9 +241,8 @@ def parse_shard(text: str) -> tuple[int, int]:
     return i, n
 
 
-def _store_meta(
-    df: pd.DataFrame, manifest: Path, max_side: int | None, stride: int, window: int, fmt: str
-) -> StoreMeta:
+def _store_meta(df: pd.DataFrame, r: ExtractRequest) -> StoreMeta:
+    manifest, fmt = r.manifest, r.store_format
     if fmt not in STORE_FORMATS:
         raise KitError(f"store format {fmt!r}: expected one of {', '.join(STORE_FORMATS)}")
     first = df.iloc[0]
@@ -258,8 +254,11 @@ def _store_meta(
                 f"recordings of several image sizes {sorted(sizes)} cannot share one store",
                 path=manifest,
             )
-    size = store_size(*src, max_side)
-    return StoreMeta(size[0], size[1], src[0], src[1], stride, window, fmt)
+    try:
+        size = store_size(*src, r.max_side, r.size_px)
+    except KitError as err:
+        raise KitError(str(err), path=manifest) from None
+    return StoreMeta(size[0], size[1], src[0], src[1], r.stride, r.window, fmt)
 
 
 def bytes_per_frame(meta: StoreMeta, sample: np.ndarray | None = None) -> float:
@@ -306,7 +305,7 @@ def _check_space(
     if need > free:
         raise KitError(
             f"the store will not fit: projected {need / GB:.2f} GB, {free / GB:.2f} GB free "
-            "(choose another disk, a smaller --max-side, or --format png/jpeg)",
+            "(choose another disk, a smaller --max-side or --size, or --format png/jpeg)",
             path=store,
         )
 
@@ -349,7 +348,7 @@ def extract(
     if not (root / "scenes").is_dir():
         raise KitError("mirror not found (pass --root MIRROR)", path=root)
     store = r.store
-    meta = _store_meta(df, r.manifest, r.max_side, r.stride, r.window, r.store_format)
+    meta = _store_meta(df, r)
     needed = _needed_frames(df, root, r.window, r.stride)
     keys = sorted(needed)[r.shard[0] :: r.shard[1]]
     _check_meta(store, meta)

@@ -39,12 +39,37 @@ def window_frames(frame_index: int, window: int, stride: int) -> list[int]:
     return [frame_index + stride * k for k in range(-half, window - half)]
 
 
+def store_size(
+    width_px: int,
+    height_px: int,
+    max_side: int | None,
+    size_px: tuple[int, int] | None = None,
+) -> tuple[int, int]:
+    """The stored ``(width, height)``: ``size_px`` when given (exactly that size, the aspect
+    not kept: the full-scale store is the models' square input, so the loader never resizes;
+    a size larger than the native one on either side is refused, frames are never
+    upsampled); otherwise the native size scaled so its longer side is at most ``max_side``."""
+    if size_px is not None:
+        w, h = int(size_px[0]), int(size_px[1])
+        if w > width_px or h > height_px:
+            raise KitError(
+                f"store size {w}x{h} is larger than the videos' {width_px}x{height_px} on a side:"
+                " frames are never upsampled; give a size within it"
+            )
+        return w, h
+    if not max_side or max(width_px, height_px) <= max_side:
+        return width_px, height_px
+    s = max_side / max(width_px, height_px)
+    return max(1, round(width_px * s)), max(1, round(height_px * s))
+
+
 def resize_area(frame: np.ndarray, out: np.ndarray) -> np.ndarray:
     """``frame`` (``(H, W)`` uint8) resized into ``out`` as ``cv2.resize(..., INTER_AREA)``
     does, pixel for pixel.
 
-    The full-scale geometry (a 512x640 store, 512x512 inputs: the width kept, the height
-    scaled by 4/5) takes a fast path five times quicker than ``cv2.resize``: with the
+    The geometry of a 512x640 store (the full-scale store before 24 December 2026; since,
+    it holds the 512x512 input itself) with 512x512 inputs, the width kept and the height
+    scaled by 4/5, takes a fast path five times quicker than ``cv2.resize``: with the
     width kept and ``k + 1`` rows becoming ``k`` (``k`` even), output row ``j`` of each
     period is ``((k - j) a + (j + 1) b) / (k + 1)`` of input rows ``j`` and ``j + 1``,
     INTER_AREA's weights, one ``cv2.addWeighted`` per phase over every period at once.

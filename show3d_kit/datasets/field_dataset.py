@@ -106,7 +106,8 @@ def check_not_upsampled(store: FrameStore, input_size_px: tuple[int, int]) -> No
     side = math.ceil(max(sw, sh) * max(w / sw, h / sh))
     raise KitError(
         f"the store holds {sw}x{sh} frames, smaller than the model input {w}x{h}: they would be"
-        f" upsampled; extract a store with --max-side {side} or more (make ... SCALE=full)",
+        f" upsampled; extract a store with --size {w}x{h} (the model's input) or --max-side"
+        f" {side} or more (make ... SCALE=full)",
         path=store.path,
     )
 

@@ -40,37 +40,32 @@ class LabelSet:
         return int(self.sample_ids.shape[0])
 
 
-def _slice(strings: np.ndarray, start: np.ndarray, stop: np.ndarray) -> np.ndarray:
-    """``strings[i][start[i]:stop[i]]`` for a 1-D unicode array, vectorised (``np.strings.slice``
-    does this from numpy 2.3 on; the kit's floor is 2.0): the characters as a matrix of code
-    points, each row shifted by its start and cut at its stop (numpy drops trailing NULs)."""
-    n = strings.shape[0]
-    width = max(strings.dtype.itemsize // 4, 1)
-    codes = np.ascontiguousarray(strings, dtype=f"<U{width}").view("<u4").reshape(n, width)
-    cols = start[:, None] + np.arange(width)[None, :]
-    out = np.take_along_axis(codes, np.clip(cols, 0, width - 1), axis=1)
-    out[cols >= np.minimum(stop, width)[:, None]] = 0
-    return np.ascontiguousarray(out).view(f"<U{width}").reshape(n)
-
-
 def split_sample_ids(
     ids: np.ndarray, path: str | Path
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(subject, scene, frame_index)`` of official sample ids (vectorised); a malformed one raises."""
-    ids = np.asarray(ids).astype(str).reshape(-1)
-    slash = np.strings.find(ids, "/")
-    colon = np.strings.rfind(ids, ":")
-    length = np.strings.str_len(ids)
-    digits = _slice(ids, colon + 1, length)
-    ok = (slash > 0) & (colon > slash + 1) & (length - colon - 1 >= 6) & np.strings.isdigit(digits)
-    if not ok.all():
-        bad = str(ids[~ok][0])
-        raise KitError(f"sample_id {bad!r} is not '<subject>/<scene>:<frame, 6 digits>'", path=path)
-    subject = _slice(ids, np.zeros_like(slash), slash)
-    scene = _slice(ids, slash + 1, colon)
-    if (np.strings.find(subject, "/") >= 0).any() or (np.strings.find(scene, ":") >= 0).any():
-        raise KitError("a sample_id has more than one '/' before its scene", path=path)
-    return subject, scene, digits.astype(np.int64)
+    """``(subject, scene, frame_index)`` of official sample ids, each cut as ``str`` cuts it
+    (the frame after the last ``:``, the subject before the first ``/``); a malformed one
+    raises. A loop of ``str.rpartition``: half the time of numpy's string functions, whose
+    per-row slicing needs a matrix of code points before numpy 2.3."""
+    subjects, scenes, frames = [], [], []
+    for sid in np.asarray(ids).astype(str).reshape(-1).tolist():
+        head, colon, digits = sid.rpartition(":")
+        subject, slash, scene = head.partition("/")
+        if not (colon and slash and subject and scene and len(digits) >= 6 and digits.isdigit()):
+            raise KitError(
+                f"sample_id {sid!r} is not '<subject>/<scene>:<frame, 6 digits>'", path=path
+            )
+        if ":" in scene:
+            raise KitError(
+                f"sample_id {sid!r} has more than one ':' (its scene holds one)", path=path
+            )
+        subjects.append(subject)
+        scenes.append(scene)
+        frames.append(digits)
+    if not subjects:
+        empty = np.zeros(0, dtype=str)
+        return empty, empty.copy(), np.zeros(0, dtype=np.int64)
+    return np.asarray(subjects), np.asarray(scenes), np.asarray(frames).astype(np.int64)
 
 
 def subset(labels: LabelSet, keep: np.ndarray) -> LabelSet:

@@ -1,4 +1,4 @@
 """Full-scale tools that run the kit's own commands: the rehearsal of the whole full-scale
-path on a CPU (:mod:`.rehearse`, ``show3d-kit rehearse``, ``make rehearse-full``) and the
-settings it shares with the Makefile (:mod:`.settings`). It may import the top-level
-modules only: it runs the kit's commands as processes."""
+path on a CPU (:mod:`.rehearse`, ``show3d-kit rehearse``, ``make rehearse-full``), whose
+store is the Makefile's (:mod:`show3d_kit.data.store_settings`). It may import the top-level
+modules and data/ (the store's settings) only: it runs the kit's commands as processes."""

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import show3d_kit
 from show3d_kit.constants import ABLATION_VARIANTS
-from show3d_kit.fullscale.settings import load_store_settings
+from show3d_kit.data.store_settings import load_store_settings
 from show3d_kit.resources import pipelines_dir, source_checkout
 
 #: The mirror's settings (in :func:`pipelines_dir`) unless ``synth_config`` names others.

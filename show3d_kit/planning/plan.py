@@ -121,8 +121,10 @@ class PlanRequest:
     model_overrides: Mapping[str, Any] = field(default_factory=dict)
     #: Train manifest: samples per epoch and the store's size (``None``: the paper's count).
     manifest: Path | None = None
-    #: Stored frames' longest side for the store's size (``None``: the scale's default).
+    #: The stored frames' longest side, or their exact ``(width, height)``, for the store's
+    #: size (both ``None``: the scale's ``pipelines/store.toml``).
     max_side: int | None = None
+    size_px: tuple[int, int] | None = None
     throughput: Throughput = Throughput()
     memory: MemoryMode = "estimate"
     #: Where ``memory="measure"`` runs: ``auto`` (a GPU when there is one), ``cpu``, ``cuda``.
@@ -173,7 +175,8 @@ def plan_variant(
 
 def make_plan(request: PlanRequest) -> dict[str, Any]:
     """The whole plan: assumptions, the store (with a manifest) and one entry per variant."""
-    from show3d_kit.planning.store_size import DEFAULT_MAX_SIDE, store_projection
+    from show3d_kit.data.store_settings import load_store_settings
+    from show3d_kit.planning.store_size import store_projection
     from show3d_kit.progress import progress_bar
     from show3d_kit.provenance import git_commit
 
@@ -199,8 +202,11 @@ def make_plan(request: PlanRequest) -> dict[str, Any]:
         "variants": {},
     }
     if request.manifest is not None:
-        side = DEFAULT_MAX_SIDE[scale] if request.max_side is None else request.max_side
-        plan["store"] = store_projection(request.manifest, side)
+        side, size = request.max_side, request.size_px
+        if side is None and size is None:
+            settings = load_store_settings(scale)
+            side, size = settings.max_side_px, settings.size_px
+        plan["store"] = store_projection(request.manifest, side, size)
     bar = progress_bar(request.variants, desc="plan", unit="variant", disable=not request.progress)
     for variant in bar:
         bar.set_postfix_str(variant)

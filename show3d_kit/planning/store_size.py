@@ -4,8 +4,9 @@ Counted from the manifest alone: per recording, the union of every row's tempora
 window (``TEMPORAL_WINDOW`` frames at the extract stride, clamped at frame 0; the
 upper clamp to the recording's calibrated frames needs the mirror and is left out,
 so the count is at most a few frames per recording high), times two views, times
-the bytes of one stored frame (uint8, the native size scaled so its longer side is
-``max_side``: the plain ``.npy`` store). A compact (compressed) store's projection,
+the bytes of one stored frame (uint8 at the store's frame size, :func:`store_size` of
+``max_side`` or ``size_px``, by default the scale's ``pipelines/store.toml``: the plain
+``.npy`` store). A compact (compressed) store's projection,
 which needs frames encoded, is extract's own.
 """
 
@@ -17,19 +18,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from show3d_kit.constants import HANDS, TEMPORAL_WINDOW, VIEWS
-from show3d_kit.data.extract import store_size
-from show3d_kit.data.frame_store import window_frames
+from show3d_kit.constants import HANDS, TEMPORAL_WINDOW, VIEWS, WINDOW_STRIDE_FRAMES
+from show3d_kit.data.frame_store import store_size, window_frames
 from show3d_kit.data.schema import label_column, read_manifest
+from show3d_kit.errors import KitError
 
-try:  # the stride's one place once the store's constants land (h-store)
-    from show3d_kit.constants import WINDOW_STRIDE_FRAMES as STRIDE_FRAMES  # type: ignore[attr-defined]
-except ImportError:  # today: extract's default
-    from show3d_kit.data.extract import DEFAULT_STRIDE as STRIDE_FRAMES
-
-#: Longest stored side of each scale (the Makefile's MAX_SIDE): smoke frames are small;
-#: full scale stores 512x640, at least the 512x512 input (never upsampled).
-DEFAULT_MAX_SIDE: dict[str, int] = {"smoke": 256, "full": 640}
 MANIFEST_KINDS = ("raw", "clean", "train", "eval")
 
 
@@ -42,7 +35,7 @@ def target_rows(df: pd.DataFrame) -> int:
 
 
 def frames_per_view(
-    df: pd.DataFrame, window: int = TEMPORAL_WINDOW, stride: int = STRIDE_FRAMES
+    df: pd.DataFrame, window: int = TEMPORAL_WINDOW, stride: int = WINDOW_STRIDE_FRAMES
 ) -> int:
     """Distinct stored frames per view: the union of the rows' windows, per recording."""
     total = 0
@@ -54,13 +47,19 @@ def frames_per_view(
     return total
 
 
-def store_projection(manifest: str | Path, max_side: int) -> dict[str, Any]:
-    """The plain store's size for ``manifest`` at ``max_side`` (0: native size)."""
+def store_projection(
+    manifest: str | Path, max_side: int | None, size_px: tuple[int, int] | None = None
+) -> dict[str, Any]:
+    """The plain store's size for ``manifest`` with frames ``size_px`` exactly, else with
+    their longest side ``max_side`` (0 or None: native size)."""
     df = read_manifest(manifest, MANIFEST_KINDS)
     first = df.iloc[0]
-    width, height = store_size(
-        int(first["cam0_width_px"]), int(first["cam0_height_px"]), max_side or None
-    )
+    try:
+        width, height = store_size(
+            int(first["cam0_width_px"]), int(first["cam0_height_px"]), max_side or None, size_px
+        )
+    except KitError as err:
+        raise KitError(str(err), path=manifest) from None
     frames = frames_per_view(df)
     bytes_per_frame = width * height
     return {

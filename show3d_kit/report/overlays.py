@@ -6,8 +6,8 @@ joint to the nearest object vertex) are projected with the view's calibration
 (docs/format.md "Camera calibration"; :meth:`PinholeCamera.project_world`). Ground truth is drawn
 green, the prediction magenta; the joints of both hands are drawn last, so the
 pixel at a joint's projection is always the ground-truth green. The stored frames are small, so
-each view is upscaled by an integer factor (the intrinsics follow with
-:meth:`PinholeCamera.resized`) and the two views are put side by side under a
+each view is upscaled by an integer factor, at the video's aspect (a squeezed store is
+shown unsqueezed; the intrinsics follow with :meth:`PinholeCamera.resized`) and the two views are put side by side under a
 header naming the sample, the variant and the frame's per-hand ADE.
 """
 
@@ -66,6 +66,18 @@ def camera_of(row: pd.Series, cam: str) -> PinholeCamera:
 def upscale_factor(width_px: int, height_px: int, target_px: int = TARGET_SIDE_PX) -> int:
     """The integer factor that brings the longer side to at least ``target_px``."""
     return max(1, math.ceil(target_px / max(width_px, height_px)))
+
+
+def panel_size(
+    width_px: int, height_px: int, cam_native: PinholeCamera, scale: int
+) -> tuple[int, int]:
+    """A stored frame's panel: ``scale`` times its height, at the video's own aspect (a
+    store of another aspect, the full-scale 512x512 one of 1024x1280 videos, is shown
+    unsqueezed; one that kept the aspect up to rounding, at ``scale`` times its size)."""
+    width = round(height_px * scale * cam_native.width_px / cam_native.height_px)
+    if abs(width - width_px * scale) <= scale:
+        width = width_px * scale
+    return width, height_px * scale
 
 
 def _fixed(pt: np.ndarray) -> tuple[int, int]:
@@ -162,12 +174,12 @@ def draw_overlay(
     scale = scale or upscale_factor(w0, h0)
     panels, cams = [], []
     for img, cam_native, view in zip(images, cameras_native, view_names):
-        h, w = img.shape[:2]
+        width, height = panel_size(img.shape[1], img.shape[0], cam_native, scale)
         big = cv2.resize(
-            np.asarray(img, dtype=np.uint8), (w * scale, h * scale), interpolation=cv2.INTER_LINEAR
+            np.asarray(img, dtype=np.uint8), (width, height), interpolation=cv2.INTER_LINEAR
         )
         big = cv2.cvtColor((big.astype(np.float32) * 0.8).astype(np.uint8), cv2.COLOR_GRAY2BGR)
-        cam = cam_native.resized(w * scale, h * scale)
+        cam = cam_native.resized(width, height)
         draw_hands(
             big,
             cam,

@@ -45,6 +45,28 @@ class ZeroOrAtLeast(click.ParamType):
         return rv
 
 
+class SizePx(click.ParamType):
+    """``WxH`` (e.g. ``512x512``): a width and a height in px, each at least ``minimum``."""
+
+    name = "WxH"
+
+    def __init__(self, minimum: int):
+        self.minimum = minimum
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        if isinstance(value, tuple):
+            return value
+        parts = str(value).lower().split("x")
+        if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+            self.fail(
+                f"{value!r} is not WxH (a width and a height in px, e.g. 512x512).", param, ctx
+            )
+        w, h = (int(p) for p in parts)
+        if min(w, h) < self.minimum:
+            self.fail(f"{value!r}: each side must be at least {self.minimum} px.", param, ctx)
+        return w, h
+
+
 #: 1, 2, 3, ... (batch sizes, window lengths, strides, processes).
 POSITIVE_INT = click.IntRange(min=1)
 #: 0, 1, 2, ... (DataLoader workers: 0 loads in the main process).
@@ -55,6 +77,8 @@ POSITIVE_FLOAT = FiniteFloat(min=0.0, min_open=True)
 MIN_STORE_SIDE_PX = 16
 #: --max-side of extract: 0 (native size) or at least one patch.
 MAX_SIDE_PX = ZeroOrAtLeast(MIN_STORE_SIDE_PX, "native size")
+#: --size of extract: the stored frames' exact width and height.
+STORE_SIZE_PX = SizePx(MIN_STORE_SIDE_PX)
 
 
 def loader_workers_option() -> Callable[[Callable[..., Any]], Callable[..., Any]]:

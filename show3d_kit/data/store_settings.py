@@ -1,8 +1,9 @@
-"""Where the full-scale tools find the kit's configs, and the frame store of each scale.
+"""The frame store of each scale: its frame size and format, from ``pipelines/store.toml``.
 
-``pipelines/store.toml`` holds the store settings of each ``SCALE`` (longest side,
-format); the Makefile's ``MAX_SIDE`` and ``STORE_FORMAT`` read the same file, so the
-rehearsal extracts exactly the store that ``make ... SCALE=full`` builds.
+``pipelines/store.toml`` holds the store settings of each ``SCALE`` (frame size,
+format); the Makefile's ``STORE_SIZE`` and ``STORE_FORMAT`` read the same file, so the
+rehearsal extracts exactly the store that ``make ... SCALE=full`` builds, and ``plan``
+projects its size.
 """
 
 from __future__ import annotations
@@ -20,18 +21,29 @@ STORE_SETTINGS_FILE = "store.toml"
 
 @dataclass(frozen=True)
 class StoreSettings:
-    """``extract``'s ``--max-side`` (0: native size) and ``--format`` of one scale."""
+    """The stored frames' size and ``extract``'s ``--format`` of one scale. The size is one
+    of ``max_side_px`` (``--max-side``: the longest side, the aspect kept; 0: native size)
+    or ``size_px`` (``--size``: ``[width, height]`` exactly)."""
 
-    max_side_px: int = field(metadata=in_range(ge=0))
     format: str
+    max_side_px: int | None = field(default=None, metadata=in_range(ge=0))
+    size_px: tuple[int, int] | None = field(default=None, metadata=in_range(ge=1))
 
     def __post_init__(self) -> None:
         if self.format not in STORE_FORMATS:
             raise ValueError(f"format {self.format!r}: expected one of {', '.join(STORE_FORMATS)}")
+        if (self.max_side_px is None) == (self.size_px is None):
+            raise ValueError("give the store's size as one of max_side_px or size_px")
+
+    def size_args(self) -> tuple[str, ...]:
+        """The options of ``show3d-kit extract`` that give this store's frame size."""
+        if self.size_px is not None:
+            return ("--size", f"{self.size_px[0]}x{self.size_px[1]}")
+        return ("--max-side", str(self.max_side_px))
 
     def extract_args(self) -> tuple[str, ...]:
         """The options of ``show3d-kit extract`` that make this store."""
-        return ("--max-side", str(self.max_side_px), "--format", self.format)
+        return (*self.size_args(), "--format", self.format)
 
 
 @dataclass(frozen=True)
