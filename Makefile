@@ -32,6 +32,9 @@ store_setting = $(shell $(PYTHON) -c 'import tomllib; print(tomllib.load(open("p
 STORE_SIZE ?= $(shell $(PYTHON) -c 'import tomllib; s = tomllib.load(open("pipelines/store.toml", "rb"))["$(store_scale)"]; print("x".join(map(str, s["size_px"])) if "size_px" in s else s["max_side_px"])')
 STORE_FORMAT ?= $(call store_setting,format)
 store_size_args = $(if $(findstring x,$(STORE_SIZE)),--size,--max-side) $(STORE_SIZE)
+ifdef MAX_SIDE
+$(error MAX_SIDE is now STORE_SIZE (a longest side, 640, or WxH, 512x512): MAX_SIDE would be ignored)
+endif
 STORE_DIR ?= $(OUT)/store$(if $(filter full,$(SCALE)),_full)
 # Backbone weights of train-all (local files): WEIGHTS for the four DINOv3 rows, RESNET_WEIGHTS
 # for the official row; SCALE=full refuses to train without them unless ALLOW_RANDOM_INIT=1.

@@ -403,6 +403,14 @@ def test_a_store_size_given_on_the_make_line_wins() -> None:
     assert "--max-side 640 --format jpeg" in line
     line = _make_value("-n", "data", "STORE_SIZE=320x384", "STAMP=")
     assert "--size 320x384 --format npy" in line
+    # the variable's old name would be ignored: refused with its new name
+    old = subprocess.run(
+        ["make", "-n", "data", "MAX_SIDE=640", f"PYTHON={sys.executable}"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert old.returncode != 0 and "MAX_SIDE is now STORE_SIZE" in old.stderr
 
 
 def test_store_settings_refuse_unknown_keys_and_scales(tmp_path: Path) -> None:
