@@ -58,11 +58,11 @@ from show3d_kit.constants import PAPER_INPUT_SIZE_PX, TEMPORAL_WINDOW, VIEWS
 from show3d_kit.data.extract import ExtractRequest, extract
 from show3d_kit.data.frame_codec import decode_frame, open_view
 from show3d_kit.data.frame_store import FRAMES_FILE, FrameStore, read_frame_list
-from show3d_kit.data.store_settings import load_store_settings
+from show3d_kit.data.store_settings import load_store_settings, parse_store_size
 from show3d_kit.datasets.field_dataset import FieldDataset, load_manifest, make_loader
 
 #: The full-scale store's frame size (``pipelines/store.toml``), as ``--store-sizes`` writes it.
-FULL_STORE_SIZE = load_store_settings("full").size_args()[1]
+FULL_STORE_SIZE = load_store_settings("full").size_text
 REPO = Path(__file__).resolve().parents[1]
 TEST_MANIFEST = "show3d-official/test_manifest_5fps_202607.jsonl"
 TEST_MANIFESTS = (REPO.parent / "shared" / TEST_MANIFEST, Path("/work/shared") / TEST_MANIFEST)
@@ -225,14 +225,6 @@ def bench_stores(
     return out
 
 
-def store_request(size: str) -> dict[str, object]:
-    """``ExtractRequest`` keywords of a ``--store-sizes`` entry: ``WxH`` exactly, or a longest side."""
-    if "x" in size:
-        w, h = (int(v) for v in size.split("x"))
-        return {"size_px": (w, h)}
-    return {"max_side": int(size)}
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -267,13 +259,15 @@ def main() -> None:
         stores = []
         for label in args.store_sizes.split(","):
             store = args.stores / f"{fmt}-{label}"
+            max_side, size_px = parse_store_size(label)
             request = ExtractRequest(
                 args.manifest,
                 store,
                 root=args.root,
+                max_side=max_side,
+                size_px=size_px,
                 store_format=fmt,
                 stride=args.stride,
-                **store_request(label),  # type: ignore[arg-type]
             )
             extract(request, progress=False)
             ds = FieldDataset(df, store, window=TEMPORAL_WINDOW, input_size_px=size,

@@ -33,11 +33,11 @@ from show3d_kit.data.extract import decode_frames
 from show3d_kit.data.frame_codec import encode_frame
 from show3d_kit.data.frame_store import store_size
 from show3d_kit.data.official_mirror import RecordingPaths
-from show3d_kit.data.store_settings import load_store_settings
+from show3d_kit.data.store_settings import load_store_settings, parse_store_size
 
 TRAIN_FPS = 10
 #: The full-scale store's frame size (``pipelines/store.toml``), as ``--sizes`` writes it.
-FULL_STORE_SIZE = load_store_settings("full").size_args()[1]
+FULL_STORE_SIZE = load_store_settings("full").size_text
 TEST_FPS = 5
 
 
@@ -122,8 +122,8 @@ def main() -> None:
           f"{'enc ms':>7} {'dec ms':>7} {'official GB':>12}")  # fmt: skip
     native = sample_frames(args.mirror, 1, None).shape[1:][::-1]
     for label in args.sizes.split(","):
-        exact = tuple(int(v) for v in label.split("x")) if "x" in label else None
-        size = store_size(native[0], native[1], None if exact else int(label) or None, exact)
+        max_side, size_px = parse_store_size(label)
+        size = store_size(native[0], native[1], max_side or None, size_px)
         frames = sample_frames(args.mirror, args.frames, size)
         if args.noise_sigma > 0:
             noise = np.random.default_rng(0).normal(0.0, args.noise_sigma, frames.shape)

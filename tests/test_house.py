@@ -374,7 +374,7 @@ def _make_value(*args: str) -> str:
 @pytest.mark.parametrize("scale", ["smoke", "full"])
 def test_the_makefile_and_the_rehearsal_read_one_store_settings_file(scale: str) -> None:
     """`make ... SCALE=full` and `show3d-kit rehearse` extract the store of pipelines/store.toml."""
-    from show3d_kit.data.store_settings import load_store_settings
+    from show3d_kit.data.store_settings import load_store_settings, parse_store_size
 
     settings = load_store_settings(scale)
     printed = _make_value(
@@ -385,6 +385,7 @@ def test_the_makefile_and_the_rehearsal_read_one_store_settings_file(scale: str)
         f"SCALE={scale}",
     )
     assert printed.split() == [*settings.size_args(), settings.format]
+    assert parse_store_size(settings.size_text) == (settings.max_side_px, settings.size_px)
     make_extract = _make_value("-n", "data", f"SCALE={scale}", "STAMP=")
     assert " ".join(settings.extract_args()) in make_extract
     if scale == "full":

@@ -254,10 +254,7 @@ def _store_meta(df: pd.DataFrame, r: ExtractRequest) -> StoreMeta:
                 f"recordings of several image sizes {sorted(sizes)} cannot share one store",
                 path=manifest,
             )
-    try:
-        size = store_size(*src, r.max_side, r.size_px)
-    except KitError as err:
-        raise KitError(str(err), path=manifest) from None
+    size = store_size(*src, r.max_side, r.size_px, path=manifest)
     return StoreMeta(size[0], size[1], src[0], src[1], r.stride, r.window, fmt)
 
 

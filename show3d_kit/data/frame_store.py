@@ -44,17 +44,21 @@ def store_size(
     height_px: int,
     max_side: int | None,
     size_px: tuple[int, int] | None = None,
+    *,
+    path: str | Path | None = None,
 ) -> tuple[int, int]:
     """The stored ``(width, height)``: ``size_px`` when given (exactly that size, the aspect
     not kept: the full-scale store is the models' square input, so the loader never resizes;
     a size larger than the native one on either side is refused, frames are never
-    upsampled); otherwise the native size scaled so its longer side is at most ``max_side``."""
+    upsampled, in an error naming ``path``, the manifest); otherwise the native size scaled
+    so its longer side is at most ``max_side``."""
     if size_px is not None:
         w, h = int(size_px[0]), int(size_px[1])
         if w > width_px or h > height_px:
             raise KitError(
                 f"store size {w}x{h} is larger than the videos' {width_px}x{height_px} on a side:"
-                " frames are never upsampled; give a size within it"
+                " frames are never upsampled; give a size within it",
+                path=path,
             )
         return w, h
     if not max_side or max(width_px, height_px) <= max_side:

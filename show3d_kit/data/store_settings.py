@@ -35,11 +35,17 @@ class StoreSettings:
         if (self.max_side_px is None) == (self.size_px is None):
             raise ValueError("give the store's size as one of max_side_px or size_px")
 
+    @property
+    def size_text(self) -> str:
+        """The frame size as ``extract``'s option and the Makefile's ``STORE_SIZE`` write it:
+        ``WxH``, or the longest side (:func:`parse_store_size` reads it back)."""
+        if self.size_px is not None:
+            return f"{self.size_px[0]}x{self.size_px[1]}"
+        return str(self.max_side_px)
+
     def size_args(self) -> tuple[str, ...]:
         """The options of ``show3d-kit extract`` that give this store's frame size."""
-        if self.size_px is not None:
-            return ("--size", f"{self.size_px[0]}x{self.size_px[1]}")
-        return ("--max-side", str(self.max_side_px))
+        return ("--size" if self.size_px is not None else "--max-side", self.size_text)
 
     def extract_args(self) -> tuple[str, ...]:
         """The options of ``show3d-kit extract`` that make this store."""
@@ -50,6 +56,15 @@ class StoreSettings:
 class StoreScales:
     smoke: StoreSettings
     full: StoreSettings
+
+
+def parse_store_size(text: str) -> tuple[int | None, tuple[int, int] | None]:
+    """``(max_side, size_px)`` of a frame size written as :attr:`StoreSettings.size_text`
+    writes it: ``WxH`` exactly, or a longest side (``ValueError`` when it is neither)."""
+    if "x" not in text:
+        return int(text), None
+    width, height = (int(v) for v in text.split("x"))
+    return None, (width, height)
 
 
 def load_store_settings(scale: str, path: str | Path | None = None) -> StoreSettings:

@@ -62,10 +62,8 @@ def split_sample_ids(
         subjects.append(subject)
         scenes.append(scene)
         frames.append(digits)
-    if not subjects:
-        empty = np.zeros(0, dtype=str)
-        return empty, empty.copy(), np.zeros(0, dtype=np.int64)
-    return np.asarray(subjects), np.asarray(scenes), np.asarray(frames).astype(np.int64)
+    frame_index = np.asarray(frames, dtype=str).astype(np.int64)
+    return np.asarray(subjects, dtype=str), np.asarray(scenes, dtype=str), frame_index
 
 
 def subset(labels: LabelSet, keep: np.ndarray) -> LabelSet:

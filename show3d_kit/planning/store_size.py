@@ -21,7 +21,6 @@ import pandas as pd
 from show3d_kit.constants import HANDS, TEMPORAL_WINDOW, VIEWS, WINDOW_STRIDE_FRAMES
 from show3d_kit.data.frame_store import store_size, window_frames
 from show3d_kit.data.schema import label_column, read_manifest
-from show3d_kit.errors import KitError
 
 MANIFEST_KINDS = ("raw", "clean", "train", "eval")
 
@@ -54,12 +53,13 @@ def store_projection(
     their longest side ``max_side`` (0 or None: native size)."""
     df = read_manifest(manifest, MANIFEST_KINDS)
     first = df.iloc[0]
-    try:
-        width, height = store_size(
-            int(first["cam0_width_px"]), int(first["cam0_height_px"]), max_side or None, size_px
-        )
-    except KitError as err:
-        raise KitError(str(err), path=manifest) from None
+    width, height = store_size(
+        int(first["cam0_width_px"]),
+        int(first["cam0_height_px"]),
+        max_side or None,
+        size_px,
+        path=manifest,
+    )
     frames = frames_per_view(df)
     bytes_per_frame = width * height
     return {

@@ -92,10 +92,11 @@ def _as_fields(values: list[Any]) -> np.ndarray | None:
         # than np.array's discovery of the nesting (a list or null where a number belongs
         # fails the float conversion; every list's length is checked first, so the count
         # cannot come out right by accident).
-        rows = list(chain.from_iterable(values))
-        if set(map(len, values)) != {joints} or set(map(len, rows)) != {xyz}:
+        joint_lists = list(chain.from_iterable(values))
+        if set(map(len, values)) != {joints} or set(map(len, joint_lists)) != {xyz}:
             return None
-        flat = np.fromiter(chain.from_iterable(rows), dtype=np.float64, count=len(rows) * xyz)
+        count = len(joint_lists) * xyz
+        flat = np.fromiter(chain.from_iterable(joint_lists), dtype=np.float64, count=count)
     except (ValueError, TypeError, OverflowError):
         return None
     arr = flat.reshape(len(values), *_FIELD_SHAPE)
