@@ -372,7 +372,9 @@ def _make_value(*args: str) -> str:
 
 
 @pytest.mark.parametrize("scale", ["smoke", "full"])
-def test_the_makefile_and_the_rehearsal_read_one_store_settings_file(scale: str) -> None:
+def test_the_makefile_and_the_rehearsal_read_one_store_settings_file(
+    scale: str, tmp_path: Path
+) -> None:
     """`make ... SCALE=full` and `show3d-kit rehearse` extract the store of pipelines/store.toml."""
     from show3d_kit.data.store_settings import load_store_settings, parse_store_size
 
@@ -386,7 +388,8 @@ def test_the_makefile_and_the_rehearsal_read_one_store_settings_file(scale: str)
     )
     assert printed.split() == [*settings.size_args(), settings.format]
     assert parse_store_size(settings.size_text) == (settings.max_side_px, settings.size_px)
-    make_extract = _make_value("-n", "data", f"SCALE={scale}", "STAMP=")
+    # an empty OUT: the dry run prints every step, whatever this checkout's work/ holds
+    make_extract = _make_value("-n", "data", f"SCALE={scale}", f"OUT={tmp_path}", "STAMP=")
     assert " ".join(settings.extract_args()) in make_extract
     if scale == "full":
         from show3d_kit.fullscale.rehearse import stages
@@ -399,10 +402,11 @@ def test_the_makefile_and_the_rehearsal_read_one_store_settings_file(scale: str)
         assert (settings.max_side_px, settings.format) == (256, "npy")
 
 
-def test_a_store_size_given_on_the_make_line_wins() -> None:
-    line = _make_value("-n", "data", "SCALE=full", "STORE_SIZE=640", "STAMP=")
+def test_a_store_size_given_on_the_make_line_wins(tmp_path: Path) -> None:
+    out = f"OUT={tmp_path}"  # empty: the dry run prints every step
+    line = _make_value("-n", "data", "SCALE=full", "STORE_SIZE=640", out, "STAMP=")
     assert "--max-side 640 --format jpeg" in line
-    line = _make_value("-n", "data", "STORE_SIZE=320x384", "STAMP=")
+    line = _make_value("-n", "data", "STORE_SIZE=320x384", out, "STAMP=")
     assert "--size 320x384 --format npy" in line
     # the variable's old name would be ignored: refused with its new name
     old = subprocess.run(
